@@ -1,0 +1,50 @@
+"""Checkpoints rebuild the model from the file alone, and bad files give clear errors."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.model.checkpoint import CONFIG_KEY, load_model, read_metadata, save_checkpoint
+
+
+@pytest.mark.parametrize("name", ["cdna", "dna-gen", "stp-noskip", "copy"])
+def test_round_trip_rebuilds_identical_model(tmp_path: Path, name: str) -> None:
+    config = ModelConfig.for_name(name, "small", image_size=16, state_mean=(1, 0, 0, 0, 2))
+    model = build_model(config).eval()
+    path = tmp_path / "ckpt.safetensors"
+    save_checkpoint(path, model, extra={"step": "12"})
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt.safetensors"]  # no temporary file left
+    loaded = load_model(path)
+    assert loaded.config == config
+    assert read_metadata(path)["step"] == "12"
+    frames, states, actions = torch.rand(2, 4, 3, 16, 16), torch.randn(2, 4, 5), torch.randn(2, 3, 5)
+    assert torch.equal(loaded(frames, states, actions).frames, model(frames, states, actions).frames)
+
+
+def test_bad_files_are_named(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="does not exist"):
+        load_model(tmp_path / "missing.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 64)
+    with pytest.raises(InputError, match="junk.safetensors is not a readable safetensors file"):
+        load_model(junk)
+    bare = tmp_path / "bare.safetensors"
+    save_file({"w": torch.zeros(1)}, str(bare))
+    with pytest.raises(InputError, match=f"no '{CONFIG_KEY}'"):
+        load_model(bare)
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16))
+    wrong = tmp_path / "wrong.safetensors"
+    other = ModelConfig.for_name("dna", "small", image_size=16)
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(wrong),
+              metadata={CONFIG_KEY: other.to_json()})
+    with pytest.raises(InputError, match="does not match its config"):
+        load_model(wrong)
+    bad_config = tmp_path / "badconfig.safetensors"
+    save_file({"w": torch.zeros(1)}, str(bad_config), metadata={CONFIG_KEY: json.dumps({"kind": "vae"})})
+    with pytest.raises(InputError, match="badconfig.safetensors: unknown kind 'vae'"):
+        load_model(bad_config)

@@ -1,0 +1,109 @@
+"""`vidpred <verb>`: one thin function per verb, calling the library.
+
+Bad input raised as ``InputError`` is printed as one line on stderr with exit
+code 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.config import KINDS, PRESETS
+
+
+def _print(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    for key, value in result.items():
+        if isinstance(value, float):
+            value = f"{value:.4g}"
+        print(f"{key:>22}: {value}")
+
+
+def cmd_info(args: argparse.Namespace) -> None:
+    from vidpred_ros.model.config import ModelConfig
+    from vidpred_ros.model.flops import model_info
+    from vidpred_ros.model.network import build_model
+
+    info = model_info(build_model(ModelConfig.for_name(args.model, args.preset)))
+    if not args.json:
+        info.pop("macs_by_layer")
+    _print(info, args.json)
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from vidpred_ros.model.bench import run_benchmark
+
+    _print(run_benchmark(args.model, args.preset, args.candidates, args.horizon, args.device,
+                         warmup=args.warmup, repeats=args.repeats, bf16=args.bf16,
+                         compare_independent=not args.no_independent), args.json)
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    from vidpred_ros.demo import run_demo
+
+    _print(run_demo(args.out, horizon=args.horizon, seed=args.seed), args.json)
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vidpred", description=__doc__.splitlines()[0])
+    verbs = parser.add_subparsers(dest="verb", required=True)
+
+    def verb(name: str, handler: Callable[[argparse.Namespace], None], help_text: str) -> argparse.ArgumentParser:
+        sub = verbs.add_parser(name, help=help_text, description=help_text)
+        sub.set_defaults(handler=handler)
+        sub.add_argument("--json", action="store_true", help="print JSON")
+        return sub
+
+    def model_args(sub: argparse.ArgumentParser) -> None:
+        sub.add_argument("--model", default="cdna",
+                         help=f"one of {list(KINDS)}, optionally with suffixes -noskip, -noaction, "
+                              "-faithful, -gen/-nogen (e.g. dna-noaction)")
+        sub.add_argument("--preset", default="paper", choices=sorted(PRESETS))
+
+    info = verb("info", cmd_info, "parameters and analytic FLOPs per predicted frame")
+    model_args(info)
+
+    bench = verb("bench", cmd_bench, "time batched rollouts against this machine's dense conv speed")
+    model_args(bench)
+    bench.add_argument("--candidates", type=_positive, default=32)
+    bench.add_argument("--horizon", type=_positive, default=10)
+    bench.add_argument("--device", default="cpu")
+    bench.add_argument("--warmup", type=int, default=1)
+    bench.add_argument("--repeats", type=_positive, default=3)
+    bench.add_argument("--bf16", action="store_true", help="bf16 autocast")
+    bench.add_argument("--no-independent", action="store_true",
+                       help="skip timing the same candidates with unshared contexts")
+
+    demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")
+    demo.add_argument("--out", type=Path, default=Path("out/demo.gif"))
+    demo.add_argument("--horizon", type=_positive, default=8)
+    demo.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.handler(args)
+    except InputError as error:
+        print(f"vidpred {args.verb}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

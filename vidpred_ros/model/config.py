@@ -1,0 +1,171 @@
+"""Model configuration: everything needed to rebuild a model from its weights alone.
+
+A ``ModelConfig`` travels inside every checkpoint (as JSON in the safetensors
+header), so a checkpoint file is self-describing. Model names such as
+``cdna-noskip`` are parsed here, once, for the CLI, the configs and the node.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from vidpred_ros.errors import InputError
+
+#: Per-layer ConvLSTM widths (hidden1..hidden7). ``paper`` is the original's
+#: ``lstm_size``; ``small`` keeps every layer at a quarter of the width and
+#: hidden5 at 3/16, so that every model costs under 1/16 of the paper's
+#: multiply-accumulates per predicted frame (checked by a test).
+PRESETS: dict[str, tuple[int, ...]] = {
+    "paper": (32, 32, 64, 64, 128, 64, 32),
+    "small": (8, 8, 16, 16, 24, 16, 8),
+}
+
+#: ``cdna``/``dna``/``stp``: the paper's pixel-advection models. ``raw`` and
+#: ``diff``: the paper's ablations that regress pixels or the frame difference
+#: on the same trunk. ``copy``: the copy-last-frame baseline (no parameters).
+KINDS: tuple[str, ...] = ("cdna", "dna", "stp", "raw", "diff", "copy")
+
+#: Name suffixes that switch ablations and options on, e.g. ``dna-noaction``.
+NAME_SUFFIXES: dict[str, dict[str, Any]] = {
+    "noskip": {"skips": False},
+    "noaction": {"use_state": False},
+    "faithful": {"drop_last_transform": True},
+    "gen": {"generate_pixels": True},
+    "nogen": {"generate_pixels": False},
+}
+
+CDNA_MODES = ("fixed", "faithful")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and input conventions of one model.
+
+    ``state_mean``/``state_std`` and ``action_mean``/``action_std`` normalise the
+    robot vectors inside the model, so callers always pass physical units.
+    """
+
+    kind: str = "cdna"
+    preset: str = "paper"
+    image_size: int = 64
+    image_channels: int = 3
+    state_dim: int = 5
+    action_dim: int = 5
+    context_frames: int = 2
+    lstm_sizes: tuple[int, ...] = PRESETS["paper"]
+    num_transforms: int = 10
+    kernel_size: int = 5
+    stp_hidden: int = 100
+    use_state: bool = True
+    skips: bool = True
+    #: Composite a generated image too. The paper says all models may; the
+    #: original DNA code had none, so DNA defaults to False (see ``for_name``).
+    generate_pixels: bool = True
+    #: The 2016 code zipped 11 candidate images with 10 masks and silently
+    #: dropped the last transform ("faithful"); False uses all ("fixed").
+    drop_last_transform: bool = False
+    frame_rate_hz: float = 10.0
+    state_mean: tuple[float, ...] = field(default=())
+    state_std: tuple[float, ...] = field(default=())
+    action_mean: tuple[float, ...] = field(default=())
+    action_std: tuple[float, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        _check_choice("kind", self.kind, KINDS)
+        for name in ("image_size", "image_channels", "state_dim", "action_dim",
+                     "num_transforms", "kernel_size", "stp_hidden"):
+            _check_positive_int(name, getattr(self, name))
+        _check_positive_int("context_frames", self.context_frames)
+        if self.image_size % 8:
+            raise InputError(f"image_size must be a multiple of 8 (three stride-2 stages), got {self.image_size}")
+        if self.kernel_size % 2 == 0:
+            raise InputError(f"kernel_size must be odd, got {self.kernel_size}")
+        if len(self.lstm_sizes) != 7 or any(int(s) <= 0 for s in self.lstm_sizes):
+            raise InputError(f"lstm_sizes must be 7 positive widths, got {self.lstm_sizes!r}")
+        object.__setattr__(self, "lstm_sizes", tuple(int(s) for s in self.lstm_sizes))
+        for prefix, dim in (("state", self.state_dim), ("action", self.action_dim)):
+            mean = tuple(float(v) for v in getattr(self, f"{prefix}_mean") or (0.0,) * dim)
+            std = tuple(float(v) for v in getattr(self, f"{prefix}_std") or (1.0,) * dim)
+            if len(mean) != dim or len(std) != dim:
+                raise InputError(f"{prefix}_mean/{prefix}_std must have {prefix}_dim={dim} entries, "
+                                 f"got {len(mean)} and {len(std)}")
+            if any(not s > 0 for s in std):
+                raise InputError(f"{prefix}_std must be positive, got {std}")
+            object.__setattr__(self, f"{prefix}_mean", mean)
+            object.__setattr__(self, f"{prefix}_std", std)
+        if self.drop_last_transform and self.kind not in ("cdna", "stp"):
+            raise InputError(f"drop_last_transform ('faithful') applies to cdna and stp, not kind={self.kind!r}")
+
+    @classmethod
+    def for_name(cls, name: str, preset: str = "paper", **overrides: Any) -> "ModelConfig":
+        """Build the config of a named model, e.g. ``cdna``, ``dna-noaction``, ``stp-faithful``."""
+        kind, *suffixes = name.lower().split("-")
+        _check_choice("model", kind, KINDS)
+        _check_choice("preset", preset, tuple(PRESETS))
+        options: dict[str, Any] = {"kind": kind, "preset": preset, "lstm_sizes": PRESETS[preset],
+                                   "generate_pixels": kind != "dna"}
+        for suffix in suffixes:
+            if suffix not in NAME_SUFFIXES:
+                raise InputError(f"unknown model name suffix {suffix!r} in model={name!r}; "
+                                 f"choose from {sorted(NAME_SUFFIXES)}")
+            options.update(NAME_SUFFIXES[suffix])
+        options.update(overrides)
+        return cls(**options)
+
+    @property
+    def name(self) -> str:
+        """The canonical model name that ``for_name`` parses back."""
+        parts = [self.kind]
+        if not self.skips:
+            parts.append("noskip")
+        if not self.use_state:
+            parts.append("noaction")
+        if self.drop_last_transform:
+            parts.append("faithful")
+        if self.kind == "dna" and self.generate_pixels:
+            parts.append("gen")
+        if self.kind in ("cdna", "stp") and not self.generate_pixels:
+            parts.append("nogen")
+        return "-".join(parts)
+
+    @property
+    def is_advection(self) -> bool:
+        return self.kind in ("cdna", "dna", "stp")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"unknown model config field(s) {unknown}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+    @classmethod
+    def from_json(cls, text: str) -> "ModelConfig":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise InputError(f"model config is not valid JSON: {error}") from error
+        if not isinstance(data, dict):
+            raise InputError(f"model config must be a JSON object, got {type(data).__name__}")
+        return cls.from_dict(data)
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise InputError(f"unknown {name} {value!r}; choose from {list(choices)}")
+
+
+def _check_positive_int(name: str, value: Any) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")

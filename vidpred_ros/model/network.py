@@ -1,0 +1,402 @@
+"""The paper's action-conditioned video prediction models (Finn et al. 2016).
+
+One file for the network: the stacked ConvLSTM trunk (REFERENCE section 1), the
+CDNA/DNA/STP heads, the raw-pixel and difference ablations, the copy-last-frame
+baseline, and the two ways of unrolling them in time:
+
+* ``forward``: B sequences, each with its own frames and actions (training with
+  scheduled sampling, evaluation);
+* ``rollout``: one shared context against N candidate action sequences
+  (planning). The context steps, and the image encoder of the first predicted
+  step, run once at batch 1; only the action-dependent part runs at batch N.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.config import ModelConfig
+from vidpred_ros.model.layers import ConvLSTMCell, LSTMState, init_xavier, layer_norm, upsample
+from vidpred_ros.model.transforms import (cdna_transform, composite, dna_transform, normalize_kernels,
+                                          stp_transform)
+
+IDENTITY_AFFINE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+@dataclass
+class Prediction:
+    """Predicted frames and what produced them, time along dim 1.
+
+    frames (B, T, C, H, W) in [0, 1] for advection models; states (B, T, S) in
+    physical units; masks (B, T, M, H, W), component 0 the previous frame, then
+    the generated image (if any), then the transformed images; transforms:
+    CDNA (B, T, K, k, k) kernels, DNA (B, T, k*k, H, W) per-pixel kernels,
+    STP (B, T, K, 2, 3) affine maps; None where the model has none or they were
+    not asked for.
+    """
+
+    frames: torch.Tensor
+    states: torch.Tensor
+    masks: torch.Tensor | None = None
+    transforms: torch.Tensor | None = None
+
+
+@dataclass
+class _Step:
+    image: torch.Tensor
+    state: torch.Tensor  # normalised
+    masks: torch.Tensor | None
+    transforms: torch.Tensor | None
+
+
+class Predictor(nn.Module):
+    """Shared interface and input validation of every model and baseline."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.register_buffer("state_mean", torch.tensor(config.state_mean), persistent=False)
+        self.register_buffer("state_std", torch.tensor(config.state_std), persistent=False)
+        self.register_buffer("action_mean", torch.tensor(config.action_mean), persistent=False)
+        self.register_buffer("action_std", torch.tensor(config.action_std), persistent=False)
+
+    def forward(self, frames: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
+                num_ground_truth: int | None = None, generator: torch.Generator | None = None,
+                return_masks: bool = False, return_transforms: bool = False) -> Prediction:
+        """Predict frames 1..L-1 of B sequences of L frames.
+
+        frames (B, L, C, H, W) in [0, 1]; states (B, L, S) of which only the first
+        is read (the paper feeds the state at the start and predicts it after);
+        actions (B, L-1, A): action i moves frame i to frame i+1. The first
+        ``context_frames`` inputs are ground truth. After that each step feeds
+        ground truth to ``num_ground_truth`` random samples of the batch and the
+        model's own prediction to the rest (scheduled sampling); None feeds
+        predictions only (test time).
+        """
+        batch, length = self._check_sequence(frames, states, actions)
+        if num_ground_truth is not None and not 0 <= num_ground_truth <= batch:
+            raise InputError(f"num_ground_truth must be in [0, {batch}], got {num_ground_truth}")
+        return self._forward(frames, self._norm_state(states[:, 0]), self._norm_action(actions),
+                             num_ground_truth, generator, return_masks, return_transforms)
+
+    @torch.no_grad()
+    def rollout(self, context_frames: torch.Tensor, context_states: torch.Tensor,
+                context_actions: torch.Tensor, actions: torch.Tensor,
+                return_masks: bool = True, return_transforms: bool = True) -> Prediction:
+        """Imagine N candidate futures of T steps from one shared context of K frames.
+
+        context_frames (K, C, H, W) in [0, 1], K >= context_frames of the config;
+        context_states (K, S), of which the first is read; context_actions (K-1, A),
+        the recorded actions between the context frames; actions (N, T, A), the
+        candidates, action t moving predicted frame t-1 (the last context frame
+        for t = 0) to frame t. Returns a Prediction over the T future frames.
+        """
+        self._check_context(context_frames, context_states, context_actions)
+        _check_tensor("actions", actions, 3, {2: self.config.action_dim})
+        if actions.shape[0] == 0 or actions.shape[1] == 0:
+            raise InputError(f"actions must hold at least one candidate of one step, got shape {tuple(actions.shape)}")
+        _check_finite("actions", actions)
+        state = self._norm_state(context_states[:1])
+        return self._rollout(context_frames, state, self._norm_action(context_actions[None])[0],
+                             self._norm_action(actions), return_masks, return_transforms)
+
+    # -- normalisation of the robot vectors ---------------------------------------------------
+    def _norm_state(self, state: torch.Tensor) -> torch.Tensor:
+        return (state - self.state_mean) / self.state_std
+
+    def _norm_action(self, action: torch.Tensor) -> torch.Tensor:
+        return (action - self.action_mean) / self.action_std
+
+    def _denorm_state(self, state: torch.Tensor) -> torch.Tensor:
+        return state * self.state_std + self.state_mean
+
+    # -- validation ---------------------------------------------------------------------------
+    def _check_image_dims(self, name: str, tensor: torch.Tensor) -> None:
+        c, s = self.config.image_channels, self.config.image_size
+        if tuple(tensor.shape[-3:]) != (c, s, s):
+            raise InputError(f"{name} must have images of shape ({c}, {s}, {s}) (C, H, W), "
+                             f"got shape {tuple(tensor.shape)}")
+        _check_finite(name, tensor)
+
+    def _check_sequence(self, frames: torch.Tensor, states: torch.Tensor,
+                        actions: torch.Tensor) -> tuple[int, int]:
+        _check_tensor("frames", frames, 5)
+        self._check_image_dims("frames", frames)
+        batch, length = frames.shape[:2]
+        if length < self.config.context_frames + 1:
+            raise InputError(f"frames must hold more than context_frames={self.config.context_frames} "
+                             f"frames, got {length}")
+        _check_tensor("states", states, 3, {0: batch, 1: length, 2: self.config.state_dim})
+        _check_tensor("actions", actions, 3, {0: batch, 1: length - 1, 2: self.config.action_dim})
+        _check_finite("states", states)
+        _check_finite("actions", actions)
+        return batch, length
+
+    def _check_context(self, frames: torch.Tensor, states: torch.Tensor, actions: torch.Tensor) -> None:
+        _check_tensor("context_frames", frames, 4)
+        self._check_image_dims("context_frames", frames)
+        count = frames.shape[0]
+        if count < self.config.context_frames:
+            raise InputError(f"context_frames holds {count} frame(s) but the model needs at least "
+                             f"{self.config.context_frames}")
+        _check_tensor("context_states", states, 2, {0: count, 1: self.config.state_dim})
+        _check_tensor("context_actions", actions, 2, {0: count - 1, 1: self.config.action_dim})
+        _check_finite("context_states", states)
+        _check_finite("context_actions", actions)
+
+    def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
+                 return_transforms) -> Prediction:
+        raise NotImplementedError
+
+    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+        raise NotImplementedError
+
+
+class VideoPredictor(Predictor):
+    """CDNA, DNA, STP and the raw/diff ablations on the shared stacked ConvLSTM trunk."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__(config)
+        if config.kind not in ("cdna", "dna", "stp", "raw", "diff"):
+            raise InputError(f"VideoPredictor cannot build kind={config.kind!r}")
+        s = config.lstm_sizes
+        k = config.kernel_size
+        self.enc0 = nn.Conv2d(config.image_channels, s[0], 5, stride=2, padding=2, bias=False)
+        self.enc0_norm = layer_norm(s[0])
+        self.lstm1, self.norm1 = ConvLSTMCell(s[0], s[0]), layer_norm(s[0])
+        self.lstm2, self.norm2 = ConvLSTMCell(s[0], s[1]), layer_norm(s[1])
+        self.enc1 = nn.Conv2d(s[1], s[1], 3, stride=2, padding=1)
+        self.lstm3, self.norm3 = ConvLSTMCell(s[1], s[2]), layer_norm(s[2])
+        self.lstm4, self.norm4 = ConvLSTMCell(s[2], s[3]), layer_norm(s[3])
+        self.enc2 = nn.Conv2d(s[3], s[3], 3, stride=2, padding=1)
+        robot_channels = config.state_dim + config.action_dim if config.use_state else 0
+        self.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
+        self.lstm5, self.norm5 = ConvLSTMCell(s[3], s[4]), layer_norm(s[4])
+        self.enc4 = upsample(s[4])
+        self.lstm6, self.norm6 = ConvLSTMCell(s[4], s[5]), layer_norm(s[5])
+        c6 = s[5] + (s[1] if config.skips else 0)
+        self.enc5 = upsample(c6)
+        self.lstm7, self.norm7 = ConvLSTMCell(c6, s[6]), layer_norm(s[6])
+        c7 = s[6] + (s[0] if config.skips else 0)
+        # The 2016 release left a ReLU on enc6, enc7 and the mask logits, so the
+        # generated image could never be dark; here they are linear.
+        self.enc6 = upsample(c7, bias=False)
+        self.enc6_norm = layer_norm(c7)
+
+        generated = config.image_channels if (config.generate_pixels or not config.is_advection) else 0
+        self.generated_channels = generated
+        dna_channels = k * k if config.kind == "dna" else 0
+        self.enc7 = nn.Conv2d(c7, generated + dna_channels, 1) if generated + dna_channels else None
+        self.state_pred = nn.Linear(config.state_dim + config.action_dim, config.state_dim)
+
+        flat = s[4] * (config.image_size // 8) ** 2
+        self.num_transformed = {"cdna": config.num_transforms, "stp": config.num_transforms,
+                                "dna": 1}.get(config.kind, 0)
+        if config.kind == "cdna":
+            self.cdna_kernels = nn.Linear(flat, config.num_transforms * k * k)
+        if config.kind == "stp":
+            self.stp_hidden = nn.Linear(flat, config.stp_hidden)
+            self.stp_affine = nn.Linear(config.stp_hidden, config.num_transforms * 6)
+        if config.is_advection:
+            components = 1 + (1 if generated else 0) + self.num_transformed
+            self.num_masks = components - (1 if config.drop_last_transform else 0)
+            self.mask_logits = nn.Conv2d(c7, self.num_masks, 1)
+        else:
+            self.num_masks = 0
+        init_xavier(self)
+        if config.kind == "stp":
+            # Start every transformer exactly at the identity map.
+            nn.init.zeros_(self.stp_affine.weight)
+            with torch.no_grad():
+                self.stp_affine.bias.copy_(torch.tensor(IDENTITY_AFFINE).repeat(config.num_transforms))
+
+    # -- one time step, split where the actions enter ------------------------------------------
+    def _encode(self, image: torch.Tensor, lstm: list[LSTMState | None]) -> tuple[torch.Tensor, ...]:
+        """Layers below the action input; they see only the image, so a shared image runs once."""
+        enc0 = F.relu(self.enc0_norm(self.enc0(image)))
+        hidden1, lstm[0] = self.lstm1(enc0, lstm[0])
+        hidden2, lstm[1] = self.lstm2(self.norm1(hidden1), lstm[1])
+        enc1 = F.relu(self.enc1(self.norm2(hidden2)))
+        hidden3, lstm[2] = self.lstm3(enc1, lstm[2])
+        hidden4, lstm[3] = self.lstm4(self.norm3(hidden3), lstm[3])
+        enc2 = F.relu(self.enc2(self.norm4(hidden4)))
+        return enc0, enc1, enc2
+
+    def _decode(self, prev_image: torch.Tensor, enc0: torch.Tensor, enc1: torch.Tensor, enc2: torch.Tensor,
+                state: torch.Tensor, action: torch.Tensor, lstm: list[LSTMState | None],
+                want_masks: bool, want_transforms: bool) -> _Step:
+        config = self.config
+        robot = torch.cat([action, state], dim=1)
+        if config.use_state:
+            tiled = robot[:, :, None, None].expand(-1, -1, enc2.shape[2], enc2.shape[3])
+            enc2 = torch.cat([enc2, tiled.to(enc2.dtype)], dim=1)
+        enc3 = F.relu(self.enc3(enc2))
+        hidden5, lstm[4] = self.lstm5(enc3, lstm[4])
+        hidden5 = self.norm5(hidden5)
+        enc4 = F.relu(self.enc4(hidden5))
+        hidden6, lstm[5] = self.lstm6(enc4, lstm[5])
+        hidden6 = self.norm6(hidden6)
+        if config.skips:
+            hidden6 = torch.cat([hidden6, enc1], dim=1)
+        enc5 = F.relu(self.enc5(hidden6))
+        hidden7, lstm[6] = self.lstm7(enc5, lstm[6])
+        hidden7 = self.norm7(hidden7)
+        if config.skips:
+            hidden7 = torch.cat([hidden7, enc0], dim=1)
+        enc6 = self.enc6_norm(self.enc6(hidden7))
+        enc7 = self.enc7(enc6) if self.enc7 is not None else None
+        next_state = self.state_pred(robot.to(self.state_pred.weight.dtype))
+
+        if config.kind == "raw":
+            return _Step(torch.sigmoid(enc7), next_state, None, None)
+        if config.kind == "diff":
+            return _Step(prev_image + enc7, next_state, None, None)
+
+        generated = enc7[:, :self.generated_channels] if self.generated_channels else None
+        if config.kind == "dna":
+            transforms = normalize_kernels(enc7[:, self.generated_channels:], dim=1)
+            transformed = dna_transform(prev_image, transforms).unsqueeze(1)
+        else:
+            flat = hidden5.flatten(1)
+            if config.kind == "cdna":
+                k = config.kernel_size
+                logits = self.cdna_kernels(flat).view(-1, config.num_transforms, k, k)
+                transforms = normalize_kernels(logits, dim=(2, 3))
+                transformed = cdna_transform(prev_image, transforms)
+            else:
+                hidden = F.relu(self.stp_hidden(flat))
+                transforms = self.stp_affine(hidden).view(-1, config.num_transforms, 2, 3)
+                transformed = stp_transform(prev_image, transforms)
+        if config.drop_last_transform:
+            transformed = transformed[:, :-1]
+        parts = [prev_image.unsqueeze(1)]
+        if generated is not None:
+            parts.append(torch.sigmoid(generated).unsqueeze(1))
+        parts.append(transformed)
+        components = torch.cat(parts, dim=1)
+        masks = torch.softmax(self.mask_logits(enc6), dim=1)
+        image = composite(components, masks.to(components.dtype))
+        return _Step(image, next_state, masks if want_masks else None,
+                     transforms if want_transforms else None)
+
+    def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
+              lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False) -> _Step:
+        """One step; an image batch of 1 against an action batch of N is encoded once."""
+        enc0, enc1, enc2 = self._encode(image, lstm)
+        batch = action.shape[0]
+        if image.shape[0] != batch:
+            enc0, enc1, enc2, image, state = (_expand(t, batch) for t in (enc0, enc1, enc2, image, state))
+            lstm[:] = [None if s is None else (_expand(s[0], batch), _expand(s[1], batch)) for s in lstm]
+        return self._decode(image, enc0, enc1, enc2, state, action, lstm, want_masks, want_transforms)
+
+    def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
+                 return_transforms) -> Prediction:
+        batch, length = frames.shape[:2]
+        lstm: list[LSTMState | None] = [None] * 7
+        steps: list[_Step] = []
+        for i in range(length - 1):
+            image = frames[:, i]
+            if i >= self.config.context_frames:
+                image = _scheduled_input(image, steps[-1].image, num_ground_truth, generator)
+            step = self._step(image, state, actions[:, i], lstm, return_masks, return_transforms)
+            state = step.state
+            steps.append(step)
+        return self._stack(steps)
+
+    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+        lstm: list[LSTMState | None] = [None] * 7
+        for i in range(frames.shape[0] - 1):
+            state = self._step(frames[i:i + 1], state, context_actions[i:i + 1], lstm).state
+        image = frames[-1:]
+        steps: list[_Step] = []
+        for t in range(actions.shape[1]):
+            step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms)
+            image, state = step.image, step.state
+            steps.append(step)
+        return self._stack(steps)
+
+    def _stack(self, steps: list[_Step]) -> Prediction:
+        def stacked(values: list[torch.Tensor | None]) -> torch.Tensor | None:
+            return None if values[0] is None else torch.stack(values, dim=1)
+
+        return Prediction(frames=torch.stack([s.image for s in steps], dim=1),
+                          states=self._denorm_state(torch.stack([s.state for s in steps], dim=1)),
+                          masks=stacked([s.masks for s in steps]),
+                          transforms=stacked([s.transforms for s in steps]))
+
+
+class CopyLastFrame(Predictor):
+    """Baseline: every future frame is the last observed one; the state does not change."""
+
+    def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
+                 return_transforms) -> Prediction:
+        context = self.config.context_frames
+        inputs = torch.arange(frames.shape[1] - 1, device=frames.device).clamp(max=context - 1)
+        predicted = frames[:, inputs]
+        states = self._denorm_state(state)[:, None].expand(-1, predicted.shape[1], -1)
+        return Prediction(frames=predicted, states=states)
+
+    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+        count, horizon = actions.shape[:2]
+        predicted = frames[-1][None, None].expand(count, horizon, *frames.shape[1:])
+        states = self._denorm_state(state)[:, None].expand(count, horizon, -1)
+        return Prediction(frames=predicted, states=states)
+
+
+def build_model(config: ModelConfig) -> Predictor:
+    """The model (or baseline) that a config describes, freshly initialised."""
+    return CopyLastFrame(config) if config.kind == "copy" else VideoPredictor(config)
+
+
+def scheduled_sampling_count(iteration: int, batch_size: int, k: float = 900.0) -> int:
+    """Ground-truth inputs per batch at a training iteration: round(B k / (k + exp(iter / k))).
+
+    ``k <= 0`` switches scheduled sampling off (all ground truth), as k = -1 did in
+    the original. Python's round, like tf.round, rounds halves to even.
+    """
+    if k <= 0:
+        return batch_size
+    if iteration / k > 700:  # exp would overflow; the count has long been zero
+        return 0
+    return int(round(batch_size * k / (k + math.exp(iteration / k))))
+
+
+def _scheduled_input(truth: torch.Tensor, predicted: torch.Tensor, num_ground_truth: int | None,
+                     generator: torch.Generator | None) -> torch.Tensor:
+    """Feed ground truth to a fresh random subset of num_ground_truth samples, predictions elsewhere."""
+    batch = truth.shape[0]
+    if not num_ground_truth:
+        return predicted
+    if num_ground_truth >= batch:
+        return truth
+    order = torch.randperm(batch, generator=generator, device="cpu").to(truth.device)
+    use_truth = torch.zeros(batch, dtype=torch.bool, device=truth.device)
+    use_truth[order[:num_ground_truth]] = True
+    return torch.where(use_truth[:, None, None, None], truth, predicted)
+
+
+def _expand(tensor: torch.Tensor, batch: int) -> torch.Tensor:
+    return tensor.expand(batch, *tensor.shape[1:])
+
+
+def _check_tensor(name: str, tensor: object, ndim: int, sizes: dict[int, int] | None = None) -> None:
+    if not isinstance(tensor, torch.Tensor):
+        raise InputError(f"{name} must be a torch.Tensor, got {type(tensor).__name__}")
+    if not tensor.is_floating_point():
+        raise InputError(f"{name} must be a floating-point tensor, got dtype {tensor.dtype}")
+    if tensor.ndim != ndim:
+        raise InputError(f"{name} must have {ndim} dimensions, got shape {tuple(tensor.shape)}")
+    for dim, size in (sizes or {}).items():
+        if tensor.shape[dim] != size:
+            raise InputError(f"{name} must have size {size} in dimension {dim}, got shape {tuple(tensor.shape)}")
+
+
+def _check_finite(name: str, tensor: torch.Tensor) -> None:
+    if not torch.isfinite(tensor).all():
+        raise InputError(f"{name} contains non-finite values (NaN or inf)")

@@ -1,0 +1,76 @@
+"""The paper's pixel transformations (section 3.1) and mask compositing (3.2).
+
+Kernel convention: the paper's equations are true convolutions,
+``J(x, y) = sum_{k,l} m(k, l) I(x - k, y - l)``, so the weight at offset
+``(k, l)`` moves content by ``(+k, +l)`` (rows, columns). The 2016 code used
+cross-correlation instead; for learned kernels the two are the same up to a
+fixed flip, and the paper's form makes returned kernels readable as motion.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+#: The original's normalisation floor: ``relu(k - eps) + eps`` then divide by the sum.
+KERNEL_EPS = 1e-12
+
+
+def normalize_kernels(logits: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
+    """The original code's kernel normalisation (not a softmax, whatever the paper says)."""
+    positive = F.relu(logits - KERNEL_EPS) + KERNEL_EPS
+    return positive / positive.sum(dim=dim, keepdim=True)
+
+
+def cdna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
+    """Convolve each sample's image with its own K kernels, same kernel on every colour.
+
+    image: (B, C, H, W); kernels: (B, K, k, k) normalised. Returns (B, K, C, H, W).
+    Zero padding, as in the original. One grouped convolution: no per-sample loop.
+    """
+    batch, channels, height, width = image.shape
+    num, size = kernels.shape[1], kernels.shape[-1]
+    # Colours become the conv batch, samples become groups; flipping turns
+    # PyTorch's cross-correlation into the paper's convolution.
+    weight = kernels.flip(-1, -2).reshape(batch * num, 1, size, size)
+    stacked = image.transpose(0, 1)  # (C, B, H, W)
+    out = F.conv2d(stacked, weight.to(stacked.dtype), padding=size // 2, groups=batch)
+    return out.reshape(channels, batch, num, height, width).permute(1, 2, 0, 3, 4)
+
+
+def dna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
+    """Apply a different normalised k x k kernel at every pixel (paper eq. 1).
+
+    image: (B, C, H, W); kernels: (B, k*k, H, W) normalised over dim 1, the
+    k*k axis laid out row-major over offsets (-r..r, -r..r). Zero padding.
+    Returns (B, C, H, W).
+    """
+    batch, channels, height, width = image.shape
+    size = int(round(kernels.shape[1] ** 0.5))
+    patches = F.unfold(image, size, padding=size // 2)  # (B, C*k*k, H*W): I(x+i-r, y+j-r)
+    patches = patches.view(batch, channels, size * size, height, width)
+    # unfold samples I(x + k); the paper weights I(x - k): reverse the offsets.
+    weights = kernels.flip(1).unsqueeze(1).to(patches.dtype)
+    return (patches * weights).sum(dim=2)
+
+
+def stp_transform(image: torch.Tensor, affines: torch.Tensor) -> torch.Tensor:
+    """Warp the image with K affine maps from output to source coordinates (paper eq. 2).
+
+    image: (B, C, H, W); affines: (B, K, 2, 3) in normalised [-1, 1] coordinates
+    with corners aligned (pixel centres at the ends). Bilinear sampling with
+    border clamping. Returns (B, K, C, H, W).
+    """
+    batch, channels, height, width = image.shape
+    num = affines.shape[1]
+    theta = affines.reshape(batch * num, 2, 3).to(image.dtype)
+    grid = F.affine_grid(theta, [batch * num, channels, height, width], align_corners=True)
+    repeated = image.unsqueeze(1).expand(batch, num, channels, height, width)
+    warped = F.grid_sample(repeated.reshape(batch * num, channels, height, width), grid,
+                           mode="bilinear", padding_mode="border", align_corners=True)
+    return warped.view(batch, num, channels, height, width)
+
+
+def composite(components: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    """Per-pixel convex combination: components (B, M, C, H, W), masks (B, M, H, W)."""
+    return (components * masks.unsqueeze(2)).sum(dim=1)
