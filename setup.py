@@ -15,6 +15,9 @@ setup(
         "numpy>=1.26,<3",  # ROS 2 Jazzy ships NumPy 1.26
         "safetensors>=0.4",
         "pillow>=9.4",
+        "pybullet>=3.2.5",
+        "rosbags>=0.10",
+        "tqdm>=4.60",
     ],
     extras_require={"test": ["pytest>=7"]},
     entry_points={"console_scripts": ["vidpred=vidpred_ros.cli:main"]},

@@ -51,6 +51,15 @@ def cmd_demo(args: argparse.Namespace) -> None:
     _print(run_demo(args.out, horizon=args.horizon, seed=args.seed), args.json)
 
 
+def cmd_simulate(args: argparse.Namespace) -> None:
+    from vidpred_ros.sim.record import parse_image_size, simulate
+
+    _print(simulate(args.out, args.pushes, objects=args.objects, seed=args.seed, storage=args.storage,
+                    workers=args.workers, image_size=parse_image_size(args.image_size),
+                    num_objects=args.num_objects, pushes_per_scene=args.pushes_per_scene,
+                    progress=not args.quiet), args.json)
+
+
 def _positive(text: str) -> int:
     value = int(text)
     if value <= 0:
@@ -86,7 +95,20 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=_positive, default=3)
     bench.add_argument("--bf16", action="store_true", help="bf16 autocast")
     bench.add_argument("--no-independent", action="store_true",
-                       help="skip timing the same candidates with unshared contexts")
+                       help="skip timing the same candidates with unshared contexts and as separate calls")
+
+    sim = verb("simulate", cmd_simulate, "simulate pushes in PyBullet and record them as a rosbag2")
+    sim.add_argument("--out", type=Path, required=True, help="bag folder to create")
+    sim.add_argument("--pushes", type=_positive, required=True)
+    sim.add_argument("--objects", choices=["seen", "novel"], default="seen")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    sim.add_argument("--workers", type=_positive, default=1)
+    sim.add_argument("--image-size", default="160x128", help="camera resolution WIDTHxHEIGHT (640x512 works)")
+    sim.add_argument("--num-objects", type=_positive, default=6, help="objects in the bin")
+    sim.add_argument("--pushes-per-scene", type=_positive, default=5,
+                     help="motions before the bin is refilled with new objects")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")
     demo.add_argument("--out", type=Path, default=Path("out/demo.gif"))

@@ -56,7 +56,12 @@ def dense_reference(batch: int, channels_in: int, channels_out: int, size: int, 
 def run_benchmark(model_name: str, preset: str, candidates: int, horizon: int, device: str = "cpu",
                   warmup: int = 1, repeats: int = 3, bf16: bool = False, compare_independent: bool = True,
                   seed: int = 0) -> dict[str, Any]:
-    """Time ``rollout`` of N candidates from one context; optionally N unshared contexts too."""
+    """Time ``rollout`` of N candidates from one context.
+
+    With ``compare_independent`` it also times the same candidates with unshared
+    contexts (one batched forward, every candidate warming up on its own copy)
+    and as N separate one-candidate rollout calls.
+    """
     dev = torch.device(device)
     config = ModelConfig.for_name(model_name, preset)
     torch.manual_seed(seed)
@@ -82,6 +87,12 @@ def run_benchmark(model_name: str, preset: str, candidates: int, horizon: int, d
         seq_actions = torch.cat([context_actions[None].expand(candidates, -1, -1), actions], dim=1)
         with torch.inference_mode(), autocast:
             model(seq_frames, seq_states, seq_actions)
+
+    def separate_calls() -> None:
+        with torch.inference_mode(), autocast:
+            for n in range(candidates):
+                model.rollout(frames, states, context_actions, actions[n:n + 1],
+                              return_masks=False, return_transforms=False)
 
     seconds = timer(shared, warmup, repeats)
     macs = macs_per_frame(model)
@@ -109,4 +120,7 @@ def run_benchmark(model_name: str, preset: str, candidates: int, horizon: int, d
         unshared = timer(independent, warmup, repeats)
         result["independent_median_s"] = unshared
         result["shared_speedup"] = unshared / seconds
+        separate = timer(separate_calls, 0, 1)
+        result["separate_calls_s"] = separate
+        result["batched_speedup_over_separate_calls"] = separate / seconds
     return result

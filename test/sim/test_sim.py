@@ -1,0 +1,150 @@
+"""The simulated pushes: physics, occlusion, object sets, determinism, and the recorded bag."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from vidpred_ros.data.vectors import pose_to_vector
+from vidpred_ros.errors import InputError
+from vidpred_ros.sim.record import SceneJob, Topics, simulate, simulate_scene
+from vidpred_ros.sim.scene import OBJECT_SETS, CameraSetup, SceneOptions
+
+SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))
+
+
+@pytest.fixture(scope="module")
+def records():
+    return simulate_scene(SceneJob(seed=3, scene_index=0, first_push=0, pushes=3, options=SMALL))
+
+
+def test_object_sets_are_disjoint_and_large() -> None:
+    seen, novel = set(OBJECT_SETS["seen"]), set(OBJECT_SETS["novel"])
+    assert not seen & novel and len(seen) >= 100 and len(novel) >= 100
+
+
+def test_motions_last_3_to_5_seconds_at_10hz(records) -> None:
+    assert {r.motion for r in records} <= {"push", "sweep"}
+    for record in records:
+        times = np.array([f.time_s for f in record.frames])
+        assert 30 <= len(times) <= 50
+        np.testing.assert_allclose(np.diff(times), 0.1, atol=1e-9)
+        assert times[0] - record.still.time_s >= 0.3 - 1e-9  # the still comes before the arm moves
+
+
+def _path_distance(record, position: np.ndarray) -> float:
+    path = np.array([f.tool_position[:2] for f in record.frames])
+    return float(np.min(np.linalg.norm(path - position[:2], axis=1)))
+
+
+def test_pushed_objects_move_and_untouched_ones_stay(records) -> None:
+    moved, stayed = 0, 0
+    for record in records:
+        before, after = record.frames[0].object_positions, record.frames[-1].object_positions
+        shifts = np.linalg.norm(after[:, :2] - before[:, :2], axis=1)
+        near_path = np.array([_path_distance(record, p) < 0.18 for p in before])
+        moved += int(np.sum(near_path & (shifts > 0.02)))
+        for i in np.flatnonzero(~near_path):
+            # Far from the tool and from everything that moved (objects push each other too).
+            others = [j for j in range(len(before)) if j != i and shifts[j] > 0.005]
+            if all(np.linalg.norm(before[j, :2] - before[i, :2]) > 0.15 for j in others):
+                assert shifts[i] < 0.005
+                stayed += 1
+    assert moved >= 1 and stayed >= 1
+
+
+def test_arm_leaves_view_between_motions_and_occludes_during_them(records) -> None:
+    occluded = False
+    for record in records:
+        arm = 2  # body ids in load order: plane 0, tray 1, arm 2, then the objects
+        still = record.still.visible_pixels
+        moving = [f.visible_pixels.get(arm, 0) for f in record.frames]
+        # Only the fixed pedestal (a few rows at the top edge) stays in view when retracted.
+        assert still.get(arm, 0) < 0.05 * 80 * 64 * 0.5
+        assert max(moving) > 4 * still.get(arm, 0)
+        for frame in record.frames:
+            for body in still:
+                if body <= arm:
+                    continue
+                index = body - arm - 1
+                unmoved = np.linalg.norm(frame.object_positions[index] - record.frames[0].object_positions[index]) < 0.003
+                if unmoved and frame.visible_pixels.get(body, 0) < 0.5 * still[body] and still[body] > 20:
+                    occluded = True
+    assert occluded
+
+
+def test_same_seed_same_pushes_and_other_seed_differs() -> None:
+    job = SceneJob(seed=5, scene_index=0, first_push=0, pushes=1, options=SMALL)
+    a, b = simulate_scene(job), simulate_scene(job)
+    assert np.array_equal(a[0].frames[-1].image, b[0].frames[-1].image)
+    c = simulate_scene(SceneJob(seed=6, scene_index=0, first_push=0, pushes=1, options=SMALL))
+    assert not np.array_equal(a[0].still.image, c[0].still.image)
+
+
+def _read(bag: Path) -> dict[str, list]:
+    messages: dict[str, list] = {}
+    with AnyReader([bag]) as reader:
+        for connection, timestamp, raw in reader.messages():
+            messages.setdefault(connection.topic, []).append(
+                (connection.msgtype, timestamp, reader.deserialize(raw, connection.msgtype)))
+    return messages
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storage: str) -> None:
+    bag = tmp_path / "pushes"
+    summary = simulate(bag, pushes=2, objects="novel", seed=1, storage=storage, image_size=(80, 64),
+                       num_objects=4, pushes_per_scene=1, progress=False)
+    assert bag.is_dir() and not list(tmp_path.glob(".*partial"))
+    assert (bag / "metadata.yaml").read_text().count("version: 9") == 1
+    messages = _read(bag)
+    t = Topics()
+    types = {topic: {m[0] for m in msgs} for topic, msgs in messages.items()}
+    assert types == {t.image: {"sensor_msgs/msg/Image"}, t.camera_info: {"sensor_msgs/msg/CameraInfo"},
+                     t.pose: {"geometry_msgs/msg/PoseStamped"}, t.command: {"geometry_msgs/msg/PoseStamped"},
+                     t.events: {"std_msgs/msg/String"}}
+    images = messages[t.image]
+    assert len(images) == summary["frames"] == len(messages[t.pose]) == len(messages[t.camera_info])
+    first = images[0][2]
+    assert (first.width, first.height, first.encoding, first.step) == (80, 64, "rgb8", 240)
+    assert first.header.frame_id == "camera_optical_frame"
+    for _, timestamp, msg in images:  # header stamps are the bag's receive times
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == timestamp
+    events = [json.loads(m[2].data) for m in messages[t.events]]
+    assert [e["event"] for e in events] == ["still", "start", "end"] * 2
+    assert {e["objects"] for e in events} == {"novel"} and [e["push"] for e in events[::3]] == [0, 1]
+    # Within a motion the camera and the commanded pose run at 10 Hz.
+    start = [m[1] for m in messages[t.events] if json.loads(m[2].data)["event"] == "start"][0]
+    end = [m[1] for m in messages[t.events] if json.loads(m[2].data)["event"] == "end"][0]
+    stamps = np.array([ts for _, ts, _ in images if start <= ts <= end])
+    assert 30 <= len(stamps) <= 50 and np.all(np.diff(stamps) == 100_000_000)
+    commands = [m for m in messages[t.command] if start <= m[1] <= end]
+    assert len(commands) == len(stamps)
+    pose = messages[t.pose][-1][2].pose
+    vector = pose_to_vector([pose.position.x, pose.position.y, pose.position.z],
+                            [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
+    assert vector[3] == pytest.approx(np.pi / 2, abs=0.1) and abs(vector[4]) < 0.2  # tool points down
+
+
+def test_bag_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:
+    runs = []
+    for workers in (1, 2):
+        bag = tmp_path / f"w{workers}"
+        simulate(bag, pushes=2, seed=4, workers=workers, image_size=(48, 48), num_objects=3,
+                 pushes_per_scene=1, progress=False)
+        runs.append(_read(bag))
+    for topic in runs[0]:
+        assert [m[1] for m in runs[0][topic]] == [m[1] for m in runs[1][topic]]
+    assert all(np.array_equal(a[2].data, b[2].data) for a, b in zip(runs[0][Topics().image], runs[1][Topics().image]))
+
+
+def test_bad_arguments_are_named(tmp_path: Path) -> None:
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(InputError, match="already exists"):
+        simulate(tmp_path / "exists", pushes=1, progress=False)
+    with pytest.raises(InputError, match="objects must be one of"):
+        simulate(tmp_path / "a", pushes=1, objects="other", progress=False)
+    with pytest.raises(InputError, match="storage must be one of"):
+        simulate(tmp_path / "b", pushes=1, storage="rosbag1", progress=False)

@@ -1,0 +1,1 @@
+"""Data: robot vector layout, preprocessing, bag reading, shards."""

@@ -1,0 +1,41 @@
+"""The 5-D state and action vectors, derived from gripper poses (the paper's "vec_pitch_yaw").
+
+state  = measured gripper pose   -> [x, y, z, pitch, yaw]
+action = commanded gripper pose  -> [x, y, z, pitch, yaw]
+
+Position in metres in the robot's base frame. ``pitch`` is the angle of the
+tool's pointing axis (its z axis) below the horizontal, so a tool pointing
+straight down has pitch = pi/2; ``yaw`` is the heading of the tool's x axis
+about the vertical, in (-pi, pi]. Both stay away from their wrap-around for a
+tool held downwards with its x axis roughly along +x, as the simulator does.
+This module is the one owner of that layout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+VECTOR_FIELDS = ("x", "y", "z", "pitch", "yaw")
+VECTOR_DIM = len(VECTOR_FIELDS)
+
+
+def quaternion_to_matrix(quaternion: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions x, y, z, w (ROS order) to (..., 3, 3) rotation matrices."""
+    q = np.asarray(quaternion, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def pose_to_vector(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    """(..., 3) positions and (..., 4) quaternions to (..., 5) [x, y, z, pitch, yaw] float32."""
+    rotation = quaternion_to_matrix(quaternion)
+    axis_z, axis_x = rotation[..., :, 2], rotation[..., :, 0]
+    pitch = np.arcsin(np.clip(-axis_z[..., 2], -1.0, 1.0))
+    yaw = np.arctan2(axis_x[..., 1], axis_x[..., 0])
+    return np.concatenate([np.asarray(position, dtype=np.float64), pitch[..., None], yaw[..., None]],
+                          axis=-1).astype(np.float32)

@@ -1,0 +1,62 @@
+"""The paper's two motion types as 10 Hz commanded tool positions (appendix A).
+
+A random push goes from a random point to another in a straight line; a sweep
+starts on the bin's border and meanders towards the middle. Both last 3-5 s,
+including the approach from out of view and the lift at the end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vidpred_ros.sim.scene import FRAME_RATE_HZ, HOVER_HEIGHT, PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF
+
+MOTIONS = ("push", "sweep")
+
+
+def _segment(start: np.ndarray, end: np.ndarray, frames: int) -> np.ndarray:
+    """frames points from just after start to end, evenly spaced."""
+    steps = np.arange(1, frames + 1)[:, None] / frames
+    return start + (end - start) * steps
+
+
+def _at_height(xy: np.ndarray, z: float) -> np.ndarray:
+    return np.array([xy[0], xy[1], z])
+
+
+def plan_motion(kind: str, start_position: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(F, 3) commanded positions, F in [30, 50], for one motion starting from start_position."""
+    frames = int(rng.integers(int(3 * FRAME_RATE_HZ), int(5 * FRAME_RATE_HZ) + 1))
+    approach, lift = max(6, frames // 4), max(3, frames // 8)
+    contact = frames - approach - lift
+    half = TRAY_INNER_HALF
+    if kind == "push":
+        first = TRAY_CENTER + rng.uniform(-0.75, 0.75, size=2) * half
+        direction = rng.normal(size=2)
+        direction /= np.linalg.norm(direction)
+        last = np.clip(first + direction * rng.uniform(0.1, 0.25), TRAY_CENTER - 0.85 * half,
+                       TRAY_CENTER + 0.85 * half)
+        contact_xy = _segment(first, last, contact)
+    elif kind == "sweep":
+        # A point on the border of the bin, then a random walk biased towards the middle.
+        along = rng.uniform(-0.8, 0.8) * half
+        first = TRAY_CENTER + 0.9 * np.array([(half, along), (-half, along), (along, half),
+                                              (along, -half)][int(rng.integers(4))])
+        points = [first]
+        for i in range(contact):
+            to_middle = TRAY_CENTER - points[-1]
+            step = to_middle / (contact - i) * rng.uniform(0.6, 1.2) + rng.normal(scale=0.012, size=2)
+            points.append(np.clip(points[-1] + step, TRAY_CENTER - half, TRAY_CENTER + half))
+        contact_xy = np.array(points[1:])
+    else:
+        raise ValueError(f"unknown motion {kind!r}; choose from {MOTIONS}")
+    hover = _at_height(first, HOVER_HEIGHT)
+    down = _at_height(first, PUSH_HEIGHT)
+    descend = max(2, approach // 3)
+    contact_path = np.column_stack([contact_xy, np.full(contact, PUSH_HEIGHT)])
+    return np.concatenate([
+        _segment(np.asarray(start_position, dtype=float), hover, approach - descend),
+        _segment(hover, down, descend),
+        contact_path,
+        _segment(contact_path[-1], contact_path[-1] + np.array([0.0, 0.0, HOVER_HEIGHT]), lift),
+    ])

@@ -1,0 +1,244 @@
+"""Simulated pushes recorded into real rosbag2 files, as a robot driver would publish them.
+
+Topics (names configurable through ``Topics``):
+
+| topic | type | rate |
+|---|---|---|
+| /camera/image_raw | sensor_msgs/msg/Image, rgb8 | 10 Hz during a motion, one still between |
+| /camera/camera_info | sensor_msgs/msg/CameraInfo | with every image |
+| /gripper/pose | geometry_msgs/msg/PoseStamped, measured | with every image |
+| /gripper/commanded_pose | geometry_msgs/msg/PoseStamped, commanded | with every motion image |
+| /push/event | std_msgs/msg/String, JSON | at each still, motion start and end |
+
+Push boundaries: ``{"event": "still" | "start" | "end", "push": i, "motion":
+"push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped with
+the motion's first frame, an "end" with its last. Bags are written with
+``rosbags`` (Jazzy typestore, bag version 9) into a temporary folder that is
+renamed into place when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from tqdm import tqdm
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.sim.motions import MOTIONS, plan_motion
+from vidpred_ros.sim.scene import CameraSetup, Frame, PushScene, SceneOptions
+
+#: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
+START_NS = 1_767_225_600 * 10**9
+SCENE_GAP_S = 2.0
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+@dataclass(frozen=True)
+class Topics:
+    image: str = "/camera/image_raw"
+    camera_info: str = "/camera/camera_info"
+    pose: str = "/gripper/pose"
+    command: str = "/gripper/commanded_pose"
+    events: str = "/push/event"
+    camera_frame: str = "camera_optical_frame"
+    base_frame: str = "base_link"
+
+
+@dataclass
+class PushRecord:
+    """One motion: the still image before it and its 10 Hz frames (times from the scene start)."""
+
+    index: int
+    motion: str
+    still: Frame
+    frames: list[Frame]
+
+
+@dataclass(frozen=True)
+class SceneJob:
+    seed: int
+    scene_index: int
+    first_push: int
+    pushes: int
+    options: SceneOptions = field(default_factory=SceneOptions)
+
+
+def simulate_scene(job: SceneJob) -> list[PushRecord]:
+    """Run the pushes of one scene (one set of objects). A pure function of the job."""
+    seed = int(np.random.SeedSequence([job.seed, job.scene_index]).generate_state(1)[0])
+    scene = PushScene(seed, job.options)
+    try:
+        records = []
+        for n in range(job.pushes):
+            still = scene.observe()
+            scene.wait(0.3)  # the arm starts moving a moment after the still is taken
+            motion = MOTIONS[int(scene.rng.integers(len(MOTIONS)))]
+            frames = scene.record(plan_motion(motion, scene.command_position, scene.rng))
+            scene.retract()
+            records.append(PushRecord(job.first_push + n, motion, still, frames))
+        return records
+    finally:
+        scene.close()
+
+
+def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int) -> list[SceneJob]:
+    jobs = []
+    for scene_index, first in enumerate(range(0, pushes, pushes_per_scene)):
+        jobs.append(SceneJob(seed, scene_index, first, min(pushes_per_scene, pushes - first), options))
+    return jobs
+
+
+def _stamp(ns: int) -> Any:
+    return TYPESTORE.types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def _header(ns: int, frame_id: str) -> Any:
+    return TYPESTORE.types["std_msgs/msg/Header"](stamp=_stamp(ns), frame_id=frame_id)
+
+
+def image_message(image: np.ndarray, ns: int, frame_id: str) -> Any:
+    height, width, _ = image.shape
+    return TYPESTORE.types["sensor_msgs/msg/Image"](
+        header=_header(ns, frame_id), height=height, width=width, encoding="rgb8", is_bigendian=0,
+        step=width * 3, data=np.ascontiguousarray(image, dtype=np.uint8).reshape(-1))
+
+
+def camera_info_message(camera: CameraSetup, ns: int, frame_id: str) -> Any:
+    types = TYPESTORE.types
+    k = camera.intrinsics()
+    projection = np.hstack([k, np.zeros((3, 1))])
+    return types["sensor_msgs/msg/CameraInfo"](
+        header=_header(ns, frame_id), height=camera.height, width=camera.width, distortion_model="plumb_bob",
+        d=np.zeros(5), k=k.reshape(-1), r=np.eye(3).reshape(-1), p=projection.reshape(-1),
+        binning_x=0, binning_y=0,
+        roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+
+
+def pose_message(position: np.ndarray, orientation: np.ndarray, ns: int, frame_id: str) -> Any:
+    types = TYPESTORE.types
+    return types["geometry_msgs/msg/PoseStamped"](
+        header=_header(ns, frame_id),
+        pose=types["geometry_msgs/msg/Pose"](
+            position=types["geometry_msgs/msg/Point"](x=float(position[0]), y=float(position[1]),
+                                                      z=float(position[2])),
+            orientation=types["geometry_msgs/msg/Quaternion"](x=float(orientation[0]), y=float(orientation[1]),
+                                                              z=float(orientation[2]), w=float(orientation[3]))))
+
+
+class BagRecorder:
+    """Writes PushRecords in order; scenes follow each other on one clock."""
+
+    def __init__(self, writer: Writer, topics: Topics, camera: CameraSetup, objects: str):
+        self.writer, self.topics, self.camera, self.objects = writer, topics, camera, objects
+        types = {topics.image: "sensor_msgs/msg/Image", topics.camera_info: "sensor_msgs/msg/CameraInfo",
+                 topics.pose: "geometry_msgs/msg/PoseStamped", topics.command: "geometry_msgs/msg/PoseStamped",
+                 topics.events: "std_msgs/msg/String"}
+        if len(types) != 5:
+            raise InputError(f"topic names must differ, got {topics}")
+        self.connections = {topic: writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+                            for topic, msgtype in types.items()}
+        self.offset_ns = START_NS
+        self.frames_written = 0
+
+    def _write(self, topic: str, ns: int, message: Any) -> None:
+        connection = self.connections[topic]
+        self.writer.write(connection, ns, TYPESTORE.serialize_cdr(message, connection.msgtype))
+
+    def _event(self, ns: int, event: str, record: PushRecord) -> None:
+        text = json.dumps({"event": event, "push": record.index, "motion": record.motion, "objects": self.objects})
+        self._write(self.topics.events, ns, TYPESTORE.types["std_msgs/msg/String"](data=text))
+
+    def _frame(self, frame: Frame, ns: int, commanded: bool) -> None:
+        t = self.topics
+        self._write(t.image, ns, image_message(frame.image, ns, t.camera_frame))
+        self._write(t.camera_info, ns, camera_info_message(self.camera, ns, t.camera_frame))
+        self._write(t.pose, ns, pose_message(frame.tool_position, frame.tool_orientation, ns, t.base_frame))
+        if commanded:
+            self._write(t.command, ns, pose_message(frame.command_position, frame.command_orientation, ns,
+                                                    t.base_frame))
+        self.frames_written += 1
+
+    def write_scene(self, records: list[PushRecord]) -> None:
+        last = self.offset_ns
+        for record in records:
+            still_ns = self.offset_ns + round(record.still.time_s * 1e9)
+            self._frame(record.still, still_ns, commanded=False)
+            self._event(still_ns, "still", record)
+            for n, frame in enumerate(record.frames):
+                ns = self.offset_ns + round(frame.time_s * 1e9)
+                if n == 0:
+                    self._event(ns, "start", record)
+                self._frame(frame, ns, commanded=True)
+                last = ns
+            self._event(last, "end", record)
+        self.offset_ns = last + round(SCENE_GAP_S * 1e9)
+
+
+def parse_image_size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--image-size must look like WIDTHxHEIGHT (e.g. 160x128), got {text!r}") from None
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise InputError(f"--image-size must be between 16 and 4096 pixels a side, got {text!r}")
+    return width, height
+
+
+def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, storage: str = "mcap",
+             workers: int = 1, image_size: tuple[int, int] = (160, 128), num_objects: int = 6,
+             pushes_per_scene: int = 5, topics: Topics = Topics(), progress: bool = True) -> dict[str, Any]:
+    """Simulate ``pushes`` motions and record them into the rosbag2 folder ``out``."""
+    out = Path(out)
+    if out.exists():
+        raise InputError(f"output bag {out} already exists; choose a new path or remove it")
+    if storage not in STORAGES:
+        raise InputError(f"storage must be one of {list(STORAGES)}, got {storage!r}")
+    if pushes <= 0 or workers <= 0 or pushes_per_scene <= 0:
+        raise InputError(f"pushes, workers and pushes_per_scene must be positive, got "
+                         f"{pushes}, {workers}, {pushes_per_scene}")
+    camera = CameraSetup(width=image_size[0], height=image_size[1])
+    options = SceneOptions(objects=objects, num_objects=num_objects, camera=camera)
+    PushScene.check_options(options)
+    jobs = scene_jobs(pushes, seed, options, pushes_per_scene)
+    tmp = out.with_name(f".{out.name}.partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    bar = tqdm(total=pushes, unit="push", desc=f"simulate {out.name}", disable=not progress)
+    try:
+        with Writer(tmp, version=9, storage_plugin=STORAGES[storage]) as writer:
+            recorder = BagRecorder(writer, topics, camera, objects)
+            if workers == 1:
+                results = map(simulate_scene, jobs)
+                pool = None
+            else:
+                pool = multiprocessing.get_context("spawn").Pool(workers)
+                results = pool.imap(simulate_scene, jobs)  # ordered: the bag does not depend on workers
+            try:
+                for records in results:
+                    recorder.write_scene(records)
+                    bar.update(len(records))
+            finally:
+                if pool is not None:
+                    pool.terminate()
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - start
+    return {"bag": str(out), "storage": storage, "pushes": pushes, "objects": objects, "seed": seed,
+            "workers": workers, "image_size": f"{image_size[0]}x{image_size[1]}",
+            "frames": recorder.frames_written, "seconds": seconds,
+            "pushes_per_minute": 60 * pushes / seconds, "frames_per_s": recorder.frames_written / seconds}

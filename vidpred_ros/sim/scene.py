@@ -1,0 +1,266 @@
+"""A physically simulated version of the paper's data collection (appendix A), in PyBullet.
+
+A KUKA iiwa arm pushes objects in a bin seen by a perspective camera that looks
+into the bin from the side opposite the arm, so the arm occludes what it
+passes over. Objects come from PyBullet's 1,000 procedurally generated meshes,
+split into disjoint "seen" and "novel" sets; colours, lighting, mass and
+friction are drawn per scene. Everything is a function of the seed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils.bullet_client import BulletClient
+
+from vidpred_ros.errors import InputError
+
+FRAME_RATE_HZ = 10.0
+PHYSICS_HZ = 240
+SUBSTEPS = int(PHYSICS_HZ / FRAME_RATE_HZ)
+
+#: PyBullet's random_urdfs 000..999: the first 800 are "seen", the last 200 "novel".
+OBJECT_SETS: dict[str, range] = {"seen": range(0, 800), "novel": range(800, 1000)}
+
+TRAY_CENTER = np.array([0.55, 0.0])
+TRAY_INNER_HALF = 0.25        # metres from the centre to the inside of a wall, less a margin
+PUSH_HEIGHT = 0.075           # tool link height while pushing: its tip ~1.5 cm above the bin floor
+HOVER_HEIGHT = 0.25
+#: Where the arm waits between motions: up and behind, out of the camera's view.
+RETRACT_POSITION = np.array([0.15, 0.62, 0.45])
+DOWN = (math.pi, 0.0, 0.0)    # tool pointing down, its x axis along +x (roll, pitch, yaw)
+ARM_LINKS = 7
+TOOL_LINK = 6
+
+
+@dataclass(frozen=True)
+class CameraSetup:
+    """Pinhole camera looking into the bin from the far side, opposite the arm."""
+
+    width: int = 160
+    height: int = 128
+    fov_deg: float = 50.0
+    eye: tuple[float, float, float] = (0.86, 0.0, 0.88)
+    target: tuple[float, float, float] = (0.56, 0.0, 0.0)
+    near: float = 0.05
+    far: float = 3.0
+
+    def intrinsics(self) -> np.ndarray:
+        """3x3 K of this projection: square pixels, centred principal point."""
+        fy = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
+        return np.array([[fy, 0.0, self.width / 2], [0.0, fy, self.height / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass
+class SceneOptions:
+    objects: str = "seen"
+    num_objects: int = 6
+    camera: CameraSetup = field(default_factory=CameraSetup)
+
+
+@dataclass
+class Frame:
+    """One 10 Hz sample: what a robot driver publishes, plus simulator-only ground truth."""
+
+    time_s: float
+    image: np.ndarray                      # (H, W, 3) uint8 rgb
+    tool_position: np.ndarray              # measured gripper pose
+    tool_orientation: np.ndarray           # quaternion x, y, z, w
+    command_position: np.ndarray           # commanded gripper pose
+    command_orientation: np.ndarray
+    object_positions: np.ndarray           # (num_objects, 3), ground truth, not recorded
+    visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """PyBullet's C code prints on connect; keep stdout clean for JSON output."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+class PushScene:
+    """One bin of objects and the arm, advanced in 10 Hz frames."""
+
+    def __init__(self, seed: int, options: SceneOptions):
+        self.check_options(options)
+        self.rng = np.random.default_rng(seed)
+        self.options = options
+        self.physics_steps = 0  # the scene clock, exact: time_s = physics_steps / PHYSICS_HZ
+        with _stdout_to_stderr():
+            self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        client = self.client
+        client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        client.setGravity(0, 0, -9.81)
+        client.setTimeStep(1.0 / PHYSICS_HZ)
+        self.plane = client.loadURDF("plane.urdf")
+        self.tray = client.loadURDF("tray/traybox.urdf", [*TRAY_CENTER, 0.0], useFixedBase=True)
+        self.arm = client.loadURDF("kuka_iiwa/model.urdf", [0.0, 0.0, 0.0], useFixedBase=True)
+        self.home_joints = [0.0, 0.4, 0.0, -1.6, 0.0, 1.1, 0.0]
+        for joint, angle in enumerate(self.home_joints):
+            client.resetJointState(self.arm, joint, angle)
+        self._randomise_appearance()
+        self.object_ids = self._drop_objects()
+        self.command_position = RETRACT_POSITION.copy()
+        self.command_orientation = np.array(client.getQuaternionFromEuler(DOWN))
+        self._move_to(RETRACT_POSITION, seconds=0.5)
+        self._settle()
+        self.return_escaped_objects()
+
+    @staticmethod
+    def check_options(options: SceneOptions) -> None:
+        if options.objects not in OBJECT_SETS:
+            raise InputError(f"objects must be one of {list(OBJECT_SETS)}, got {options.objects!r}")
+        if not 1 <= options.num_objects <= 30:
+            raise InputError(f"num_objects must be in [1, 30], got {options.num_objects}")
+
+    def close(self) -> None:
+        self.client.disconnect()
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _randomise_appearance(self) -> None:
+        rng, client = self.rng, self.client
+        floor = rng.uniform(0.25, 0.8, size=3)
+        client.changeVisualShape(self.plane, -1, rgbaColor=[*floor, 1.0])
+        tray = rng.uniform(0.3, 0.9, size=3)
+        client.changeVisualShape(self.tray, -1, rgbaColor=[*tray, 1.0])
+        arm = rng.uniform(0.55, 0.95) * np.ones(3) + rng.uniform(-0.05, 0.05, size=3)
+        for link in range(-1, ARM_LINKS):
+            client.changeVisualShape(self.arm, link, rgbaColor=[*arm.clip(0, 1), 1.0])
+        azimuth = rng.uniform(0, 2 * math.pi)
+        self.light = {
+            "lightDirection": [math.cos(azimuth), math.sin(azimuth), rng.uniform(1.0, 2.5)],
+            "lightColor": list(rng.uniform(0.8, 1.0, size=3)),
+            "lightAmbientCoeff": float(rng.uniform(0.4, 0.7)),
+            "lightDiffuseCoeff": float(rng.uniform(0.3, 0.6)),
+            "lightSpecularCoeff": float(rng.uniform(0.0, 0.2)),
+            "shadow": 1,
+        }
+
+    def _drop_objects(self) -> list[int]:
+        rng, client = self.rng, self.client
+        indices = rng.choice(OBJECT_SETS[self.options.objects], size=self.options.num_objects, replace=False)
+        ids = []
+        for n, index in enumerate(indices):
+            xy = TRAY_CENTER + rng.uniform(-0.65, 0.65, size=2) * TRAY_INNER_HALF
+            yaw = rng.uniform(0, 2 * math.pi)
+            scale = rng.uniform(1.4, 2.0)  # random_urdfs are ~4 cm across at scale 1
+            body = client.loadURDF(f"random_urdfs/{index:03d}/{index:03d}.urdf",
+                                   [*xy, 0.04 + 0.03 * n], client.getQuaternionFromEuler([0, 0, yaw]),
+                                   globalScaling=scale)
+            mass = float(rng.uniform(0.05, 0.4))
+            low, high = client.getAABB(body)
+            size = np.subtract(high, low)
+            inertia = mass / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2,
+                                              size[0] ** 2 + size[1] ** 2])
+            # The meshes ship with a unit inertia; give each a box-like one of its own size.
+            client.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=list(inertia),
+                                  lateralFriction=float(rng.uniform(0.3, 1.0)),
+                                  spinningFriction=0.001, rollingFriction=0.0005)
+            colour = rng.uniform(0.05, 1.0, size=3)
+            client.changeVisualShape(body, -1, rgbaColor=[*colour, 1.0])
+            ids.append(body)
+        return ids
+
+    def _in_bin(self, body: int) -> bool:
+        position = np.array(self.client.getBasePositionAndOrientation(body)[0])
+        return bool(np.abs(position[:2] - TRAY_CENTER).max() < TRAY_INNER_HALF + 0.03 and -0.01 < position[2] < 0.2)
+
+    def return_escaped_objects(self) -> int:
+        """Put objects that left the bin back at a random place inside, as an operator would."""
+        escaped = [b for b in self.object_ids if not self._in_bin(b)]
+        for body in escaped:
+            xy = TRAY_CENTER + self.rng.uniform(-0.6, 0.6, size=2) * TRAY_INNER_HALF
+            orientation = self.client.getQuaternionFromEuler([0, 0, self.rng.uniform(0, 2 * math.pi)])
+            self.client.resetBasePositionAndOrientation(body, [*xy, 0.12], orientation)
+            self.client.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+        if escaped:
+            self._settle()
+        return len(escaped)
+
+    def _settle(self, max_seconds: float = 3.0) -> None:
+        """Step until the objects rest (or time runs out), outside any recording."""
+        for _ in range(int(max_seconds * FRAME_RATE_HZ)):
+            self._physics(SUBSTEPS)
+            speeds = [np.linalg.norm(self.client.getBaseVelocity(b)[0]) for b in self.object_ids]
+            if max(speeds, default=0.0) < 1e-3:
+                break
+
+    # -- control -----------------------------------------------------------------------------
+    def _physics(self, steps: int) -> None:
+        """Advance the world; the scene clock counts every physics step, recorded or not."""
+        for _ in range(steps):
+            self.client.stepSimulation()
+        self.physics_steps += steps
+
+    def _command(self, position: np.ndarray) -> None:
+        """Impedance-like task-space command: IK to joint targets, tracked by position servos."""
+        self.command_position = np.asarray(position, dtype=float)
+        joints = self.client.calculateInverseKinematics(
+            self.arm, TOOL_LINK, self.command_position.tolist(), self.command_orientation.tolist(),
+            lowerLimits=[-2.9, -2.0, -2.9, -2.0, -2.9, -2.0, -3.0],
+            upperLimits=[2.9, 2.0, 2.9, 2.0, 2.9, 2.0, 3.0],
+            jointRanges=[5.8, 4.0, 5.8, 4.0, 5.8, 4.0, 6.0], restPoses=self.home_joints,
+            maxNumIterations=60)
+        for joint, target in enumerate(joints):
+            # A joint speed limit keeps contacts gentle, like a real arm's safety limits.
+            self.client.setJointMotorControl2(self.arm, joint, pybullet.POSITION_CONTROL, targetPosition=target,
+                                              force=300.0, positionGain=0.08, maxVelocity=2.0)
+
+    def _move_to(self, position: np.ndarray, seconds: float) -> None:
+        """Move without recording (e.g. out of view between motions)."""
+        start = self.command_position.copy()
+        frames = max(1, int(seconds * FRAME_RATE_HZ))
+        for i in range(1, frames + 1):
+            self._command(start + (np.asarray(position) - start) * i / frames)
+            self._physics(SUBSTEPS)
+
+    def wait(self, seconds: float) -> None:
+        """Hold the current command while time passes (not recorded)."""
+        self._move_to(self.command_position, seconds)
+
+    def record(self, waypoints: np.ndarray) -> list[Frame]:
+        """Command one waypoint per 10 Hz frame; each frame is observed before its command runs."""
+        frames = []
+        for waypoint in waypoints:
+            self._command(waypoint)
+            frames.append(self.observe())
+            self._physics(SUBSTEPS)
+        return frames
+
+    def observe(self) -> Frame:
+        client, camera = self.client, self.options.camera
+        view = client.computeViewMatrix(camera.eye, camera.target, [0, 0, 1])
+        projection = client.computeProjectionMatrixFOV(camera.fov_deg, camera.width / camera.height,
+                                                       camera.near, camera.far)
+        _, _, rgba, _, segmentation = client.getCameraImage(
+            camera.width, camera.height, view, projection, renderer=pybullet.ER_TINY_RENDERER, **self.light)
+        image = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[:, :, :3].copy()
+        bodies, counts = np.unique(np.asarray(segmentation).reshape(-1) & ((1 << 24) - 1), return_counts=True)
+        tool = client.getLinkState(self.arm, TOOL_LINK, computeForwardKinematics=True)
+        return Frame(
+            time_s=self.physics_steps / PHYSICS_HZ, image=image,
+            tool_position=np.array(tool[4]), tool_orientation=np.array(tool[5]),
+            command_position=self.command_position.copy(), command_orientation=self.command_orientation.copy(),
+            object_positions=np.array([client.getBasePositionAndOrientation(b)[0] for b in self.object_ids]),
+            visible_pixels={int(b): int(c) for b, c in zip(bodies, counts)})
+
+    def retract(self) -> None:
+        """Leave the camera's view and let the objects come to rest."""
+        self._move_to(self.command_position + np.array([0.0, 0.0, HOVER_HEIGHT]), seconds=0.4)
+        self._move_to(RETRACT_POSITION, seconds=0.8)
+        self._settle(max_seconds=1.0)
+        self.return_escaped_objects()
