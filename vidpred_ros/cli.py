@@ -57,7 +57,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     _print(simulate(args.out, args.pushes, objects=args.objects, seed=args.seed, storage=args.storage,
                     workers=args.workers, image_size=parse_image_size(args.image_size),
                     num_objects=args.num_objects, pushes_per_scene=args.pushes_per_scene,
-                    progress=not args.quiet), args.json)
+                    progress=not args.quiet, compress=args.compress), args.json)
 
 
 def _positive(text: str) -> int:
@@ -108,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--num-objects", type=_positive, default=6, help="objects in the bin")
     sim.add_argument("--pushes-per-scene", type=_positive, default=5,
                      help="motions before the bin is refilled with new objects")
+    sim.add_argument("--compress", action="store_true", help="zstd compression (mcap chunks / sqlite3 messages)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
     demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")

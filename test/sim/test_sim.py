@@ -92,12 +92,13 @@ def _read(bag: Path) -> dict[str, list]:
     return messages
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storage: str) -> None:
+@pytest.mark.parametrize("storage,compress", [("mcap", False), ("sqlite3", True)])
+def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storage: str, compress: bool) -> None:
     bag = tmp_path / "pushes"
     summary = simulate(bag, pushes=2, objects="novel", seed=1, storage=storage, image_size=(80, 64),
-                       num_objects=4, pushes_per_scene=1, progress=False)
-    assert bag.is_dir() and not list(tmp_path.glob(".*partial"))
+                       num_objects=4, pushes_per_scene=1, progress=False, compress=compress)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pushes"]  # no staging folder left
+    assert (bag / f"pushes.{'mcap' if storage == 'mcap' else 'db3'}").is_file()
     assert (bag / "metadata.yaml").read_text().count("version: 9") == 1
     messages = _read(bag)
     t = Topics()
@@ -148,3 +149,14 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
         simulate(tmp_path / "a", pushes=1, objects="other", progress=False)
     with pytest.raises(InputError, match="storage must be one of"):
         simulate(tmp_path / "b", pushes=1, storage="rosbag1", progress=False)
+
+
+@pytest.mark.parametrize("name,objects,pushes", [("sample_seen", "seen", 6), ("sample_novel", "novel", 4)])
+def test_shipped_sample_bags(name: str, objects: str, pushes: int) -> None:
+    bag = Path(__file__).resolve().parents[2] / "bags" / name
+    messages = _read(bag)
+    events = [json.loads(m[2].data) for m in messages[Topics().events]]
+    assert [e["push"] for e in events if e["event"] == "start"] == list(range(pushes))
+    assert {e["objects"] for e in events} == {objects}
+    image = messages[Topics().image][0][2]
+    assert (image.width, image.height) == (160, 128)

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
@@ -196,8 +196,13 @@ def parse_image_size(text: str) -> tuple[int, int]:
 
 def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, storage: str = "mcap",
              workers: int = 1, image_size: tuple[int, int] = (160, 128), num_objects: int = 6,
-             pushes_per_scene: int = 5, topics: Topics = Topics(), progress: bool = True) -> dict[str, Any]:
-    """Simulate ``pushes`` motions and record them into the rosbag2 folder ``out``."""
+             pushes_per_scene: int = 5, topics: Topics = Topics(), progress: bool = True,
+             compress: bool = False) -> dict[str, Any]:
+    """Simulate ``pushes`` motions and record them into the rosbag2 folder ``out``.
+
+    ``compress`` uses zstd: chunk compression inside mcap ("storage" mode), or
+    per-message compression with sqlite3, as ``ros2 bag record`` would.
+    """
     out = Path(out)
     if out.exists():
         raise InputError(f"output bag {out} already exists; choose a new path or remove it")
@@ -210,13 +215,19 @@ def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, stora
     options = SceneOptions(objects=objects, num_objects=num_objects, camera=camera)
     PushScene.check_options(options)
     jobs = scene_jobs(pushes, seed, options, pushes_per_scene)
-    tmp = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    # Written inside a staging folder so that the bag's own file is named after ``out``.
+    staging = out.with_name(f".{out.name}.partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    tmp = staging / out.name
     start = time.perf_counter()
     bar = tqdm(total=pushes, unit="push", desc=f"simulate {out.name}", disable=not progress)
     try:
-        with Writer(tmp, version=9, storage_plugin=STORAGES[storage]) as writer:
+        writer = Writer(tmp, version=9, storage_plugin=STORAGES[storage])
+        if compress:
+            mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+            writer.set_compression(mode, CompressionFormat.ZSTD)
+        with writer:
             recorder = BagRecorder(writer, topics, camera, objects)
             if workers == 1:
                 results = map(simulate_scene, jobs)
@@ -232,8 +243,9 @@ def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, stora
                 if pool is not None:
                     pool.terminate()
         tmp.rename(out)
+        staging.rmdir()
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)
         raise
     finally:
         bar.close()
