@@ -48,7 +48,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 def cmd_demo(args: argparse.Namespace) -> None:
     from vidpred_ros.demo import run_demo
 
-    _print(run_demo(args.out, horizon=args.horizon, seed=args.seed), args.json)
+    _print(run_demo(args.out, bag=args.bag, horizon=args.horizon, seed=args.seed), args.json)
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
@@ -113,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")
     demo.add_argument("--out", type=Path, default=Path("out/demo.gif"))
+    demo.add_argument("--bag", type=Path, default=None,
+                      help="rosbag2 recorded by vidpred simulate (default: the shipped novel-object sample)")
     demo.add_argument("--horizon", type=_positive, default=8)
     demo.add_argument("--seed", type=int, default=0)
     return parser

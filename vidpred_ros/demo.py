@@ -1,8 +1,11 @@
 """The README's first command: roll a model out under counterfactual actions, write a GIF.
 
-Until a trained model ships, the demo uses a freshly initialised small CDNA on
-a toy clip (a gripper disc moving by its actions over a textured floor), so it
-shows the plumbing (shared context, N candidates, masks), not learned physics.
+It reads the first novel-object push of the shipped sample bag, preprocesses
+it like every other stage, and rolls the model out from its context frames
+under the recorded actions, no motion, and 1.5x the recorded motion. Until a
+trained model ships, the model is a freshly initialised small CDNA, so the
+demo shows the machinery (bag, preprocessing, one shared context, N
+candidates, masks), not learned physics.
 """
 
 from __future__ import annotations
@@ -14,46 +17,46 @@ from typing import Any
 import numpy as np
 import torch
 
+from vidpred_ros.data.bags import read_pushes
+from vidpred_ros.data.preprocess import preprocess_image
+from vidpred_ros.errors import InputError
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import build_model
 from vidpred_ros.viz import tile_rows, to_uint8, write_gif
 
-
-def toy_clip(length: int, size: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Frames (L, 3, S, S) in [0, 1], states (L, 5) and actions (L-1, 5) of a disc moving by its actions."""
-    rng = np.random.default_rng(seed)
-    floor = rng.uniform(0.3, 0.6, size=(3, 1, 1)) + 0.1 * rng.standard_normal((3, size, size))
-    steps = rng.uniform(-0.04, 0.04, size=(length - 1, 2))
-    positions = np.cumsum(np.vstack([rng.uniform(0.3, 0.7, size=(1, 2)), steps]), axis=0).clip(0.1, 0.9)
-    yy, xx = np.mgrid[0:size, 0:size] / size
-    frames = np.repeat(floor[None], length, axis=0)
-    for t, (y, x) in enumerate(positions):
-        disc = (yy - y) ** 2 + (xx - x) ** 2 < 0.08 ** 2
-        frames[t][:, disc] = np.array([0.9, 0.2, 0.1])[:, None]
-    states = np.zeros((length, 5))
-    states[:, :2] = positions
-    actions = np.zeros((length - 1, 5))
-    actions[:, :2] = positions[1:]
-    return frames.clip(0, 1).astype(np.float32), states.astype(np.float32), actions.astype(np.float32)
+SAMPLE_BAG = Path(__file__).resolve().parents[1] / "bags" / "sample_novel"
 
 
-def run_demo(out: Path, horizon: int = 8, seed: int = 0) -> dict[str, Any]:
+def counterfactuals(recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(3, T, A): the recorded commanded poses, holding still at origin, and 1.5x the motion from origin."""
+    return np.stack([recorded, np.broadcast_to(origin, recorded.shape), origin + 1.5 * (recorded - origin)])
+
+
+def run_demo(out: Path, bag: Path | None = None, horizon: int = 8, seed: int = 0) -> dict[str, Any]:
     """Roll out recorded, zero and 1.5x actions from one context; write GT | each | mask as a GIF."""
+    bag = bag or SAMPLE_BAG
     torch.manual_seed(seed)
     config = ModelConfig.for_name("cdna", "small")
     model = build_model(config).eval()
     k = config.context_frames
-    frames, states, actions = toy_clip(k + horizon, config.image_size, seed)
-    recorded = torch.from_numpy(actions[k - 1:])
-    candidates = torch.stack([recorded, torch.zeros_like(recorded), 1.5 * recorded])
+    pushes = read_pushes(bag)
+    if not pushes:
+        raise InputError(f"bag {bag} holds no complete push")
+    push = pushes[0]
+    if len(push.images) < k + horizon:
+        raise InputError(f"push {push.index} of {bag} has {len(push.images)} frames, fewer than "
+                         f"{k} context + horizon {horizon}")
+    frames = np.stack([preprocess_image(image, config.image_size) for image in push.images[:k + horizon]])
+    states, actions = push.states, push.actions
+    candidates = torch.from_numpy(counterfactuals(actions[k - 1:k - 1 + horizon], states[k - 1]).astype(np.float32))
     start = time.perf_counter()
     prediction = model.rollout(torch.from_numpy(frames[:k]), torch.from_numpy(states[:k]),
                                torch.from_numpy(actions[:k - 1]), candidates)
     seconds = time.perf_counter() - start
-    truth = to_uint8(frames[k:])
-    rows = [truth] + [to_uint8(prediction.frames[i].numpy()) for i in range(len(candidates))]
-    rows.append(to_uint8(prediction.masks[0, :, :1].numpy()))  # background mask of the recorded actions
+    rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].numpy()) for i in range(len(candidates))]
+    rows.append(to_uint8(prediction.masks[0, :, :1].numpy()))  # background mask under the recorded actions
     write_gif(out, tile_rows(rows))
-    return {"gif": str(out), "model": config.name, "preset": config.preset, "weights": "untrained",
+    return {"gif": str(out), "bag": str(bag), "push": push.index, "motion": push.motion,
+            "model": config.name, "preset": config.preset, "weights": "untrained",
             "columns": ["ground truth", "recorded actions", "zero actions", "1.5x actions", "background mask"],
             "candidates": len(candidates), "horizon": horizon, "rollout_s": seconds}
