@@ -18,6 +18,7 @@ setup(
         "pybullet>=3.2.5",
         "rosbags>=0.10",
         "tqdm>=4.60",
+        "tfrecord>=1.14",
     ],
     extras_require={"test": ["pytest>=7"]},
     entry_points={"console_scripts": ["vidpred=vidpred_ros.cli:main"]},

@@ -41,3 +41,28 @@ def test_demo_writes_an_animated_gif(capsys, tmp_path: Path) -> None:
 def test_bad_model_name_exits_2_with_a_clear_message(capsys) -> None:
     assert main(["info", "--model", "vae"]) == 2
     assert "unknown model 'vae'" in capsys.readouterr().err
+
+
+SAMPLES = Path(__file__).resolve().parents[1] / "bags"
+
+
+def test_bag2shards_verify_and_loader_bench(capsys, tmp_path: Path) -> None:
+    out = tmp_path / "shards"
+    result = run_json(capsys, "bag2shards", str(SAMPLES / "sample_seen"), str(SAMPLES / "sample_novel"),
+                      "--out", str(out), "--quiet")
+    assert len(result["converted"]) == 2 and result["episodes_total"] == 10 and result["frames_per_s"] > 0
+    assert run_json(capsys, "verify", str(out))["ok"] is True
+    bench = run_json(capsys, "bench-loader", str(out), "--batches", "2", "--batch-size", "4")
+    assert bench["samples"] == 8 and bench["samples_per_s"] > 0
+    target = sorted(out.glob("*/states.npy"))[0]
+    target.write_bytes(target.read_bytes()[:-1] + b"\x00")
+    assert main(["verify", str(out)]) == 1
+    assert "sha256" in capsys.readouterr().out
+
+
+def test_bag2shards_errors(capsys, tmp_path: Path) -> None:
+    assert main(["bag2shards", str(tmp_path / "missing"), "--out", str(tmp_path / "s"), "--quiet"]) == 2
+    assert "missing does not exist" in capsys.readouterr().err
+    assert main(["bag2shards", str(tmp_path / "missing"), str(SAMPLES / "sample_novel"), "--out",
+                 str(tmp_path / "s"), "--quiet", "--keep-going"]) == 1
+    assert "failed:" in capsys.readouterr().err

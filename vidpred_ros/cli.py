@@ -60,6 +60,60 @@ def cmd_simulate(args: argparse.Namespace) -> None:
                     progress=not args.quiet, compress=args.compress), args.json)
 
 
+def _conversion_options(args: argparse.Namespace):
+    from vidpred_ros.data.bags import ConversionOptions
+    from vidpred_ros.messages import Topics
+
+    topics = Topics(image=args.camera_topic, pose=args.state_topic, command=args.action_topic,
+                    events=args.event_topic)
+    return ConversionOptions(topics=topics, image_size=args.image_size, rate_hz=args.rate,
+                             tolerance_s=args.tolerance, segment=args.segment, gap_s=args.gap,
+                             window=args.window, min_frames=args.min_frames)
+
+
+def _print_conversion(result: dict[str, Any], as_json: bool) -> int:
+    if not as_json:
+        result = {k: v for k, v in result.items() if k != "reports"}
+    _print(result, as_json)
+    for source, error in result["failed"].items():
+        print(f"failed: {error}", file=sys.stderr)
+    return 1 if result["failed"] else 0
+
+
+def cmd_bag2shards(args: argparse.Namespace) -> int:
+    from vidpred_ros.data.convert import convert_all
+
+    return _print_conversion(convert_all(args.bags, args.out, _conversion_options(args), workers=args.workers,
+                                         keep_going=args.keep_going, progress=not args.quiet), args.json)
+
+
+def cmd_import_tfrecord(args: argparse.Namespace) -> int:
+    from vidpred_ros.data.bags import ConversionOptions
+    from vidpred_ros.data.convert import convert_all
+
+    return _print_conversion(convert_all(args.files, args.out, ConversionOptions(image_size=args.image_size),
+                                         workers=args.workers, keep_going=args.keep_going,
+                                         progress=not args.quiet, kind=args.format), args.json)
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from vidpred_ros.data.shards import load_manifest, verify
+
+    problems = verify(args.dir)
+    manifest = load_manifest(args.dir)
+    files = sum(len(s["files"]) for s in manifest["shards"].values())
+    _print({"dir": str(args.dir), "files_checked": files, "episodes": len(manifest["episodes"]),
+            "frames": manifest["frames"], "ok": not problems, "problems": problems}, args.json)
+    return 1 if problems else 0
+
+
+def cmd_bench_loader(args: argparse.Namespace) -> None:
+    from vidpred_ros.data.dataset import benchmark_loader
+
+    _print(benchmark_loader(args.dir, args.sequence_length, args.batch_size, args.workers, args.in_memory,
+                            args.batches), args.json)
+
+
 def _positive(text: str) -> int:
     value = int(text)
     if value <= 0:
@@ -111,6 +165,44 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--compress", action="store_true", help="zstd compression (mcap chunks / sqlite3 messages)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    convert = verb("bag2shards", cmd_bag2shards, "convert recorded pushes (rosbag2) into training shards")
+    convert.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
+    convert.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
+    convert.add_argument("--workers", type=_positive, default=1)
+    convert.add_argument("--image-size", type=_positive, default=64)
+    convert.add_argument("--camera-topic", default="/camera/image_raw")
+    convert.add_argument("--state-topic", default="/gripper/pose", help="measured gripper PoseStamped")
+    convert.add_argument("--action-topic", default="/gripper/commanded_pose", help="commanded gripper PoseStamped")
+    convert.add_argument("--event-topic", default="/push/event", help="push boundaries (std_msgs/String)")
+    convert.add_argument("--segment", choices=["events", "gaps", "window"], default="events")
+    convert.add_argument("--rate", type=float, default=10.0, help="training rate in Hz")
+    convert.add_argument("--tolerance", type=float, default=0.03, help="max sync error in seconds")
+    convert.add_argument("--gap", type=float, default=0.25, help="--segment gaps: seconds between pushes")
+    convert.add_argument("--window", type=_positive, default=30, help="--segment window: frames per episode")
+    convert.add_argument("--min-frames", type=_positive, default=10, help="drop shorter episodes")
+    convert.add_argument("--keep-going", action="store_true", help="convert the other bags when one fails")
+    convert.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    tfr = verb("import-tfrecord", cmd_import_tfrecord, "import the push or BAIR TFRecord datasets into shards")
+    tfr.add_argument("files", nargs="+", type=Path)
+    tfr.add_argument("--format", choices=["push", "bair"], required=True)
+    tfr.add_argument("--out", type=Path, required=True)
+    tfr.add_argument("--workers", type=_positive, default=1)
+    tfr.add_argument("--image-size", type=_positive, default=64)
+    tfr.add_argument("--keep-going", action="store_true")
+    tfr.add_argument("--quiet", action="store_true")
+
+    check = verb("verify", cmd_verify, "check every file of a shard folder against its manifest")
+    check.add_argument("dir", type=Path)
+
+    loader = verb("bench-loader", cmd_bench_loader, "samples/s of the training data loader over shards")
+    loader.add_argument("dir", type=Path)
+    loader.add_argument("--sequence-length", type=_positive, default=10)
+    loader.add_argument("--batch-size", type=_positive, default=32)
+    loader.add_argument("--workers", type=int, default=0)
+    loader.add_argument("--in-memory", action="store_true")
+    loader.add_argument("--batches", type=_positive, default=50)
+
     demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")
     demo.add_argument("--out", type=Path, default=Path("out/demo.gif"))
     demo.add_argument("--bag", type=Path, default=None,
@@ -123,11 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.handler(args)
+        return args.handler(args) or 0
     except InputError as error:
         print(f"vidpred {args.verb}: error: {error}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

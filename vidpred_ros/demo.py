@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from vidpred_ros.data.bags import read_pushes
-from vidpred_ros.data.preprocess import preprocess_image
+from vidpred_ros.data.bags import ConversionOptions, read_episodes
+from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import build_model
@@ -39,14 +39,11 @@ def run_demo(out: Path, bag: Path | None = None, horizon: int = 8, seed: int = 0
     config = ModelConfig.for_name("cdna", "small")
     model = build_model(config).eval()
     k = config.context_frames
-    pushes = read_pushes(bag)
-    if not pushes:
-        raise InputError(f"bag {bag} holds no complete push")
-    push = pushes[0]
-    if len(push.images) < k + horizon:
-        raise InputError(f"push {push.index} of {bag} has {len(push.images)} frames, fewer than "
-                         f"{k} context + horizon {horizon}")
-    frames = np.stack([preprocess_image(image, config.image_size) for image in push.images[:k + horizon]])
+    episodes, _ = read_episodes(bag, ConversionOptions(image_size=config.image_size, min_frames=k + horizon))
+    if not episodes:
+        raise InputError(f"bag {bag} holds no push of {k} context + {horizon} frames")
+    push = episodes[0]
+    frames = to_model_input(push.images[:k + horizon])
     states, actions = push.states, push.actions
     candidates = torch.from_numpy(counterfactuals(actions[k - 1:k - 1 + horizon], states[k - 1]).astype(np.float32))
     start = time.perf_counter()
@@ -56,7 +53,7 @@ def run_demo(out: Path, bag: Path | None = None, horizon: int = 8, seed: int = 0
     rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].numpy()) for i in range(len(candidates))]
     rows.append(to_uint8(prediction.masks[0, :, :1].numpy()))  # background mask under the recorded actions
     write_gif(out, tile_rows(rows))
-    return {"gif": str(out), "bag": str(bag), "push": push.index, "motion": push.motion,
+    return {"gif": str(out), "bag": str(bag), "push": push.info.get("push", {}),
             "model": config.name, "preset": config.preset, "weights": "untrained",
             "columns": ["ground truth", "recorded actions", "zero actions", "1.5x actions", "background mask"],
             "candidates": len(candidates), "horizon": horizon, "rollout_s": seconds}

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from vidpred_ros.model.checkpoint import atomic_write
+from vidpred_ros.fileio import atomic_write
 
 
 def to_uint8(frames: np.ndarray) -> np.ndarray:

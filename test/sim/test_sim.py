@@ -9,7 +9,8 @@ from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.sim.record import SceneJob, Topics, simulate, simulate_scene
+from vidpred_ros.messages import Topics
+from vidpred_ros.sim.record import SceneJob, simulate, simulate_scene
 from vidpred_ros.sim.scene import OBJECT_SETS, CameraSetup, SceneOptions
 
 SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))

@@ -21,11 +21,21 @@ def center_crop_square(image: np.ndarray) -> np.ndarray:
     return image[top:top + side, left:left + side]
 
 
-def preprocess_image(image: np.ndarray, size: int) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (3, size, size) float32 in [0, 1]."""
+def crop_and_resize(image: np.ndarray, size: int) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (size, size, 3) uint8: what shards store, losslessly after this step."""
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise InputError(f"image must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}")
     square = Image.fromarray(np.ascontiguousarray(center_crop_square(image)))
     if square.size[0] != size:
         square = square.resize((size, size), resample=Image.Resampling.BOX)
-    return np.asarray(square, dtype=np.float32).transpose(2, 0, 1) / 255.0
+    return np.asarray(square)
+
+
+def to_model_input(images: np.ndarray) -> np.ndarray:
+    """(..., S, S, 3) uint8 -> (..., 3, S, S) float32 in [0, 1], the models' input."""
+    return np.moveaxis(np.asarray(images, dtype=np.float32) / 255.0, -1, -3)
+
+
+def preprocess_image(image: np.ndarray, size: int) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (3, size, size) float32 in [0, 1]."""
+    return to_model_input(crop_and_resize(image, size))

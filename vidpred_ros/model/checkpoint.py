@@ -6,37 +6,20 @@ model. Writes are atomic: a temporary file in the same folder, then a rename.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
-from typing import Any
 
 import torch
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
-from safetensors import safe_open
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.fileio import atomic_write
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 
 CONFIG_KEY = "vidpred_config"
 FORMAT_KEY = "vidpred_format"
 FORMAT_VERSION = "1"
-
-
-def atomic_write(path: Path, write: Any) -> None:
-    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_checkpoint(path: str | Path, model: Predictor, extra: dict[str, str] | None = None) -> None:

@@ -32,6 +32,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
+from vidpred_ros.messages import Topics, rgb_to_image_fields
 from vidpred_ros.errors import InputError
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.scene import CameraSetup, Frame, PushScene, SceneOptions
@@ -41,17 +42,6 @@ START_NS = 1_767_225_600 * 10**9
 SCENE_GAP_S = 2.0
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-
-
-@dataclass(frozen=True)
-class Topics:
-    image: str = "/camera/image_raw"
-    camera_info: str = "/camera/camera_info"
-    pose: str = "/gripper/pose"
-    command: str = "/gripper/commanded_pose"
-    events: str = "/push/event"
-    camera_frame: str = "camera_optical_frame"
-    base_frame: str = "base_link"
 
 
 @dataclass
@@ -107,10 +97,7 @@ def _header(ns: int, frame_id: str) -> Any:
 
 
 def image_message(image: np.ndarray, ns: int, frame_id: str) -> Any:
-    height, width, _ = image.shape
-    return TYPESTORE.types["sensor_msgs/msg/Image"](
-        header=_header(ns, frame_id), height=height, width=width, encoding="rgb8", is_bigendian=0,
-        step=width * 3, data=np.ascontiguousarray(image, dtype=np.uint8).reshape(-1))
+    return TYPESTORE.types["sensor_msgs/msg/Image"](header=_header(ns, frame_id), **rgb_to_image_fields(image))
 
 
 def camera_info_message(camera: CameraSetup, ns: int, frame_id: str) -> Any:

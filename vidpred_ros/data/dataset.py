@@ -1,0 +1,135 @@
+"""The training dataset: windows of L frames over verified shards.
+
+Episodes are split into train and validation deterministically by a hash of
+their id, so the split does not change when shards are added. Arrays are
+memory-mapped lazily in each process (safe with DataLoader workers), or held
+whole in (GPU) memory with ``in_memory=True`` for small datasets.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.data.shards import load_manifest, verify
+from vidpred_ros.errors import InputError
+
+SPLITS = ("train", "val", "all")
+
+
+def is_validation(episode_id: str, fraction: float, seed: int = 0) -> bool:
+    digest = hashlib.sha256(f"{seed}:{episode_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2.0 ** 64 < fraction
+
+
+class ShardDataset(torch.utils.data.Dataset):
+    """Sequences of ``sequence_length`` frames: dict(frames (L,3,S,S) float, states (L,D), actions (L-1,A))."""
+
+    def __init__(self, root: str | Path, sequence_length: int = 10, split: str = "train",
+                 val_fraction: float = 0.05, seed: int = 0, stride: int = 1, in_memory: bool = False,
+                 device: str | torch.device = "cpu", check: bool = True, filters: dict[str, Any] | None = None):
+        self.root = Path(root)
+        if split not in SPLITS:
+            raise InputError(f"split must be one of {list(SPLITS)}, got {split!r}")
+        if sequence_length < 2 or stride < 1:
+            raise InputError(f"sequence_length must be >= 2 and stride >= 1, got {sequence_length}, {stride}")
+        self.manifest = load_manifest(self.root)
+        if check:
+            problems = verify(self.root)
+            if problems:
+                raise InputError(f"{self.root} failed verification: " + "; ".join(problems[:5]))
+        self.sequence_length = sequence_length
+        windows = []
+        for episode in self.manifest["episodes"]:
+            if filters and any(episode.get(k, (episode.get("push") or {}).get(k)) != v for k, v in filters.items()):
+                continue
+            if split != "all" and is_validation(episode["id"], val_fraction, seed) != (split == "val"):
+                continue
+            for offset in range(0, episode["length"] - sequence_length + 1, stride):
+                windows.append((episode["shard"], episode["start"] + offset))
+        self.shards = sorted({shard for shard, _ in windows})
+        shard_index = {name: i for i, name in enumerate(self.shards)}
+        self.windows = np.array([(shard_index[s], start) for s, start in windows], dtype=np.int64).reshape(-1, 2)
+        self._arrays: dict[str, list] | None = None
+        self._pid = -1
+        self.device = torch.device(device)
+        self.in_memory = in_memory
+        if in_memory:
+            self._load_into_memory()
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def _open(self) -> dict[str, list]:
+        if self._arrays is None or self._pid != os.getpid():
+            self._arrays = {key: [np.load(self.root / name / f"{key}.npy", mmap_mode="r") for name in self.shards]
+                            for key in ("frames", "states", "actions")}
+            self._pid = os.getpid()
+        return self._arrays
+
+    def _load_into_memory(self) -> None:
+        """Concatenate the used shards into tensors on ``device``; windows index into them."""
+        arrays = self._open()
+        offsets = np.cumsum([0] + [len(a) for a in arrays["frames"]])
+        self._memory = {key: torch.from_numpy(np.concatenate([np.asarray(a) for a in arrays[key]])).to(self.device)
+                        for key in arrays}
+        self._memory_starts = torch.from_numpy(offsets[self.windows[:, 0]] + self.windows[:, 1]).to(self.device)
+
+    def batch(self, indices: torch.Tensor | np.ndarray | list[int]) -> dict[str, torch.Tensor]:
+        """Many windows at once, gathered on ``device`` without a DataLoader (in-memory mode)."""
+        if not self.in_memory:
+            samples = [self[int(i)] for i in indices]
+            return {key: torch.stack([s[key] for s in samples]) for key in samples[0]}
+        index = torch.as_tensor(indices, device=self.device)
+        steps = torch.arange(self.sequence_length, device=self.device)
+        rows = self._memory_starts[index][:, None] + steps
+        # to_model_input's layout and scale, done on the device.
+        frames = self._memory["frames"][rows].permute(0, 1, 4, 2, 3).float().div_(255.0)
+        return {"frames": frames, "states": self._memory["states"][rows],
+                "actions": self._memory["actions"][rows[:, :-1]]}
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        if self.in_memory:
+            return {k: v[0] for k, v in self.batch([index]).items()}
+        shard, start = self.windows[index]
+        arrays = self._open()
+        stop = start + self.sequence_length
+        return {"frames": torch.from_numpy(np.ascontiguousarray(to_model_input(arrays["frames"][shard][start:stop]))),
+                "states": torch.from_numpy(np.array(arrays["states"][shard][start:stop])),
+                "actions": torch.from_numpy(np.array(arrays["actions"][shard][start:stop - 1]))}
+
+    @property
+    def stats(self) -> dict[str, list[float]]:
+        return self.manifest["stats"]
+
+
+def benchmark_loader(root: str | Path, sequence_length: int = 10, batch_size: int = 32, workers: int = 0,
+                     in_memory: bool = False, batches: int = 50, seed: int = 0) -> dict[str, Any]:
+    """Samples per second drawn in shuffled batches, through a DataLoader or in-memory gathers."""
+    import time
+
+    data = ShardDataset(root, sequence_length=sequence_length, split="all", in_memory=in_memory)
+    generator = torch.Generator().manual_seed(seed)
+    start = time.perf_counter()
+    drawn = 0
+    if in_memory:
+        for _ in range(batches):
+            batch = data.batch(torch.randint(len(data), (batch_size,), generator=generator))
+            drawn += len(batch["frames"])
+    else:
+        loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, num_workers=workers,
+                                             generator=generator, persistent_workers=False)
+        for index, batch in enumerate(loader):
+            drawn += len(batch["frames"])
+            if index + 1 == batches:
+                break
+    seconds = time.perf_counter() - start
+    return {"dir": str(root), "windows": len(data), "sequence_length": sequence_length, "batch_size": batch_size,
+            "workers": workers, "in_memory": in_memory, "samples": drawn, "seconds": seconds,
+            "samples_per_s": drawn / seconds}

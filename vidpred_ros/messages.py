@@ -1,0 +1,94 @@
+"""The ROS-free message layer shared by the simulator, the converter and the node.
+
+Default topic names, and sensor_msgs Image / CompressedImage to and from RGB
+uint8 arrays. Works on any object with the messages' field names (rosbags'
+classes and rclpy's). Row padding (``step``) and byte order (``is_bigendian``) are honoured;
+16-bit images are scaled to 8 bits. Decoding of jpeg/png uses Pillow.
+Written by hand because cv_bridge's Python byteswap breaks on NumPy 2 and
+rosbags-image ignores ``step`` (REFERENCE section 6).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image
+
+from vidpred_ros.errors import InputError
+
+@dataclass(frozen=True)
+class Topics:
+    """Topic and frame names a pushing robot publishes (defaults of the simulator and converter)."""
+
+    image: str = "/camera/image_raw"
+    camera_info: str = "/camera/camera_info"
+    pose: str = "/gripper/pose"
+    command: str = "/gripper/commanded_pose"
+    events: str = "/push/event"
+    camera_frame: str = "camera_optical_frame"
+    base_frame: str = "base_link"
+
+
+#: encoding -> (channels, bytes per channel, channel order to reach RGB)
+ENCODINGS: dict[str, tuple[int, int, tuple[int, ...]]] = {
+    "rgb8": (3, 1, (0, 1, 2)), "bgr8": (3, 1, (2, 1, 0)),
+    "rgba8": (4, 1, (0, 1, 2)), "bgra8": (4, 1, (2, 1, 0)),
+    "mono8": (1, 1, (0, 0, 0)), "8UC1": (1, 1, (0, 0, 0)), "8UC3": (3, 1, (0, 1, 2)),
+    "rgb16": (3, 2, (0, 1, 2)), "bgr16": (3, 2, (2, 1, 0)),
+    "rgba16": (4, 2, (0, 1, 2)), "bgra16": (4, 2, (2, 1, 0)),
+    "mono16": (1, 2, (0, 0, 0)), "16UC1": (1, 2, (0, 0, 0)),
+}
+
+
+def _to_uint8(values: np.ndarray) -> np.ndarray:
+    if values.dtype == np.uint8:
+        return values
+    return np.round(values.astype(np.float32) / 257.0).astype(np.uint8)
+
+
+def image_to_rgb(msg) -> np.ndarray:
+    """A sensor_msgs/msg/Image to (H, W, 3) uint8 RGB."""
+    encoding = msg.encoding
+    if encoding not in ENCODINGS:
+        raise InputError(f"image encoding {encoding!r} is not supported; supported: {sorted(ENCODINGS)}")
+    channels, depth, order = ENCODINGS[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    row_bytes = width * channels * depth
+    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data.tobytes(),
+                         dtype=np.uint8)
+    if step < row_bytes or data.size < step * height:
+        raise InputError(f"image data of {data.size} bytes does not fit height={height}, width={width}, "
+                         f"step={step}, encoding={encoding!r}")
+    rows = data[:step * height].reshape(height, step)[:, :row_bytes]
+    dtype = np.dtype(np.uint8) if depth == 1 else np.dtype(">u2" if msg.is_bigendian else "<u2")
+    pixels = np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels)
+    return np.ascontiguousarray(_to_uint8(pixels)[:, :, list(order)])
+
+
+def compressed_to_rgb(msg) -> np.ndarray:
+    """A sensor_msgs/msg/CompressedImage (jpeg or png) to (H, W, 3) uint8 RGB."""
+    kind = msg.format.lower()
+    if "jpeg" not in kind and "jpg" not in kind and "png" not in kind:
+        raise InputError(f"compressed image format {msg.format!r} is not supported (jpeg, png)")
+    try:
+        with Image.open(io.BytesIO(bytes(msg.data))) as image:
+            if image.mode in ("I;16", "I;16B", "I"):
+                return np.repeat(_to_uint8(np.asarray(image).astype(np.uint16))[:, :, None], 3, axis=2)
+            return np.asarray(image.convert("RGB"))
+    except OSError as error:
+        raise InputError(f"compressed image ({msg.format!r}) cannot be decoded: {error}") from error
+
+
+def message_to_rgb(msg, msgtype: str) -> np.ndarray:
+    if msgtype == "sensor_msgs/msg/CompressedImage":
+        return compressed_to_rgb(msg)
+    return image_to_rgb(msg)
+
+
+def rgb_to_image_fields(image: np.ndarray) -> dict:
+    """Fields of a sensor_msgs/msg/Image holding (H, W, 3) uint8 RGB (data as one bytes copy)."""
+    height, width, _ = image.shape
+    return {"height": height, "width": width, "encoding": "rgb8", "is_bigendian": 0, "step": width * 3,
+            "data": np.ascontiguousarray(image, dtype=np.uint8).reshape(-1)}
