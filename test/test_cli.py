@@ -29,13 +29,15 @@ def test_bench_prints_throughput_and_reference(capsys) -> None:
         assert result[key] > 0, key
 
 
-def test_demo_writes_an_animated_gif(capsys, tmp_path: Path) -> None:
-    out = tmp_path / "demo.gif"
-    result = run_json(capsys, "demo", "--out", str(out), "--horizon", "3")
-    assert result["gif"] == str(out)
-    with Image.open(out) as gif:
-        assert gif.n_frames == 3
-        assert gif.size[0] > 5 * gif.size[1] // 2  # five columns side by side
+def test_demo_end_to_end(capsys, tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    result = run_json(capsys, "demo", "--out", str(out), "--horizon", "6")
+    with Image.open(out / "demo.gif") as gif:
+        assert gif.n_frames == 6
+        assert gif.size[0] > 5 * gif.size[1]  # ground truth, three predictions, two masks side by side
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["groups"]["novel"]["sequences"] == 4
+    assert "PSNR model" in result["table"] and (out / "metrics.png").is_file()
 
 
 def test_bad_model_name_exits_2_with_a_clear_message(capsys) -> None:

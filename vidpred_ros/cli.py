@@ -48,7 +48,13 @@ def cmd_bench(args: argparse.Namespace) -> None:
 def cmd_demo(args: argparse.Namespace) -> None:
     from vidpred_ros.demo import run_demo
 
-    _print(run_demo(args.out, bag=args.bag, horizon=args.horizon, seed=args.seed), args.json)
+    result = run_demo(args.out, bag=args.bag, checkpoint=args.checkpoint, simulate_pushes=args.simulate,
+                      horizon=args.horizon, seed=args.seed, progress=not args.json)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    print(result.pop("table"))
+    _print(result, False)
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
@@ -112,6 +118,73 @@ def cmd_bench_loader(args: argparse.Namespace) -> None:
 
     _print(benchmark_loader(args.dir, args.sequence_length, args.batch_size, args.workers, args.in_memory,
                             args.batches), args.json)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from vidpred_ros.train.config import TrainConfig
+    from vidpred_ros.train.loop import TrainingError, train
+
+    overrides = list(args.overrides)
+    overrides += [f"data={args.data}"] if args.data else []
+    overrides += [f"out={args.out}"] if args.out else []
+    config = TrainConfig.load(args.config, overrides)
+    try:
+        result = train(config, resume=args.resume, progress=not args.quiet)
+    except TrainingError as error:
+        print(f"vidpred train: {error}", file=sys.stderr)
+        return 3
+    if int(__import__("os").environ.get("RANK", "0")) == 0:
+        _print(result, args.json)
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    from vidpred_ros.train.evaluate import evaluate, metrics_table, plot_metrics
+
+    results = evaluate(args.checkpoint, args.data, horizon=args.horizon, device=args.device)
+    if args.plot:
+        plot_metrics(results, args.plot)
+        results["plot"] = str(args.plot)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print(metrics_table(results))
+
+
+def cmd_predict(args: argparse.Namespace) -> None:
+    from vidpred_ros.data.bags import ConversionOptions, read_episodes
+    from vidpred_ros.data.shards import load_episode
+    from vidpred_ros.model.checkpoint import load_model
+    from vidpred_ros.train.pictures import predict_sequences, write_video
+
+    model = load_model(args.checkpoint)
+    if (args.data is None) == (args.bag is None):
+        raise InputError("give either --data DIR --episode K or --bag BAG")
+    if args.bag is not None:
+        episodes, _ = read_episodes(args.bag, ConversionOptions(image_size=model.config.image_size))
+        if not 0 <= args.episode < len(episodes):
+            raise InputError(f"--episode {args.episode} is out of range: {args.bag} has {len(episodes)} pushes")
+        episode = episodes[args.episode]
+    else:
+        episode = load_episode(args.data, args.episode)
+    action_sets = args.actions.split(",")
+    rows, _ = predict_sequences(model, episode.images, episode.states, episode.actions, action_sets, args.horizon)
+    write_video(args.out, rows)
+    _print({"out": str(args.out), "columns": ["ground truth", *action_sets, "background mask", "top mask"][:len(rows)],
+            "horizon": args.horizon}, args.json)
+
+
+def cmd_claims(args: argparse.Namespace) -> None:
+    from vidpred_ros.train.claims import run_claims, claims_table
+    from vidpred_ros.train.config import TrainConfig
+
+    base = TrainConfig.load(args.config, list(args.overrides))
+    summary = run_claims(args.train, args.test, args.out, base, models=args.models.split(","),
+                         horizon=args.horizon, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(claims_table(summary))
 
 
 def _positive(text: str) -> int:
@@ -203,11 +276,49 @@ def build_parser() -> argparse.ArgumentParser:
     loader.add_argument("--in-memory", action="store_true")
     loader.add_argument("--batches", type=_positive, default=50)
 
-    demo = verb("demo", cmd_demo, "roll out counterfactual actions and write a GIF")
-    demo.add_argument("--out", type=Path, default=Path("out/demo.gif"))
+    trainer = verb("train", cmd_train, "train a model on shards (paper defaults; torchrun for several GPUs)")
+    trainer.add_argument("--config", type=Path, default=None, help="config/train/NAME.yaml")
+    trainer.add_argument("--data", default=None, help="shard folder")
+    trainer.add_argument("--out", default=None, help="run folder (checkpoints, TensorBoard)")
+    trainer.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    trainer.add_argument("--quiet", action="store_true")
+    trainer.add_argument("overrides", nargs="*", metavar="key=value", help="override config settings")
+
+    ev = verb("eval", cmd_eval, "per-step PSNR/SSIM of a model and copy-last-frame, seen and novel objects")
+    ev.add_argument("--checkpoint", type=Path, required=True)
+    ev.add_argument("--data", type=Path, nargs="+", required=True, help="shard folder(s) of test episodes")
+    ev.add_argument("--horizon", type=_positive, default=18)
+    ev.add_argument("--device", default="cpu")
+    ev.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
+
+    pr = verb("predict", cmd_predict, "ground truth, counterfactual predictions and masks as GIF/MP4")
+    pr.add_argument("--checkpoint", type=Path, required=True)
+    pr.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
+    pr.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
+    pr.add_argument("--episode", type=int, default=0)
+    pr.add_argument("--actions", default="recorded,zero,scale:1.5", help="comma-separated action sets")
+    pr.add_argument("--horizon", type=_positive, default=10)
+    pr.add_argument("--out", type=Path, required=True, help="FILE.gif or FILE.mp4")
+
+    claims = verb("claims", cmd_claims, "train CDNA, DNA, STP, raw and diff alike; compare on seen/novel objects")
+    claims.add_argument("--train", type=Path, required=True, help="shards of seen-object training pushes")
+    claims.add_argument("--test", type=Path, nargs="+", required=True, help="shards of seen and novel test pushes")
+    claims.add_argument("--out", type=Path, default=Path("runs/claims"))
+    claims.add_argument("--config", type=Path, default=Path(__file__).resolve().parents[1] / "config" / "train" /
+                        "cdna-small-cpu.yaml", help="shared settings (the model is set per run)")
+    claims.add_argument("--models", default="cdna,dna,stp,raw,diff")
+    claims.add_argument("--horizon", type=_positive, default=10)
+    claims.add_argument("--quiet", action="store_true")
+    claims.add_argument("overrides", nargs="*", metavar="key=value")
+
+    demo = verb("demo", cmd_demo, "end to end: novel pushes -> shards -> shipped model -> metrics and GIF")
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for the GIF, plot and metrics")
     demo.add_argument("--bag", type=Path, default=None,
-                      help="rosbag2 recorded by vidpred simulate (default: the shipped novel-object sample)")
-    demo.add_argument("--horizon", type=_positive, default=8)
+                      help="rosbag2 of pushes (default: the shipped novel-object sample)")
+    demo.add_argument("--simulate", type=int, default=0, metavar="N",
+                      help="simulate N fresh novel-object pushes instead of using the sample bag")
+    demo.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
+    demo.add_argument("--horizon", type=_positive, default=10)
     demo.add_argument("--seed", type=int, default=0)
     return parser
 

@@ -1,59 +1,61 @@
-"""The README's first command: roll a model out under counterfactual actions, write a GIF.
+"""The README's first command, end to end: novel-object pushes -> shards -> shipped model -> GIF and metrics.
 
-It reads the first novel-object push of the shipped sample bag, preprocesses
-it like every other stage, and rolls the model out from its context frames
-under the recorded actions, no motion, and 1.5x the recorded motion. Until a
-trained model ships, the model is a freshly initialised small CDNA, so the
-demo shows the machinery (bag, preprocessing, one shared context, N
-candidates, masks), not learned physics.
+Uses the shipped sample bag of novel-object pushes (or simulates fresh ones with
+``--simulate N``), converts it with the same code as ``vidpred bag2shards``,
+evaluates the shipped model against copy-last-frame with the protocol of
+``vidpred eval``, and writes the paper's counterfactual picture (recorded, no
+motion, 1.5x motion) with ``vidpred predict``'s code.
 """
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-
-from vidpred_ros.data.bags import ConversionOptions, read_episodes
-from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.data.bags import ConversionOptions
+from vidpred_ros.data.convert import convert_all
+from vidpred_ros.data.shards import load_episode
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.config import ModelConfig
-from vidpred_ros.model.network import build_model
-from vidpred_ros.viz import tile_rows, to_uint8, write_gif
+from vidpred_ros.fileio import atomic_write_text
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.train.evaluate import evaluate, metrics_table, plot_metrics
+from vidpred_ros.train.pictures import predict_sequences, write_video
 
-SAMPLE_BAG = Path(__file__).resolve().parents[1] / "bags" / "sample_novel"
-
-
-def counterfactuals(recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """(3, T, A): the recorded commanded poses, holding still at origin, and 1.5x the motion from origin."""
-    return np.stack([recorded, np.broadcast_to(origin, recorded.shape), origin + 1.5 * (recorded - origin)])
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_BAG = ROOT / "bags" / "sample_novel"
+DEFAULT_MODEL = ROOT / "models" / "cdna_small.safetensors"
 
 
-def run_demo(out: Path, bag: Path | None = None, horizon: int = 8, seed: int = 0) -> dict[str, Any]:
-    """Roll out recorded, zero and 1.5x actions from one context; write GT | each | mask as a GIF."""
-    bag = bag or SAMPLE_BAG
-    torch.manual_seed(seed)
-    config = ModelConfig.for_name("cdna", "small")
-    model = build_model(config).eval()
-    k = config.context_frames
-    episodes, _ = read_episodes(bag, ConversionOptions(image_size=config.image_size, min_frames=k + horizon))
-    if not episodes:
-        raise InputError(f"bag {bag} holds no push of {k} context + {horizon} frames")
-    push = episodes[0]
-    frames = to_model_input(push.images[:k + horizon])
-    states, actions = push.states, push.actions
-    candidates = torch.from_numpy(counterfactuals(actions[k - 1:k - 1 + horizon], states[k - 1]).astype(np.float32))
+def run_demo(out: Path, bag: Path | None = None, checkpoint: Path | None = None, simulate_pushes: int = 0,
+             horizon: int = 10, seed: int = 0, progress: bool = False) -> dict[str, Any]:
     start = time.perf_counter()
-    prediction = model.rollout(torch.from_numpy(frames[:k]), torch.from_numpy(states[:k]),
-                               torch.from_numpy(actions[:k - 1]), candidates)
-    seconds = time.perf_counter() - start
-    rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].numpy()) for i in range(len(candidates))]
-    rows.append(to_uint8(prediction.masks[0, :, :1].numpy()))  # background mask under the recorded actions
-    write_gif(out, tile_rows(rows))
-    return {"gif": str(out), "bag": str(bag), "push": push.info.get("push", {}),
-            "model": config.name, "preset": config.preset, "weights": "untrained",
-            "columns": ["ground truth", "recorded actions", "zero actions", "1.5x actions", "background mask"],
-            "candidates": len(candidates), "horizon": horizon, "rollout_s": seconds}
+    out = Path(out)
+    checkpoint = Path(checkpoint or DEFAULT_MODEL)
+    if not checkpoint.is_file():
+        raise InputError(f"model {checkpoint} does not exist (the shipped default is {DEFAULT_MODEL})")
+    if simulate_pushes:
+        from vidpred_ros.sim.record import simulate
+        bag = out / "novel_pushes"
+        shutil.rmtree(bag, ignore_errors=True)
+        simulate(bag, simulate_pushes, objects="novel", seed=seed, workers=2, progress=progress)
+    bag = Path(bag or SAMPLE_BAG)
+    model = load_model(checkpoint)
+    shards = out / "shards"
+    shutil.rmtree(shards, ignore_errors=True)  # the demo always converts afresh
+    convert_all([bag], shards, ConversionOptions(image_size=model.config.image_size), progress=progress)
+    results = evaluate(checkpoint, [shards], horizon=horizon)
+    table = metrics_table(results)
+    atomic_write_text(out / "metrics.txt", table + "\n")
+    atomic_write_text(out / "metrics.json", json.dumps(results, indent=1) + "\n")
+    plot_metrics(results, out / "metrics.png")
+    episode = load_episode(shards, 0)
+    action_sets = ["recorded", "zero", "scale:1.5"]
+    rows, _ = predict_sequences(model, episode.images, episode.states, episode.actions, action_sets, horizon)
+    write_video(out / "demo.gif", rows)
+    return {"bag": str(bag), "model": str(checkpoint), "table": table, "gif": str(out / "demo.gif"),
+            "plot": str(out / "metrics.png"), "metrics": str(out / "metrics.json"),
+            "gif_columns": ["ground truth", *action_sets, "background mask", "top mask"],
+            "seconds": time.perf_counter() - start}

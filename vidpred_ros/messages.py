@@ -92,3 +92,19 @@ def rgb_to_image_fields(image: np.ndarray) -> dict:
     height, width, _ = image.shape
     return {"height": height, "width": width, "encoding": "rgb8", "is_bigendian": 0, "step": width * 3,
             "data": np.ascontiguousarray(image, dtype=np.uint8).reshape(-1)}
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time to integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp_fields(ns: int) -> dict:
+    return {"sec": int(ns // 1_000_000_000), "nanosec": int(ns % 1_000_000_000)}
+
+
+def pose_to_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """geometry_msgs PoseStamped (or Pose) to (position (3,), quaternion x, y, z, w (4,))."""
+    pose = getattr(msg, "pose", msg)
+    p, q = pose.position, pose.orientation
+    return np.array([p.x, p.y, p.z], dtype=np.float64), np.array([q.x, q.y, q.z, q.w], dtype=np.float64)

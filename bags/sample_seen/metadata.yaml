@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 33400000000
+    nanoseconds: 39700000000
   files:
   - duration:
-      nanoseconds: 33400000000
-    message_count: 964
+      nanoseconds: 39700000000
+    message_count: 928
     path: sample_seen.mcap
     starting_time:
       nanoseconds_since_epoch: 1767225601000000000
-  message_count: 964
+  message_count: 928
   relative_file_paths:
   - sample_seen.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1767225601000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 238
+  - message_count: 229
     topic_metadata:
       name: /camera/image_raw
       offered_qos_profiles: []
@@ -27,7 +27,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 238
+  - message_count: 229
     topic_metadata:
       name: /camera/camera_info
       offered_qos_profiles: []
@@ -35,7 +35,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 238
+  - message_count: 229
     topic_metadata:
       name: /gripper/pose
       offered_qos_profiles: []
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 232
+  - message_count: 223
     topic_metadata:
       name: /gripper/commanded_pose
       offered_qos_profiles: []

@@ -132,6 +132,10 @@ def test_batched_rollout_equals_separate_rollouts_and_unshared_forward() -> None
         context_actions = torch.randn(1, 5)
         candidates = torch.randn(4, 3, 5)
         batched = model.rollout(frames, states, context_actions, candidates)
+        chunked = model.rollout(frames, states, context_actions, candidates, chunk_size=3)
+        torch.testing.assert_close(chunked.frames, batched.frames, rtol=1e-4, atol=1e-5)
+        if batched.masks is not None:
+            torch.testing.assert_close(chunked.masks, batched.masks, rtol=1e-4, atol=1e-5)
         for n in range(4):
             single = model.rollout(frames, states, context_actions, candidates[n:n + 1])
             torch.testing.assert_close(batched.frames[n:n + 1], single.frames, rtol=1e-4, atol=1e-5)

@@ -27,7 +27,7 @@ from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics, message_to_rgb
+from vidpred_ros.messages import Topics, message_to_rgb, pose_to_arrays, stamp_to_ns
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
@@ -68,8 +68,7 @@ def header_stamp_ns(raw: bytes | memoryview) -> int:
 
 
 def _pose_vector(msg: Any) -> np.ndarray:
-    p, q = msg.pose.position, msg.pose.orientation
-    return pose_to_vector(np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]))
+    return pose_to_vector(*pose_to_arrays(msg))
 
 
 def _connection(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str):
@@ -145,7 +144,7 @@ def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode]
             stamps, vectors = [], []
             for connection, _, raw in reader.messages(connections=connections):
                 msg = reader.deserialize(raw, connection.msgtype)
-                stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                stamps.append(stamp_to_ns(msg.header.stamp))
                 vectors.append(_pose_vector(msg))
             order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
             streams[role] = (np.array(stamps, dtype=np.int64)[order],

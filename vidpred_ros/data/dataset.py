@@ -60,7 +60,7 @@ class ShardDataset(torch.utils.data.Dataset):
         self._pid = -1
         self.device = torch.device(device)
         self.in_memory = in_memory
-        if in_memory:
+        if in_memory and len(self.windows):
             self._load_into_memory()
 
     def __len__(self) -> int:

@@ -143,3 +143,17 @@ def verify(out: Path) -> list[str]:
                 problems.append(f"{path}: shape {list(array.shape)} dtype {array.dtype}, manifest says "
                                 f"{expected['shape']} {expected['dtype']}")
     return problems
+
+
+def load_episode(out: Path, index: int):
+    """Episode ``index`` of the manifest as an Episode (images uint8, states, actions)."""
+    from vidpred_ros.data.bags import Episode
+
+    episodes = load_manifest(out)["episodes"]
+    if not 0 <= index < len(episodes):
+        raise InputError(f"--episode {index} is out of range: {out} has {len(episodes)} episodes")
+    entry = episodes[index]
+    rows = slice(entry["start"], entry["start"] + entry["length"])
+    arrays = {key: np.load(Path(out) / entry["shard"] / f"{key}.npy", mmap_mode="r")[rows]
+              for key in ("frames", "states", "actions")}
+    return Episode(np.array(arrays["frames"]), np.array(arrays["states"]), np.array(arrays["actions"]), entry)

@@ -88,7 +88,8 @@ class Predictor(nn.Module):
     @torch.no_grad()
     def rollout(self, context_frames: torch.Tensor, context_states: torch.Tensor,
                 context_actions: torch.Tensor, actions: torch.Tensor,
-                return_masks: bool = True, return_transforms: bool = True) -> Prediction:
+                return_masks: bool = True, return_transforms: bool = True,
+                chunk_size: int | None = None) -> Prediction:
         """Imagine N candidate futures of T steps from one shared context of K frames.
 
         context_frames (K, C, H, W) in [0, 1], K >= context_frames of the config;
@@ -96,15 +97,24 @@ class Predictor(nn.Module):
         the recorded actions between the context frames; actions (N, T, A), the
         candidates, action t moving predicted frame t-1 (the last context frame
         for t = 0) to frame t. Returns a Prediction over the T future frames.
+        ``chunk_size`` bounds memory: the context is computed once, then the
+        candidates are imagined that many at a time.
         """
         self._check_context(context_frames, context_states, context_actions)
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if actions.shape[0] == 0 or actions.shape[1] == 0:
             raise InputError(f"actions must hold at least one candidate of one step, got shape {tuple(actions.shape)}")
         _check_finite("actions", actions)
-        state = self._norm_state(context_states[:1])
-        return self._rollout(context_frames, state, self._norm_action(context_actions[None])[0],
-                             self._norm_action(actions), return_masks, return_transforms)
+        if chunk_size is not None and chunk_size <= 0:
+            raise InputError(f"chunk_size must be positive, got {chunk_size}")
+        context = self._warm_up(context_frames, self._norm_state(context_states[:1]),
+                                self._norm_action(context_actions[None])[0])
+        chunks = self._norm_action(actions).split(chunk_size or actions.shape[0])
+        parts = [self._imagine(context, chunk, return_masks, return_transforms) for chunk in chunks]
+        if len(parts) == 1:
+            return parts[0]
+        return Prediction(*(None if getattr(parts[0], f) is None else torch.cat([getattr(p, f) for p in parts])
+                            for f in ("frames", "states", "masks", "transforms")))
 
     # -- normalisation of the robot vectors ---------------------------------------------------
     def _norm_state(self, state: torch.Tensor) -> torch.Tensor:
@@ -154,7 +164,11 @@ class Predictor(nn.Module):
                  return_transforms) -> Prediction:
         raise NotImplementedError
 
-    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+    def _warm_up(self, frames, state, context_actions) -> tuple:
+        """Run the shared context once; returns what ``_imagine`` continues from."""
+        raise NotImplementedError
+
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
         raise NotImplementedError
 
 
@@ -309,11 +323,15 @@ class VideoPredictor(Predictor):
             steps.append(step)
         return self._stack(steps)
 
-    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+    def _warm_up(self, frames, state, context_actions) -> tuple:
         lstm: list[LSTMState | None] = [None] * 7
         for i in range(frames.shape[0] - 1):
             state = self._step(frames[i:i + 1], state, context_actions[i:i + 1], lstm).state
-        image = frames[-1:]
+        return lstm, state, frames[-1:]
+
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
+        lstm, state, image = context
+        lstm = list(lstm)  # each chunk expands its own copy; the context tensors are never changed
         steps: list[_Step] = []
         for t in range(actions.shape[1]):
             step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms)
@@ -342,9 +360,13 @@ class CopyLastFrame(Predictor):
         states = self._denorm_state(state)[:, None].expand(-1, predicted.shape[1], -1)
         return Prediction(frames=predicted, states=states)
 
-    def _rollout(self, frames, state, context_actions, actions, return_masks, return_transforms) -> Prediction:
+    def _warm_up(self, frames, state, context_actions) -> tuple:
+        return frames[-1], state
+
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
+        frame, state = context
         count, horizon = actions.shape[:2]
-        predicted = frames[-1][None, None].expand(count, horizon, *frames.shape[1:])
+        predicted = frame[None, None].expand(count, horizon, *frame.shape)
         states = self._denorm_state(state)[:, None].expand(count, horizon, -1)
         return Prediction(frames=predicted, states=states)
 

@@ -1,8 +1,10 @@
 """The paper's two motion types as 10 Hz commanded tool positions (appendix A).
 
 A random push goes from a random point to another in a straight line; a sweep
-starts on the bin's border and meanders towards the middle. Both last 3-5 s,
-including the approach from out of view and the lift at the end.
+starts on the bin's border and meanders towards the middle. The recorded part
+lasts 3-5 s: it starts with the tool hovering over its start point, already in
+view as in the paper's sequences, descends, pushes and lifts. The approach from
+out of view happens before it and is not recorded.
 """
 
 from __future__ import annotations
@@ -24,11 +26,11 @@ def _at_height(xy: np.ndarray, z: float) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
-def plan_motion(kind: str, start_position: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """(F, 3) commanded positions, F in [30, 50], for one motion starting from start_position."""
+def plan_motion(kind: str, rng: np.random.Generator) -> np.ndarray:
+    """(F, 3) commanded positions, F in [30, 50], of one recorded motion; the first is its hover point."""
     frames = int(rng.integers(int(3 * FRAME_RATE_HZ), int(5 * FRAME_RATE_HZ) + 1))
-    approach, lift = max(6, frames // 4), max(3, frames // 8)
-    contact = frames - approach - lift
+    descend, lift = max(4, frames // 6), max(3, frames // 8)
+    contact = frames - 1 - descend - lift
     half = TRAY_INNER_HALF
     if kind == "push":
         first = TRAY_CENTER + rng.uniform(-0.75, 0.75, size=2) * half
@@ -52,10 +54,9 @@ def plan_motion(kind: str, start_position: np.ndarray, rng: np.random.Generator)
         raise ValueError(f"unknown motion {kind!r}; choose from {MOTIONS}")
     hover = _at_height(first, HOVER_HEIGHT)
     down = _at_height(first, PUSH_HEIGHT)
-    descend = max(2, approach // 3)
     contact_path = np.column_stack([contact_xy, np.full(contact, PUSH_HEIGHT)])
     return np.concatenate([
-        _segment(np.asarray(start_position, dtype=float), hover, approach - descend),
+        hover[None],
         _segment(hover, down, descend),
         contact_path,
         _segment(contact_path[-1], contact_path[-1] + np.array([0.0, 0.0, HOVER_HEIGHT]), lift),

@@ -71,9 +71,10 @@ def simulate_scene(job: SceneJob) -> list[PushRecord]:
         records = []
         for n in range(job.pushes):
             still = scene.observe()
-            scene.wait(0.3)  # the arm starts moving a moment after the still is taken
             motion = MOTIONS[int(scene.rng.integers(len(MOTIONS)))]
-            frames = scene.record(plan_motion(motion, scene.command_position, scene.rng))
+            waypoints = plan_motion(motion, scene.rng)
+            scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
+            frames = scene.record(waypoints)
             scene.retract()
             records.append(PushRecord(job.first_push + n, motion, still, frames))
         return records

@@ -228,9 +228,10 @@ class PushScene:
             self._command(start + (np.asarray(position) - start) * i / frames)
             self._physics(SUBSTEPS)
 
-    def wait(self, seconds: float) -> None:
-        """Hold the current command while time passes (not recorded)."""
-        self._move_to(self.command_position, seconds)
+    def approach(self, position: np.ndarray, seconds: float = 1.2) -> None:
+        """Come into view over the next motion's start, and let the arm settle there (not recorded)."""
+        self._move_to(position, seconds)
+        self._move_to(position, 0.3)
 
     def record(self, waypoints: np.ndarray) -> list[Frame]:
         """Command one waypoint per 10 Hz frame; each frame is observed before its command runs."""

@@ -1,0 +1,32 @@
+cmake_minimum_required(VERSION 3.8)
+project(vidpred_ros)
+
+# One ament_cmake package: rosidl generates vidpred_ros.srv, and our own Python
+# sources are installed AFTER that (REFERENCE section 6), so that our non-empty
+# __init__.py replaces the generated empty one. ament_python_install_package
+# would collide with the package rosidl's Python generator installs.
+find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(sensor_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "srv/PredictActions.srv"
+  DEPENDENCIES builtin_interfaces geometry_msgs sensor_msgs
+)
+
+install(DIRECTORY vidpred_ros/
+  DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
+  PATTERN "__pycache__" EXCLUDE
+)
+install(PROGRAMS scripts/predictor scripts/bag2shards
+  DESTINATION lib/${PROJECT_NAME}
+)
+install(DIRECTORY launch config models
+  DESTINATION share/${PROJECT_NAME}
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

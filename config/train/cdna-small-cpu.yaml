@@ -1,0 +1,20 @@
+# The shipped default model: small CDNA trained on simulated seen-object pushes on a 2-core CPU in
+# about an hour. Departs from the paper's defaults only where the CPU budget forces it: 1,500
+# iterations instead of 100k, so scheduled sampling uses k = 110 (ground truth fades out by ~900
+# iterations, as k = 900 does by ~9,850 in the paper's run).
+model: cdna
+preset: small
+iterations: 1500
+batch_size: 32
+lr: 0.001
+sequence_length: 10
+context_frames: 2
+schedule_k: 110
+state_loss_weight: 0.0001
+val_every: 100
+val_batches: 4
+checkpoint_every: 100
+log_every: 10
+image_every: 500
+in_memory: true
+threads: 2

@@ -1,0 +1,12 @@
+# The paper's stp on the paper preset with the original training defaults (REFERENCE section 2).
+model: stp
+preset: paper
+iterations: 100000
+batch_size: 32
+lr: 0.001
+sequence_length: 10
+context_frames: 2
+schedule_k: 900
+state_loss_weight: 0.0001
+val_every: 1000
+checkpoint_every: 1000

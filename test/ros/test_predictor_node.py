@@ -1,0 +1,161 @@
+"""The predictor node for real under rclpy (skipped where ROS 2 Jazzy is not sourced).
+
+In-process: a test node publishes a 30 Hz camera and poses, calls ~/predict with
+good and bad requests, and watches the published predictions. Launch test: the
+node started by `ros2 launch vidpred_ros predictor.launch.py` answers
+`ros2 service call` and stops cleanly on SIGINT to its process group.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+srv = pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import Image  # noqa: E402
+
+from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
+from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("model") / "small.safetensors"
+    save_checkpoint(path, build_model(ModelConfig.for_name("cdna", "small")))
+    return path
+
+
+@pytest.fixture
+def ros_graph(checkpoint):
+    os.environ["ROS_DOMAIN_ID"] = str(40 + os.getpid() % 100)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    from vidpred_ros.ros.predictor_node import PredictorNode
+    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint))])
+    peer = rclpy.create_node("test_peer", context=context)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node, peer
+    executor.shutdown()
+    node.destroy_node()
+    peer.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def image_msg(t_ns: int, value: int) -> Image:
+    msg = Image()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 10**9, t_ns % 10**9
+    msg.height, msg.width, msg.encoding, msg.step = 48, 60, "bgr8", 60 * 3 + 4
+    rows = np.zeros((48, 60 * 3 + 4), dtype=np.uint8)
+    rows[:, :180] = value
+    msg.data = rows.tobytes()
+    return msg
+
+
+def pose_msg(t_ns: int) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 10**9, t_ns % 10**9
+    msg.pose.position.x, msg.pose.orientation.x = 0.5, 1.0
+    return msg
+
+
+def call(peer, request, timeout: float = 60.0):
+    client = peer.create_client(srv.PredictActions, "/predictor/predict")
+    assert client.wait_for_service(timeout_sec=20.0)
+    future = client.call_async(request)
+    deadline = time.time() + timeout
+    while not future.done() and time.time() < deadline:
+        time.sleep(0.02)
+    assert future.done(), "no answer"
+    return future.result()
+
+
+def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_graph) -> None:
+    node, peer = ros_graph
+    images = peer.create_publisher(Image, "image", qos_profile_sensor_data)
+    poses = peer.create_publisher(PoseStamped, "pose", 10)
+    mosaics = []
+    peer.create_subscription(Image, "/predictor/prediction/mosaic", mosaics.append, 10)
+    frames_seen = []
+    peer.create_subscription(Image, "/predictor/prediction/frames", frames_seen.append, 10)
+
+    empty = srv.PredictActions.Request()
+    empty.actions, empty.num_candidates, empty.horizon = [0.0] * 5, 1, 1
+    answer = call(peer, empty)
+    assert not answer.success and "no context yet" in answer.message
+
+    start = node.get_clock().now().nanoseconds
+    for k in range(20):  # 30 Hz camera, 50 Hz poses, stamped with the node's clock
+        t = start + k * 33_333_333
+        images.publish(image_msg(t, 10 * k))
+        poses.publish(pose_msg(t))
+        time.sleep(0.033)
+
+    request = srv.PredictActions.Request()
+    n, horizon = 3, 4
+    request.actions = np.random.default_rng(0).normal(size=n * horizon * 5).astype(np.float32).tolist()
+    request.num_candidates, request.horizon = n, horizon
+    request.return_frames = request.return_masks = request.publish = True
+    answer = call(peer, request)
+    assert answer.success, answer.message
+    assert answer.image_size == 64 and answer.num_masks == 12 and answer.state_dim == 5
+    assert len(answer.frames) == n * horizon * 64 * 64 * 3
+    assert len(answer.masks) == n * horizon * 12 * 64 * 64 and len(answer.states) == n * horizon * 5
+    assert 0 < answer.model_seconds <= answer.total_seconds
+    deadline = time.time() + 10
+    while (not mosaics or len(frames_seen) < horizon) and time.time() < deadline:
+        time.sleep(0.05)
+    assert mosaics and mosaics[0].width == 64 * horizon and mosaics[0].height == 128
+    assert len(frames_seen) == horizon and frames_seen[0].encoding == "rgb8"
+
+    bad = srv.PredictActions.Request()
+    bad.actions, bad.num_candidates, bad.horizon = [0.0] * 7, 1, 1
+    answer = call(peer, bad)
+    assert not answer.success and "actions has 7 values" in answer.message
+    bad.actions = [float("nan")] + [0.0] * 4
+    assert "must be finite" in call(peer, bad).message
+    assert call(peer, request).success  # the node stayed up
+
+
+ROS2 = shutil.which("ros2")
+
+
+@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+def test_ros2_launch_and_service_call(tmp_path: Path) -> None:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(140 + os.getpid() % 90)}
+    launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "predictor.launch.py"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        answer = None
+        for _ in range(60):
+            result = subprocess.run([ROS2, "service", "call", "/predictor/predict", "vidpred_ros/srv/PredictActions",
+                                     "{actions: [0.5, 0.0, 0.1, 1.5, 0.0], num_candidates: 1, horizon: 1}"],
+                                    env=env, capture_output=True, text=True, timeout=60)
+            if "response:" in result.stdout:
+                answer = result.stdout
+                break
+            time.sleep(1.0)
+        assert answer is not None, "the launched node never answered"
+        assert "success=False" in answer and "no context yet" in answer  # no camera in this graph
+    finally:
+        os.killpg(launch.pid, signal.SIGINT)
+        output, _ = launch.communicate(timeout=30)
+    assert "Traceback" not in output
+    assert launch.returncode == 0, output[-2000:]

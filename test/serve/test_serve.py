@@ -1,0 +1,108 @@
+"""The node's ROS-free core: context at the training rate, validation, chunked batched rollout, the .srv."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.messages import pose_to_arrays, stamp_to_ns
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.serve.context import Context, ContextBuffer
+from vidpred_ros.serve.core import PredictorCore, PredictRequest
+
+MS = 1_000_000
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def buffer_with(camera_hz: float = 30.0, seconds: float = 1.0, commands: bool = True) -> ContextBuffer:
+    buffer = ContextBuffer(context_frames=3, image_size=16, period_ns=100 * MS, tolerance_ns=20 * MS)
+    for k in range(int(seconds * camera_hz) + 1):
+        t = round(k * 1e9 / camera_hz)
+        image = np.full((24, 30, 3), k % 256, dtype=np.uint8)
+        buffer.add_image(t, image)
+    for k in range(int(seconds * 50) + 1):
+        buffer.add_state(k * 20 * MS, np.array([k * 0.02, 0, 0, 0, 0]))
+        if commands:
+            buffer.add_command(k * 20 * MS, np.array([k * 0.02 + 1, 0, 0, 0, 0]))
+    return buffer
+
+
+def test_30hz_camera_gives_context_frames_100ms_apart() -> None:
+    context = buffer_with().context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    assert context.frames.shape == (3, 16, 16, 3) and context.stamp_ns == 1000 * MS
+    assert list(context.frames[:, 0, 0, 0]) == [24, 27, 30]  # images k = 24, 27, 30 of 30 Hz: 0.8, 0.9, 1.0 s
+    np.testing.assert_allclose(context.states[:, 0], [0.8, 0.9, 1.0], atol=1e-6)
+    np.testing.assert_allclose(context.actions[:, 0], [1.8, 1.9], atol=1e-6)  # commanded poses at 0.8, 0.9 s
+    without = buffer_with(commands=False).context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    np.testing.assert_allclose(without.actions[:, 0], [0.9, 1.0], atol=1e-6)  # fallback: next measured pose
+
+
+def test_context_errors_name_the_problem() -> None:
+    with pytest.raises(InputError, match="no context yet: received 0 image"):
+        ContextBuffer(2, 16, 100 * MS, 20 * MS).context(0, 10**9)
+    with pytest.raises(InputError, match="context is stale: the newest image is 2.00 s old"):
+        buffer_with().context(now_ns=3000 * MS, max_age_ns=500 * MS)
+    slow = buffer_with(camera_hz=4.0)
+    with pytest.raises(InputError, match="no image within 20 ms of context time"):
+        slow.context(now_ns=1000 * MS, max_age_ns=500 * MS)
+
+
+@pytest.fixture
+def core() -> PredictorCore:
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    return PredictorCore(model, max_candidate_steps=100, chunk_size=3)
+
+
+def context(k: int = 2) -> Context:
+    rng = np.random.default_rng(0)
+    return Context(rng.integers(0, 256, (k, 16, 16, 3), dtype=np.uint8), rng.normal(size=(k, 5)).astype(np.float32),
+                   rng.normal(size=(k - 1, 5)).astype(np.float32), 0, 0.0)
+
+
+def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> None:
+    actions = np.random.default_rng(1).normal(size=(7, 4, 5)).astype(np.float32)
+    result = core.predict(context(), PredictRequest(actions.reshape(-1), 7, 4, return_frames=True, return_masks=True))
+    assert result.frames.shape == (7, 4, 16, 16, 3) and result.frames.dtype == np.uint8
+    assert result.masks.shape == (7, 4, 12, 16, 16) and result.states.shape == (7, 4, 5)
+    np.testing.assert_allclose(result.masks.sum(axis=2), 1.0, atol=1e-5)
+    whole = PredictorCore(core.model, chunk_size=100).predict(context(), PredictRequest(actions.reshape(-1), 7, 4))
+    assert np.abs(whole.frames.astype(int) - result.frames.astype(int)).max() <= 1
+    assert core.warm_up() > 0
+
+
+@pytest.mark.parametrize("request_,message", [
+    (PredictRequest(np.zeros(10, np.float32), 2, 2), "actions has 10 values; num_candidates x horizon x action_dim"),
+    (PredictRequest(np.zeros(0, np.float32), 0, 2), "must be positive"),
+    (PredictRequest(np.zeros(101 * 5, np.float32), 101, 1), "exceeds the limit max_candidate_steps=100"),
+    (PredictRequest(np.array([0, 0, np.nan, 0, 0], np.float32), 1, 1), r"actions\[2\] is nan"),
+])
+def test_bad_requests_are_named(core: PredictorCore, request_, message) -> None:
+    with pytest.raises(InputError, match=message):
+        core.predict(context(), request_)
+
+
+def test_srv_definition_parses_with_rosbags() -> None:
+    text = (ROOT / "srv" / "PredictActions.srv").read_text()
+    request, response = text.split("\n---\n")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register({**get_types_from_msg(request, "vidpred_ros/msg/PredictActions_Request"),
+                    **get_types_from_msg(response, "vidpred_ros/msg/PredictActions_Response")})
+    fields = [name for name, _ in store.fielddefs["vidpred_ros/msg/PredictActions_Request"][1]]
+    assert fields[:3] == ["actions", "num_candidates", "horizon"] and "publish" in fields
+    answer = [name for name, _ in store.fielddefs["vidpred_ros/msg/PredictActions_Response"][1]]
+    assert {"success", "message", "frames", "masks", "states", "model_seconds", "total_seconds"} <= set(answer)
+
+
+def test_pose_and_stamp_conversion_with_rosbags_classes() -> None:
+    t = get_typestore(Stores.ROS2_JAZZY).types
+    msg = t["geometry_msgs/msg/PoseStamped"](
+        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=3, nanosec=5), frame_id="b"),
+        pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=3.0),
+                                         orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
+    position, quaternion = pose_to_arrays(msg)
+    assert position.tolist() == [1, 2, 3] and quaternion.tolist() == [0, 0, 0, 1]
+    assert stamp_to_ns(msg.header.stamp) == 3_000_000_005

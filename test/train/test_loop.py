@@ -1,0 +1,129 @@
+"""The trainer: losses, deterministic resume, divergence, checkpoints, DDP, evaluation and pictures."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.train.config import TrainConfig
+from vidpred_ros.train.evaluate import evaluate, metrics_table, plot_metrics
+from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
+
+BASE = {"model": "cdna", "preset": "small", "iterations": 4, "batch_size": 4, "val_every": 2, "val_batches": 1,
+        "checkpoint_every": 2, "log_every": 1, "image_every": 2, "val_fraction": 0.3, "threads": 1}
+
+
+def config(tmp_path: Path, shards: Path, **overrides) -> TrainConfig:
+    return TrainConfig.from_dict({**BASE, "data": str(shards), "out": str(tmp_path / "run"), **overrides})
+
+
+def test_config_from_yaml_and_overrides(tmp_path: Path) -> None:
+    path = tmp_path / "run.yaml"
+    path.write_text("model: dna\nbatch_size: 8\n")
+    loaded = TrainConfig.load(path, ["lr=0.0005", "bf16=false"])
+    assert (loaded.model, loaded.batch_size, loaded.lr, loaded.bf16, loaded.schedule_k) == ("dna", 8, 5e-4, False, 900)
+    with pytest.raises(InputError, match=r"unknown training setting\(s\) \['colour'\]"):
+        TrainConfig.load(path, ["colour=1"])
+    with pytest.raises(InputError, match="batch_size='many' must be a int"):
+        TrainConfig.load(None, ["batch_size=many"])
+    with pytest.raises(InputError, match="must be below sequence_length"):
+        TrainConfig.load(None, ["context_frames=10"])
+
+
+def test_paper_defaults() -> None:
+    c = TrainConfig()
+    assert (c.lr, c.batch_size, c.sequence_length, c.context_frames, c.schedule_k, c.state_loss_weight,
+            c.iterations) == (1e-3, 32, 10, 2, 900, 1e-4, 100_000)
+
+
+def test_data_order_is_a_pure_function_of_step() -> None:
+    epoch = np.concatenate([batch_indices(s, 4, 10, seed=3) for s in range(5)])
+    assert sorted(epoch[:10]) == list(range(10)) and sorted(epoch[10:20]) == list(range(10))
+    assert np.array_equal(batch_indices(3, 4, 10, seed=3), epoch[12:16])
+
+
+def test_sequence_loss_is_the_originals() -> None:
+    class Out:
+        frames = torch.zeros(2, 9, 3, 4, 4)
+        states = torch.zeros(2, 9, 5)
+    frames, states = torch.ones(2, 10, 3, 4, 4), torch.full((2, 10, 5), 2.0)
+    loss, image, state = sequence_loss(Out, frames, states, context=2, state_weight=1e-4)
+    assert image.item() == 1.0 and state.item() == 4.0 and loss.item() == pytest.approx(1 + 4e-4)
+
+
+def test_resume_continues_exactly(tmp_path: Path, tiny_shards: Path) -> None:
+    straight = train(config(tmp_path / "a", tiny_shards), progress=False)
+    assert straight["steps"] == 4
+    killed = train(config(tmp_path / "b", tiny_shards, iterations=2), progress=False)
+    assert killed["steps"] == 2
+    resumed = train(config(tmp_path / "b", tiny_shards), resume=True, progress=False)
+    assert resumed["trained_steps"] == 2
+    a = load_model(tmp_path / "a" / "run" / "checkpoints" / "step-00000004" / "model.safetensors").state_dict()
+    b = load_model(tmp_path / "b" / "run" / "checkpoints" / "step-00000004" / "model.safetensors").state_dict()
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=0, atol=0)
+    run = tmp_path / "a" / "run"
+    assert (run / "checkpoints" / "last").read_text().strip() == "step-00000004"
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["last", "step-00000002", "step-00000004"]
+    assert list((run / "tensorboard").iterdir())
+    assert json.loads((run / "config.json").read_text())["model"] == "cdna"
+    assert len(straight["last_val"]["psnr"]) == 8 and straight["samples_per_s"] > 0
+    with pytest.raises(InputError, match="already holds checkpoints"):
+        train(config(tmp_path / "a", tiny_shards), progress=False)
+
+
+def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path: Path, tiny_shards: Path) -> None:
+    # Adam's first step moves every weight by about lr: the difference model's output overflows.
+    with pytest.raises(TrainingError, match=r"loss became (nan|inf) at step 1; .*step-00000001"):
+        train(config(tmp_path, tiny_shards, model="diff", lr=1e30, checkpoint_every=1), progress=False)
+    assert sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir()) == ["last", "step-00000001"]
+
+
+def test_two_process_ddp_on_cpu(tmp_path: Path, tiny_shards: Path) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+               "-m", "vidpred_ros.cli", "train", "--data", str(tiny_shards), "--out", str(tmp_path / "ddp"),
+               "--quiet", "--json"] + [f"{k}={v}" for k, v in BASE.items()]
+    result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads(result.stdout[result.stdout.index("{"):])
+    assert summary["world_size"] == 2 and summary["steps"] == 4
+    assert (tmp_path / "ddp" / "checkpoints" / "step-00000004" / "model.safetensors").is_file()
+
+
+def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
+    train(config(tmp_path, tiny_shards, iterations=2), progress=False)
+    checkpoint = tmp_path / "run" / "checkpoints" / "step-00000002" / "model.safetensors"
+    results = evaluate(checkpoint, [tiny_shards], horizon=10)
+    group = results["groups"]["seen"]
+    assert group["sequences"] == 8 and len(group["model"]["psnr"]) == 10 and len(group["copy"]["ssim"]) == 10
+    assert "PSNR model" in metrics_table(results)
+    plot_metrics(results, tmp_path / "curves.png")
+    assert Image.open(tmp_path / "curves.png").size[0] > 500
+    from vidpred_ros.cli import main
+    for suffix in ("gif", "mp4"):
+        out = tmp_path / f"pred.{suffix}"
+        assert main(["predict", "--checkpoint", str(checkpoint), "--data", str(tiny_shards), "--episode", "1",
+                     "--horizon", "6", "--out", str(out)]) == 0
+        assert out.stat().st_size > 1000
+    with pytest.raises(InputError, match="context 2 \\+ horizon 30"):
+        evaluate(checkpoint, [tiny_shards], horizon=30)
+
+
+def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards: Path) -> None:
+    from vidpred_ros.cli import main
+    args = ["claims", "--train", str(tiny_shards), "--test", str(tiny_shards), "--out", str(tmp_path / "claims"),
+            "--models", "cdna,raw", "--horizon", "6", "--quiet"] + [f"{k}={v}" for k, v in BASE.items()
+                                                                   if k not in ("model",)] + ["iterations=2"]
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert [line.split()[0] for line in table.splitlines()[2:]] == ["cdna", "raw", "copy"]
+    assert main(args) == 0  # finished runs are not trained again

@@ -1,0 +1,204 @@
+"""The predictor node: camera and gripper pose in, candidate actions through ~/predict, predictions out.
+
+Thin by design: it translates messages and parameters, and calls the ROS-free
+core (``vidpred_ros.serve``). Sensor callbacks and the service live in separate
+callback groups under a MultiThreadedExecutor, so images and poses keep
+arriving while a prediction runs.
+
+Topics (remap them): ``image`` (sensor_msgs/Image, best effort), ``pose`` and
+``commanded_pose`` (geometry_msgs/PoseStamped). Published, reliable:
+``~/prediction/frames`` (one Image per predicted step of candidate 0),
+``~/prediction/masks`` (its background mask, mono8) and ``~/prediction/mosaic``
+(the whole predicted sequence side by side, over its background masks).
+"""
+
+from __future__ import annotations
+
+import array
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Image
+
+from vidpred_ros.data.preprocess import crop_and_resize
+from vidpred_ros.data.vectors import pose_to_vector
+from vidpred_ros.errors import InputError
+from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, pose_to_arrays, stamp_to_ns
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.serve.context import Context, ContextBuffer
+from vidpred_ros.serve.core import PredictorCore, PredictRequest
+from vidpred_ros.srv import PredictActions
+
+DEFAULT_MODEL = "cdna_small.safetensors"
+
+
+def default_model_path() -> str:
+    """The shipped model in the package's share directory (source checkout as a fallback)."""
+    try:
+        return str(Path(get_package_share_directory("vidpred_ros")) / "models" / DEFAULT_MODEL)
+    except PackageNotFoundError:
+        return str(Path(__file__).resolve().parents[2] / "models" / DEFAULT_MODEL)
+
+
+def image_message(rgb_or_mono: np.ndarray, stamp_ns: int, frame_id: str) -> Image:
+    msg = Image()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp_fields(stamp_ns).values()
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = int(rgb_or_mono.shape[0]), int(rgb_or_mono.shape[1])
+    mono = rgb_or_mono.ndim == 2
+    msg.encoding, msg.step = ("mono8", msg.width) if mono else ("rgb8", msg.width * 3)
+    msg.data = np.ascontiguousarray(rgb_or_mono, dtype=np.uint8).tobytes()  # bytes: ~1000x faster than an array
+    return msg
+
+
+class PredictorNode(Node):
+    def __init__(self, **node_options) -> None:
+        """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
+        super().__init__("predictor", **node_options)
+        describe = lambda text: ParameterDescriptor(description=text)  # noqa: E731
+        self.declare_parameter("model", default_model_path(), describe("checkpoint (.safetensors) to serve"))
+        self.declare_parameter("device", "cpu", describe("torch device, e.g. cpu or cuda"))
+        self.declare_parameter("max_candidate_steps", 20000,
+                               describe("largest num_candidates x horizon a request may ask for"))
+        self.declare_parameter("chunk_size", 256, describe("candidates imagined at once (bounds memory)"))
+        self.declare_parameter("context_max_age", 1.0, describe("seconds an image may be old to form a context"))
+        self.declare_parameter("sync_tolerance", 0.03, describe("seconds a message may be from its grid time"))
+        self.declare_parameter("frame_id", "camera_optical_frame", describe("frame of published predictions"))
+
+        param = lambda name: self.get_parameter(name).value  # noqa: E731
+        model = load_model(param("model"))
+        self.core = PredictorCore(model, param("device"), param("max_candidate_steps"), param("chunk_size"))
+        config = model.config
+        self.period_ns = round(1e9 / config.frame_rate_hz)
+        self.buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns,
+                                    round(param("sync_tolerance") * 1e9))
+        self.max_age_ns = round(param("context_max_age") * 1e9)
+        self.frame_id = param("frame_id")
+        self.lock = threading.Lock()
+        warm = self.core.warm_up()
+
+        sensors, service = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Image, "image", self.on_image, qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(PoseStamped, "pose", self.on_pose, qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(PoseStamped, "commanded_pose", self.on_command, qos_profile_sensor_data,
+                                 callback_group=sensors)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.frames_pub = self.create_publisher(Image, "~/prediction/frames", reliable)
+        self.masks_pub = self.create_publisher(Image, "~/prediction/masks", reliable)
+        self.mosaic_pub = self.create_publisher(Image, "~/prediction/mosaic", reliable)
+        self.create_service(PredictActions, "~/predict", self.on_predict, callback_group=service)
+        self.get_logger().info(f"serving {config.name}/{config.preset} from {param('model')} on "
+                               f"{param('device')} (warm-up {warm:.2f} s); context {config.context_frames} frames "
+                               f"at {config.frame_rate_hz:g} Hz")
+
+    # -- sensors -----------------------------------------------------------------------------
+    def on_image(self, msg: Image) -> None:
+        try:
+            rgb = image_to_rgb(msg)
+        except InputError as error:
+            self.get_logger().warning(f"image dropped: {error}", throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb)
+
+    def on_pose(self, msg: PoseStamped) -> None:
+        with self.lock:
+            self.buffer.add_state(stamp_to_ns(msg.header.stamp), pose_to_vector(*pose_to_arrays(msg)))
+
+    def on_command(self, msg: PoseStamped) -> None:
+        with self.lock:
+            self.buffer.add_command(stamp_to_ns(msg.header.stamp), pose_to_vector(*pose_to_arrays(msg)))
+
+    # -- service -----------------------------------------------------------------------------
+    def _context(self, request) -> Context:
+        if not request.context_images and not request.context_poses:
+            now = self.get_clock().now().nanoseconds
+            with self.lock:
+                return self.buffer.context(now, self.max_age_ns)
+        config = self.core.config
+        k = config.context_frames
+        if len(request.context_images) != k or len(request.context_poses) != k:
+            raise InputError(f"explicit context needs {k} context_images and {k} context_poses, got "
+                             f"{len(request.context_images)} and {len(request.context_poses)}")
+        frames = np.stack([crop_and_resize(image_to_rgb(m), config.image_size) for m in request.context_images])
+        states = np.stack([pose_to_vector(*pose_to_arrays(m)) for m in request.context_poses])
+        actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) \
+            else states[1:].reshape(-1)
+        if actions.size != (k - 1) * config.action_dim:
+            raise InputError(f"context_actions has {actions.size} values, expected (K-1) x A = "
+                             f"{k - 1} x {config.action_dim}")
+        stamp = stamp_to_ns(request.context_images[-1].header.stamp)
+        return Context(frames, states, actions.reshape(k - 1, config.action_dim).copy(), stamp, 0.0)
+
+    def on_predict(self, request, response):
+        start = time.perf_counter()
+        try:
+            context = self._context(request)
+            result = self.core.predict(context, PredictRequest(
+                np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
+                return_frames=request.return_frames or request.publish, return_masks=request.return_masks))
+            config = self.core.config
+            response.num_candidates, response.horizon = request.num_candidates, request.horizon
+            response.image_size, response.state_dim = config.image_size, config.state_dim
+            response.num_masks = int(getattr(self.core.model, "num_masks", 0))
+            if request.return_frames:
+                response.frames = result.frames.tobytes()
+            if result.masks is not None:
+                response.masks = array.array("f", result.masks.tobytes())
+            response.states = array.array("f", result.states.tobytes())
+            response.context_stamp.sec, response.context_stamp.nanosec = ns_to_stamp_fields(context.stamp_ns).values()
+            response.sync_error_ms = float(context.sync_error_ms)
+            response.model_seconds = result.model_seconds
+            if request.publish:
+                self._publish(result, context.stamp_ns)
+            response.success, response.message = True, ""
+        except InputError as error:
+            response.success, response.message = False, str(error)
+        except Exception as error:  # the node stays up whatever a request does
+            self.get_logger().error(f"prediction failed: {type(error).__name__}: {error}")
+            response.success, response.message = False, f"internal error: {type(error).__name__}: {error}"
+        response.total_seconds = time.perf_counter() - start
+        return response
+
+    def _publish(self, result, stamp_ns: int) -> None:
+        frames = result.frames[0]  # candidate 0: (T, S, S, 3)
+        masks = None
+        if result.masks is not None:
+            masks = (np.clip(result.masks[0, :, 0], 0, 1) * 255 + 0.5).astype(np.uint8)
+        for t, frame in enumerate(frames):
+            stamp = stamp_ns + (t + 1) * self.period_ns
+            self.frames_pub.publish(image_message(frame, stamp, self.frame_id))
+            if masks is not None:
+                self.masks_pub.publish(image_message(masks[t], stamp, self.frame_id))
+        mosaic = np.concatenate(list(frames), axis=1)
+        if masks is not None:
+            mosaic = np.concatenate([mosaic, np.repeat(np.concatenate(list(masks), axis=1)[..., None], 3, 2)], axis=0)
+        self.mosaic_pub.publish(image_message(mosaic, stamp_ns, self.frame_id))
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PredictorNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0

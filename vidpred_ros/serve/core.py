@@ -1,0 +1,98 @@
+"""The predictor core: validates a request, runs one chunked batched rollout, times it.
+
+Everything a ROS service answers comes from here, so it is tested without ROS.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.network import Predictor
+from vidpred_ros.serve.context import Context
+
+
+@dataclass
+class PredictRequest:
+    actions: np.ndarray               # flat float32, num_candidates * horizon * action_dim
+    num_candidates: int
+    horizon: int
+    return_frames: bool = True
+    return_masks: bool = False
+
+
+@dataclass
+class PredictResult:
+    frames: np.ndarray | None         # (N, T, S, S, 3) uint8
+    masks: np.ndarray | None          # (N, T, M, S, S) float32
+    states: np.ndarray                # (N, T, D) float32
+    model_seconds: float
+
+
+class PredictorCore:
+    def __init__(self, model: Predictor, device: str = "cpu", max_candidate_steps: int = 20_000,
+                 chunk_size: int = 256):
+        if max_candidate_steps <= 0 or chunk_size <= 0:
+            raise InputError(f"max_candidate_steps and chunk_size must be positive, got "
+                             f"{max_candidate_steps}, {chunk_size}")
+        self.model = model.to(device).eval()
+        self.device = torch.device(device)
+        self.max_candidate_steps, self.chunk_size = max_candidate_steps, chunk_size
+
+    @property
+    def config(self):
+        return self.model.config
+
+    def warm_up(self) -> float:
+        """One small rollout so the first real request does not pay for lazy initialisation."""
+        c = self.config
+        k, s = c.context_frames, c.image_size
+        context = Context(np.zeros((k, s, s, 3), np.uint8), np.zeros((k, c.state_dim), np.float32),
+                          np.zeros((k - 1, c.action_dim), np.float32), 0, 0.0)
+        start = time.perf_counter()
+        self.predict(context, PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1))
+        return time.perf_counter() - start
+
+    def validate(self, request: PredictRequest) -> np.ndarray:
+        """The candidates as (N, T, A) float32, or InputError naming the field and value."""
+        n, t, a = request.num_candidates, request.horizon, self.config.action_dim
+        if n <= 0 or t <= 0:
+            raise InputError(f"num_candidates and horizon must be positive, got {n} and {t}")
+        if n * t > self.max_candidate_steps:
+            raise InputError(f"num_candidates x horizon = {n} x {t} = {n * t} exceeds the limit "
+                             f"max_candidate_steps={self.max_candidate_steps}")
+        actions = np.asarray(request.actions, dtype=np.float32).reshape(-1)
+        if actions.size != n * t * a:
+            raise InputError(f"actions has {actions.size} values; num_candidates x horizon x action_dim = "
+                             f"{n} x {t} x {a} = {n * t * a}")
+        if not np.all(np.isfinite(actions)):
+            bad = int(np.flatnonzero(~np.isfinite(actions))[0])
+            raise InputError(f"actions[{bad}] is {actions[bad]}: every action must be finite")
+        return actions.reshape(n, t, a)
+
+    def predict(self, context: Context, request: PredictRequest) -> PredictResult:
+        actions = self.validate(request)
+        c = self.config
+        if context.actions.shape != (c.context_frames - 1, c.action_dim):
+            raise InputError(f"context actions have shape {context.actions.shape}, the model needs "
+                             f"({c.context_frames - 1}, {c.action_dim})")
+        device = self.device
+        start = time.perf_counter()
+        prediction = self.model.rollout(
+            torch.from_numpy(to_model_input(context.frames)).to(device),
+            torch.from_numpy(context.states).to(device), torch.from_numpy(context.actions).to(device),
+            torch.from_numpy(actions).to(device), return_masks=request.return_masks, return_transforms=False,
+            chunk_size=self.chunk_size)
+        frames = None
+        if request.return_frames:
+            frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
+            frames = frames.cpu().numpy()
+        masks = prediction.masks.float().cpu().numpy() if request.return_masks and prediction.masks is not None \
+            else None
+        states = prediction.states.float().cpu().numpy()
+        return PredictResult(frames, masks, states, time.perf_counter() - start)

@@ -1,0 +1,1 @@
+"""Training, metrics, evaluation and pictures."""

@@ -1,0 +1,265 @@
+"""The training loop: one function, read top to bottom (after nanoGPT's train.py).
+
+Data order, scheduled-sampling draws and everything else random are pure
+functions of (seed, step), so ``--resume`` from a checkpoint continues exactly
+where the killed run would have gone. Checkpoints are folders written
+atomically (model.safetensors, which alone rebuilds the model, and
+trainer.safetensors with the optimiser state and step); ``last`` names the
+newest. Runs under ``torchrun`` use DistributedDataParallel, each rank taking
+its slice of every global batch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from vidpred_ros.data.dataset import ShardDataset
+from vidpred_ros.errors import InputError
+from vidpred_ros.fileio import atomic_directory, atomic_write_text
+from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
+from vidpred_ros.model.config import ModelConfig
+from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
+from vidpred_ros.train.config import TrainConfig
+from vidpred_ros.train.metrics import psnr, ssim
+
+LAST = "last"
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (the loss diverged); the message says which checkpoint is good."""
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    if name == "auto":
+        return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def batch_indices(step: int, batch_size: int, count: int, seed: int) -> np.ndarray:
+    """The global batch of a step: consecutive slots of a stream of per-epoch permutations."""
+    slots = np.arange(step * batch_size, (step + 1) * batch_size)
+    epochs, positions = np.divmod(slots, count)
+    out = np.empty(batch_size, dtype=np.int64)
+    for epoch in np.unique(epochs):
+        permutation = np.random.default_rng([seed, int(epoch)]).permutation(count)
+        out[epochs == epoch] = permutation[positions[epochs == epoch]]
+    return out
+
+
+def sequence_loss(model_out, frames: torch.Tensor, states: torch.Tensor, context: int,
+                  state_weight: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean over the predicted frames of pixel MSE, plus state_weight times the state MSE (the original)."""
+    image = (model_out.frames[:, context - 1:].float() - frames[:, context:]).square().mean()
+    state = (model_out.states[:, context - 1:].float() - states[:, context:]).square().mean()
+    return image + state_weight * state, image, state
+
+
+def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
+    """The model a run trains, with the data's image size, vector sizes and normalisation."""
+    manifest, stats = dataset.manifest, dataset.stats
+    # A constant component (e.g. pitch in the simulator) has std 0: leave it unscaled.
+    fix = [s if s > 1e-6 else 1.0 for s in stats["state_std"]], [s if s > 1e-6 else 1.0 for s in stats["action_std"]]
+    return ModelConfig.for_name(config.model, config.preset, image_size=manifest["image_size"],
+                                state_dim=manifest["state_dim"], action_dim=manifest["action_dim"],
+                                context_frames=config.context_frames, frame_rate_hz=manifest["frame_rate_hz"],
+                                state_mean=tuple(stats["state_mean"]), state_std=tuple(fix[0]),
+                                action_mean=tuple(stats["action_mean"]), action_std=tuple(fix[1]))
+
+
+def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
+    batch = dataset.batch(torch.from_numpy(indices))
+    return {key: value.to(device, non_blocking=True) for key, value in batch.items()}
+
+
+@torch.no_grad()
+def validate(model: Predictor, dataset: ShardDataset, config: TrainConfig, device: torch.device,
+             autocast) -> dict[str, Any]:
+    """Loss and per-step PSNR/SSIM on the validation split, scheduled sampling off."""
+    model.eval()
+    count = min(len(dataset), config.val_batches * config.batch_size)
+    losses, psnrs, ssims = [], [], []
+    for start in range(0, count, config.batch_size):
+        batch = _get_batch(dataset, np.arange(start, min(count, start + config.batch_size)), device)
+        with autocast:
+            out = model(batch["frames"], batch["states"], batch["actions"])
+        loss, _, _ = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
+                                   config.state_loss_weight)
+        predicted, truth = out.frames[:, config.context_frames - 1:].float(), batch["frames"][:, config.context_frames:]
+        losses.append(loss.item() * len(truth))
+        psnrs.append(psnr(predicted.clamp(0, 1), truth))
+        ssims.append(ssim(predicted.clamp(0, 1), truth))
+    model.train()
+    return {"loss": sum(losses) / count, "psnr": torch.cat(psnrs).mean(0).tolist(),
+            "ssim": torch.cat(ssims).mean(0).tolist(), "sequences": count}
+
+
+def save_training_checkpoint(run: Path, model: Predictor, optimizer: torch.optim.Optimizer, step: int,
+                             extra: dict[str, Any]) -> Path:
+    """Write checkpoints/step-N/ atomically, point ``last`` at it, keep the two newest."""
+    folder = run / "checkpoints" / f"step-{step:08d}"
+    state = optimizer.state_dict()
+    tensors = {f"state.{i}.{k}": v.detach().cpu().contiguous() for i, s in state["state"].items()
+               for k, v in s.items()}
+    meta = {"step": str(step), "param_groups": json.dumps(state["param_groups"]), "extra": json.dumps(extra)}
+
+    def fill(tmp: Path) -> None:
+        save_checkpoint(tmp / "model.safetensors", model, extra={"step": str(step)})
+        save_file(tensors, str(tmp / "trainer.safetensors"), metadata=meta)
+
+    atomic_directory(folder, fill)
+    atomic_write_text(run / "checkpoints" / LAST, folder.name + "\n")
+    for old in sorted((run / "checkpoints").glob("step-*"))[:-2]:
+        for file in old.iterdir():
+            file.unlink()
+        old.rmdir()
+    return folder
+
+
+def load_training_checkpoint(run: Path, model: Predictor, optimizer: torch.optim.Optimizer) -> tuple[int, dict]:
+    pointer = run / "checkpoints" / LAST
+    if not pointer.is_file():
+        raise InputError(f"--resume: {run} has no checkpoint to resume from ({pointer} is missing)")
+    folder = run / "checkpoints" / pointer.read_text().strip()
+    saved = load_model(folder / "model.safetensors")
+    if saved.config != model.config:
+        raise InputError(f"--resume: {folder} holds model {saved.config.name} with another config than this run")
+    model.load_state_dict(saved.state_dict())
+    meta = read_metadata(folder / "trainer.safetensors")
+    tensors = load_file(str(folder / "trainer.safetensors"))
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for key, value in tensors.items():
+        _, index, name = key.split(".", 2)
+        state.setdefault(int(index), {})[name] = value
+    optimizer.load_state_dict({"state": state, "param_groups": json.loads(meta["param_groups"])})
+    return int(meta["step"]), json.loads(meta["extra"])
+
+
+def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) a run; returns a summary with throughput and the last validation."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    device = resolve_device(config.device, local_rank)
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    if config.batch_size % world:
+        raise InputError(f"batch_size={config.batch_size} must divide evenly over {world} processes")
+    if not config.data:
+        raise InputError("no training data: set data=DIR (a shard folder) or pass --data")
+    run = Path(config.out)
+    if rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        if not resume and (run / "checkpoints" / LAST).exists():
+            raise InputError(f"run folder {run} already holds checkpoints: pass --resume or choose another --out")
+        atomic_write_text(run / "config.json", json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
+
+    data_device = device if config.in_memory else torch.device("cpu")
+    train_set = ShardDataset(config.data, config.sequence_length, "train", config.val_fraction, config.seed,
+                             in_memory=config.in_memory, device=data_device)
+    val_set = ShardDataset(config.data, config.sequence_length, "val", config.val_fraction, config.seed,
+                           in_memory=config.in_memory, device=data_device, check=False)
+    if len(train_set) == 0 or len(val_set) == 0:
+        raise InputError(f"{config.data}: {len(train_set)} training and {len(val_set)} validation windows of "
+                         f"{config.sequence_length} frames; need both")
+
+    torch.manual_seed(config.seed)
+    model = build_model(model_config_for(config, train_set)).to(device)
+    if not any(True for _ in model.parameters()):
+        raise InputError(f"model {config.model!r} has no parameters to train")
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    step, extra = (load_training_checkpoint(run, model, optimizer) if resume else (0, {}))
+    trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" and config.bf16
+                else nullcontext())
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+        writer = SummaryWriter(str(run / "tensorboard"), purge_step=step)
+
+    local_batch = config.batch_size // world
+    bar = tqdm(total=config.iterations, initial=step, unit="it", disable=not progress or rank != 0,
+               desc=f"train {model.config.name}/{model.config.preset}")
+    last_val: dict[str, Any] = extra.get("last_val", {})
+    start_time, start_step = time.perf_counter(), step
+    model.train()
+    while step < config.iterations:
+        indices = batch_indices(step, config.batch_size, len(train_set), config.seed)[rank::world]
+        batch = _get_batch(train_set, indices, device)
+        ground_truth = scheduled_sampling_count(step, local_batch, config.schedule_k)
+        generator = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
+        with autocast:
+            out = trained(batch["frames"], batch["states"], batch["actions"], num_ground_truth=ground_truth,
+                          generator=generator)
+        loss, image_loss, state_loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
+                                                     config.state_loss_weight)
+        if not torch.isfinite(loss):
+            good = (run / "checkpoints" / LAST).read_text().strip() if (run / "checkpoints" / LAST).exists() else None
+            raise TrainingError(f"loss became {loss.item()} at step {step}; stopped without saving. "
+                                f"Last good checkpoint: {run / 'checkpoints' / good if good else 'none'}")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        step += 1
+        bar.update(1)
+        if rank == 0:
+            if step % config.log_every == 0 or step == config.iterations:
+                elapsed = time.perf_counter() - start_time
+                rate = (step - start_step) * config.batch_size / max(elapsed, 1e-9)
+                bar.set_postfix(loss=f"{loss.item():.5f}", samples_s=f"{rate:.1f}", gt=ground_truth)
+                writer.add_scalar("train/loss", loss.item(), step)
+                writer.add_scalar("train/image_mse", image_loss.item(), step)
+                writer.add_scalar("train/state_mse", state_loss.item(), step)
+                writer.add_scalar("train/ground_truth_inputs", ground_truth, step)
+                writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
+                writer.add_scalar("train/samples_per_s", rate, step)
+            if step % config.val_every == 0 or step == config.iterations:
+                last_val = validate(model, val_set, config, device, autocast)
+                writer.add_scalar("val/loss", last_val["loss"], step)
+                for t, (p, s) in enumerate(zip(last_val["psnr"], last_val["ssim"])):
+                    writer.add_scalar(f"val_psnr/step_{t + 1:02d}", p, step)
+                    writer.add_scalar(f"val_ssim/step_{t + 1:02d}", s, step)
+                writer.add_scalar("val/psnr_mean", float(np.mean(last_val["psnr"])), step)
+            if step % config.image_every == 0 or step == config.iterations:
+                _log_images(writer, model, val_set, config, device, autocast, step)
+            if step % config.checkpoint_every == 0 or step == config.iterations:
+                save_training_checkpoint(run, model, optimizer, step, {"last_val": last_val})
+                writer.flush()
+    bar.close()
+    seconds = time.perf_counter() - start_time
+    if writer is not None:
+        writer.close()
+    if world > 1:
+        dist.barrier()
+    return {"run": str(run), "model": model.config.name, "preset": model.config.preset, "steps": step,
+            "trained_steps": step - start_step, "seconds": seconds, "device": str(device), "world_size": world,
+            "samples_per_s": (step - start_step) * config.batch_size / seconds if seconds > 0 else 0.0,
+            "last_val": last_val}
+
+
+@torch.no_grad()
+def _log_images(writer, model: Predictor, dataset: ShardDataset, config: TrainConfig, device, autocast,
+                step: int) -> None:
+    """Ground truth over prediction for the first validation sequence, one image per time step."""
+    batch = _get_batch(dataset, np.arange(1), device)
+    model.eval()
+    with autocast:
+        out = model(batch["frames"], batch["states"], batch["actions"])
+    model.train()
+    k = config.context_frames
+    truth, predicted = batch["frames"][0, k:], out.frames[0, k - 1:].float().clamp(0, 1)
+    writer.add_images("val/ground_truth_over_prediction", torch.cat([truth, predicted], dim=2), step)

@@ -1,0 +1,44 @@
+"""Per-frame image metrics by the protocol of REFERENCE section 4.
+
+On [0, 1] floats, per image, then averaged over sequences per time step.
+PSNR = 10 log10(1 / MSE) over (C, H, W). SSIM: 11x11 Gaussian window with
+sigma 1.5, K1 = 0.01, K2 = 0.03, population statistics, computed per channel
+on the valid region only (the border a window cannot cover is cropped, not
+padded), then averaged. Written here, in torch, so it batches on any device;
+a test holds it against scikit-image's reference implementation.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def psnr(predicted: torch.Tensor, target: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
+    """(..., C, H, W) -> (...) PSNR in dB of each image."""
+    mse = (predicted.float() - target.float()).square().mean(dim=(-3, -2, -1))
+    return 10.0 * torch.log10(1.0 / mse.clamp_min(eps))
+
+
+def _gaussian_window(size: int, sigma: float, device: torch.device) -> torch.Tensor:
+    coords = torch.arange(size, dtype=torch.float32, device=device) - (size - 1) / 2
+    g = torch.exp(-coords.square() / (2 * sigma ** 2))
+    g = g / g.sum()
+    return (g[:, None] * g[None, :])[None, None]
+
+
+def ssim(predicted: torch.Tensor, target: torch.Tensor, window: int = 11, sigma: float = 1.5,
+         k1: float = 0.01, k2: float = 0.03) -> torch.Tensor:
+    """(..., C, H, W) -> (...) mean SSIM of each image over channels and valid pixels."""
+    shape = predicted.shape
+    x = predicted.float().reshape(-1, 1, *shape[-2:])
+    y = target.float().reshape(-1, 1, *shape[-2:])
+    kernel = _gaussian_window(window, sigma, x.device)
+    mu_x, mu_y = F.conv2d(x, kernel), F.conv2d(y, kernel)
+    sxx = F.conv2d(x * x, kernel) - mu_x ** 2
+    syy = F.conv2d(y * y, kernel) - mu_y ** 2
+    sxy = F.conv2d(x * y, kernel) - mu_x * mu_y
+    c1, c2 = k1 ** 2, k2 ** 2
+    value = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x ** 2 + mu_y ** 2 + c1) * (sxx + syy + c2))
+    per_channel = value.mean(dim=(-3, -2, -1)).reshape(*shape[:-2])
+    return per_channel.mean(dim=-1)

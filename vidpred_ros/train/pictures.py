@@ -1,0 +1,77 @@
+"""`vidpred predict`: the paper's counterfactual figure as a GIF or MP4.
+
+Ground truth, then the prediction under each action set, then the background
+mask (what the model copies from the previous frame) and the strongest
+transformed-image mask, side by side. Action sets are relative to the last
+context state, because the actions are absolute commanded poses: ``zero``
+holds still there, ``scale:1.5`` moves 1.5 times as far as recorded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.errors import InputError
+from vidpred_ros.fileio import atomic_write
+from vidpred_ros.model.network import Predictor
+from vidpred_ros.viz import tile_rows, to_uint8, write_gif
+
+
+def counterfactual(kind: str, recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """One action set (T, A): "recorded", "zero" (hold still at origin) or "scale:F"."""
+    if kind == "recorded":
+        return recorded
+    if kind == "zero":
+        return np.broadcast_to(origin, recorded.shape).copy()
+    if kind.startswith("scale:"):
+        try:
+            factor = float(kind.split(":", 1)[1])
+        except ValueError:
+            raise InputError(f"action set {kind!r}: the factor must be a number, e.g. scale:1.5") from None
+        return origin + factor * (recorded - origin)
+    raise InputError(f"unknown action set {kind!r}; use recorded, zero or scale:F")
+
+
+def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
+                      action_sets: list[str], horizon: int) -> tuple[list[np.ndarray], Any]:
+    """Rows for the picture, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
+    k = model.config.context_frames
+    if len(images) < k + horizon:
+        raise InputError(f"the episode has {len(images)} frames, fewer than context {k} + horizon {horizon}")
+    frames = to_model_input(images[:k + horizon])
+    recorded = actions[k - 1:k - 1 + horizon]
+    candidates = np.stack([counterfactual(kind, recorded, states[k - 1]) for kind in action_sets])
+    prediction = model.rollout(torch.from_numpy(frames[:k]), torch.from_numpy(states[:k].astype(np.float32)),
+                               torch.from_numpy(actions[:k - 1].astype(np.float32)),
+                               torch.from_numpy(candidates.astype(np.float32)))
+    rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
+                                     for i in range(len(action_sets))]
+    if prediction.masks is not None:
+        masks = prediction.masks[0].numpy()
+        rows.append(to_uint8(masks[:, :1]))
+        if masks.shape[1] > 1:
+            rows.append(to_uint8(masks[:, 1:].max(axis=1, keepdims=True)))
+    return rows, prediction
+
+
+def write_video(path: Path, rows: list[np.ndarray], fps: float = 5.0) -> None:
+    canvas = tile_rows(rows, scale=3)
+    if path.suffix.lower() == ".gif":
+        write_gif(path, canvas, fps=fps)
+    elif path.suffix.lower() == ".mp4":
+        import imageio.v2 as imageio
+
+        def write(tmp: Path) -> None:
+            # The ffmpeg binary ships inside the imageio-ffmpeg wheel.
+            with imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1) as video:
+                for frame in canvas:
+                    video.append_data(frame)
+
+        atomic_write(path, write)
+    else:
+        raise InputError(f"--out must end in .gif or .mp4, got {path}")
