@@ -21,7 +21,7 @@ install(DIRECTORY vidpred_ros/
   DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE
 )
-install(PROGRAMS scripts/predictor scripts/bag2shards
+install(PROGRAMS scripts/predictor scripts/bag2shards scripts/bench_service
   DESTINATION lib/${PROJECT_NAME}
 )
 install(DIRECTORY launch config models

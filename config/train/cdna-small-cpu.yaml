@@ -1,15 +1,15 @@
 # The shipped default model: small CDNA trained on simulated seen-object pushes on a 2-core CPU in
-# about an hour. Departs from the paper's defaults only where the CPU budget forces it: 1,500
-# iterations instead of 100k, so scheduled sampling uses k = 110 (ground truth fades out by ~900
+# under an hour. Departs from the paper's defaults only where the CPU budget forces it: 1,200
+# iterations instead of 100k, so scheduled sampling uses k = 90 (ground truth fades out by ~800
 # iterations, as k = 900 does by ~9,850 in the paper's run).
 model: cdna
 preset: small
-iterations: 1500
+iterations: 1200
 batch_size: 32
 lr: 0.001
 sequence_length: 10
 context_frames: 2
-schedule_k: 110
+schedule_k: 90
 state_loss_weight: 0.0001
 val_every: 100
 val_batches: 4

@@ -23,10 +23,13 @@ def shards(write_bag, tmp_path: Path) -> Path:
 def test_windows_and_deterministic_disjoint_split(shards: Path) -> None:
     every = ShardDataset(shards, sequence_length=10, split="all")
     assert len(every) == 6 * (21 - 10 + 1)
-    train = ShardDataset(shards, sequence_length=10, split="train", val_fraction=0.3)
-    val = ShardDataset(shards, sequence_length=10, split="val", val_fraction=0.3)
-    assert len(train) + len(val) == len(every) and len(val) > 0
-    assert len(ShardDataset(shards, sequence_length=10, split="val", val_fraction=0.3)) == len(val)
+    train = ShardDataset(shards, sequence_length=10, split="train", val_fraction=0.5)
+    val = ShardDataset(shards, sequence_length=10, split="val", val_fraction=0.5)
+    assert len(train) + len(val) == len(every)
+    again = ShardDataset(shards, sequence_length=10, split="val", val_fraction=0.5)
+    assert np.array_equal(again.windows, val.windows)
+    assert len(ShardDataset(shards, sequence_length=10, split="val", val_fraction=0.0)) == 0
+    assert len(ShardDataset(shards, sequence_length=10, split="train", val_fraction=1.0)) == 0
     sample = every[0]
     assert sample["frames"].shape == (10, 3, 16, 16) and sample["frames"].dtype == torch.float32
     assert sample["states"].shape == (10, 5) and sample["actions"].shape == (9, 5)

@@ -10,6 +10,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -138,16 +139,20 @@ ROS2 = shutil.which("ros2")
 
 
 @pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
-def test_ros2_launch_and_service_call(tmp_path: Path) -> None:
-    env = {**os.environ, "ROS_DOMAIN_ID": str(140 + os.getpid() % 90)}
-    launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "predictor.launch.py"], env=env,
+def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
+    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
+    env = {**os.environ, "ROS_DOMAIN_ID": str(140 + os.getpid() % 90),
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    params = tmp_path / "predictor.yaml"
+    params.write_text(f"predictor:\n  ros__parameters:\n    model: {checkpoint}\n    chunk_size: 64\n")
+    launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "predictor.launch.py", f"params:={params}"], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         answer = None
-        for _ in range(60):
+        for _ in range(5):
             result = subprocess.run([ROS2, "service", "call", "/predictor/predict", "vidpred_ros/srv/PredictActions",
                                      "{actions: [0.5, 0.0, 0.1, 1.5, 0.0], num_candidates: 1, horizon: 1}"],
-                                    env=env, capture_output=True, text=True, timeout=60)
+                                    env=env, capture_output=True, text=True, timeout=120)
             if "response:" in result.stdout:
                 answer = result.stdout
                 break

@@ -15,6 +15,7 @@ Topics (remap them): ``image`` (sensor_msgs/Image, best effort), ``pose`` and
 from __future__ import annotations
 
 import array
+import signal
 import threading
 import time
 from pathlib import Path
@@ -120,7 +121,7 @@ class PredictorNode(Node):
             self.buffer.add_command(stamp_to_ns(msg.header.stamp), pose_to_vector(*pose_to_arrays(msg)))
 
     # -- service -----------------------------------------------------------------------------
-    def _context(self, request) -> Context:
+    def _prediction_context(self, request) -> Context:
         if not request.context_images and not request.context_poses:
             now = self.get_clock().now().nanoseconds
             with self.lock:
@@ -143,7 +144,7 @@ class PredictorNode(Node):
     def on_predict(self, request, response):
         start = time.perf_counter()
         try:
-            context = self._context(request)
+            context = self._prediction_context(request)
             result = self.core.predict(context, PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks))
@@ -197,6 +198,8 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # ros2 launch forwards SIGINT after the terminal's own: a second one must not break the cleanup.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

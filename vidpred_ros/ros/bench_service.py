@@ -1,0 +1,93 @@
+"""`ros2 run vidpred_ros bench_service`: service latency against the pure model time, as JSON.
+
+Publishes a 30 Hz camera and poses to a running predictor, then times
+``~/predict`` calls from this separate client for each candidate count. The
+overhead is what the call costs beyond the rollout itself: messages,
+validation, conversion and transport.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+
+from vidpred_ros.srv import PredictActions
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--service", default="/predictor/predict")
+    parser.add_argument("--candidates", default="1,10,100")
+    parser.add_argument("--horizon", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--return-frames", action="store_true")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
+    rclpy.init()
+    node = rclpy.create_node("predictor_bench")
+    images = node.create_publisher(Image, "image", qos_profile_sensor_data)
+    poses = node.create_publisher(PoseStamped, "pose", 10)
+    client = node.create_client(PredictActions, args.service)
+    executor = MultiThreadedExecutor(num_threads=2)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    stop = threading.Event()
+
+    def publish_sensors() -> None:
+        while not stop.is_set():
+            stamp = node.get_clock().now().to_msg()
+            image = Image(height=512, width=640, encoding="rgb8", step=640 * 3)
+            image.header.stamp = stamp
+            image.data = np.full((512, 640, 3), 128, dtype=np.uint8).tobytes()
+            images.publish(image)
+            pose = PoseStamped()
+            pose.header.stamp = stamp
+            pose.pose.orientation.x = 1.0
+            poses.publish(pose)
+            time.sleep(1 / 30)
+
+    threading.Thread(target=publish_sensors, daemon=True).start()
+    if not client.wait_for_service(timeout_sec=30.0):
+        print(f"no service {args.service}", file=sys.stderr)
+        return 1
+    time.sleep(1.0)
+    results = []
+    try:
+        for count in (int(c) for c in args.candidates.split(",")):
+            request = PredictActions.Request()
+            request.actions = np.zeros(count * args.horizon * 5, dtype=np.float32).tolist()
+            request.num_candidates, request.horizon = count, args.horizon
+            request.return_frames = args.return_frames
+            latencies, model, inside = [], [], []
+            for repeat in range(args.repeats + 1):
+                start = time.perf_counter()
+                answer = client.call(request)
+                elapsed = time.perf_counter() - start
+                if not answer.success:
+                    print(f"call failed: {answer.message}", file=sys.stderr)
+                    return 1
+                if repeat:  # the first call is warm-up
+                    latencies.append(elapsed)
+                    model.append(answer.model_seconds)
+                    inside.append(answer.total_seconds)
+            latency, pure = statistics.median(latencies), statistics.median(model)
+            results.append({"candidates": count, "horizon": args.horizon, "latency_s": latency,
+                            "model_s": pure, "in_node_s": statistics.median(inside),
+                            "overhead_fraction": (latency - pure) / pure})
+    finally:
+        stop.set()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+    print(json.dumps({"service": args.service, "return_frames": args.return_frames, "results": results}, indent=2))
+    return 0
