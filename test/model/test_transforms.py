@@ -29,12 +29,14 @@ def test_normalize_kernels_is_relu_shift_then_sum() -> None:
     assert torch.all(kernel > 0)
 
 
-def test_cdna_matches_loop_convolution() -> None:
+@pytest.mark.parametrize("grad", [True, False], ids=["training-path", "planning-path"])
+def test_cdna_matches_loop_convolution(grad: bool) -> None:
     rng = np.random.default_rng(1)
     image = rng.random((2, 3, 7, 9))
     kernels = rng.random((2, 4, 5, 5))
     kernels /= kernels.sum(axis=(2, 3), keepdims=True)
-    out = cdna_transform(torch.from_numpy(image), torch.from_numpy(kernels)).numpy()
+    with torch.set_grad_enabled(grad):
+        out = cdna_transform(torch.from_numpy(image), torch.from_numpy(kernels)).numpy()
     assert out.shape == (2, 4, 3, 7, 9)
     for b in range(2):
         for n in range(4):

@@ -26,17 +26,23 @@ def cdna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     """Convolve each sample's image with its own K kernels, same kernel on every colour.
 
     image: (B, C, H, W); kernels: (B, K, k, k) normalised. Returns (B, K, C, H, W).
-    Zero padding, as in the original. One batched matrix product over unfolded
-    patches, no per-sample loop: on CPU its backward pass is ~10x faster than a
-    grouped convolution with one group per sample.
+    Zero padding, as in the original; no per-sample loop. Two equal formulations:
+    without gradients (planning) one grouped convolution, samples as groups, is
+    fastest; with gradients a batched matrix product over unfolded patches is,
+    because a grouped convolution's backward pass is ~10x slower on CPU.
     """
     batch, channels, height, width = image.shape
     num, size = kernels.shape[1], kernels.shape[-1]
-    patches = F.unfold(image, size, padding=size // 2)  # (B, C*k*k, H*W): I(x+i-r, y+j-r)
+    # Flipping turns PyTorch's cross-correlation (and unfold's I(x + k)) into the paper's convolution.
+    flipped = kernels.flip(-1, -2).to(image.dtype)
+    if not torch.is_grad_enabled():
+        stacked = image.transpose(0, 1)  # (C, B, H, W): colours become the conv batch
+        out = F.conv2d(stacked, flipped.reshape(batch * num, 1, size, size), padding=size // 2, groups=batch)
+        return out.reshape(channels, batch, num, height, width).permute(1, 2, 0, 3, 4)
+    patches = F.unfold(image, size, padding=size // 2)  # (B, C*k*k, H*W)
     patches = patches.view(batch, channels, size * size, height * width).transpose(1, 2)
-    # unfold samples I(x + k); the paper weights I(x - k): flip the kernels.
-    weights = kernels.flip(-1, -2).reshape(batch, num, size * size).to(patches.dtype)
-    out = torch.bmm(weights, patches.reshape(batch, size * size, channels * height * width))
+    out = torch.bmm(flipped.reshape(batch, num, size * size),
+                    patches.reshape(batch, size * size, channels * height * width))
     return out.view(batch, num, channels, height, width)
 
 
