@@ -36,6 +36,9 @@ def test_30hz_camera_gives_context_frames_100ms_apart() -> None:
     assert list(context.frames[:, 0, 0, 0]) == [24, 27, 30]  # images k = 24, 27, 30 of 30 Hz: 0.8, 0.9, 1.0 s
     np.testing.assert_allclose(context.states[:, 0], [0.8, 0.9, 1.0], atol=1e-6)
     np.testing.assert_allclose(context.actions[:, 0], [1.8, 1.9], atol=1e-6)  # commanded poses at 0.8, 0.9 s
+    late = buffer_with()
+    late.add_image(1033 * MS, np.zeros((24, 30, 3), dtype=np.uint8))  # its pose has not arrived yet
+    assert late.context(now_ns=1040 * MS, max_age_ns=500 * MS).stamp_ns == 1000 * MS
     without = buffer_with(commands=False).context(now_ns=1000 * MS, max_age_ns=500 * MS)
     np.testing.assert_allclose(without.actions[:, 0], [0.9, 1.0], atol=1e-6)  # fallback: next measured pose
 

@@ -56,7 +56,10 @@ class ContextBuffer:
         if not self.images or not self.states:
             raise InputError(f"no context yet: received {len(self.images)} image(s) and {len(self.states)} "
                              f"pose(s); is the camera publishing and the pose topic remapped?")
-        newest = max(stamp for stamp, _ in self.images)
+        # The newest image that the pose stream has caught up with (poses may arrive just after it).
+        newest_state = max(stamp for stamp, _ in self.states)
+        covered = [stamp for stamp, _ in self.images if stamp <= newest_state + self.tolerance_ns]
+        newest = max(covered) if covered else max(stamp for stamp, _ in self.images)
         age = now_ns - newest
         if age > max_age_ns:
             raise InputError(f"context is stale: the newest image is {age / 1e9:.2f} s old "
