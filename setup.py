@@ -19,7 +19,12 @@ setup(
         "rosbags>=0.10",
         "tqdm>=4.60",
         "tfrecord>=1.14",
+        "pyyaml>=6",
+        "tensorboard>=2.10",
+        "matplotlib>=3.6",
+        "imageio>=2.20",
+        "imageio-ffmpeg>=0.4",  # ships its own ffmpeg binary, for vidpred predict --out FILE.mp4
     ],
-    extras_require={"test": ["pytest>=7"]},
+    extras_require={"test": ["pytest>=7", "scikit-image>=0.19"]},
     entry_points={"console_scripts": ["vidpred=vidpred_ros.cli:main"]},
 )
