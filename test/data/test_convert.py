@@ -1,6 +1,5 @@
 """Bag conversion: storages, sync, segmentation, shards, resume, determinism and bad input."""
 
-import json
 import shutil
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.errors import InputError
+from vidpred_ros.messages import Topics
 
 OPTIONS = ConversionOptions(image_size=16)
 
@@ -147,7 +147,7 @@ def test_bad_bags_are_named_and_keep_going_converts_the_rest(write_bag, tmp_path
         with pytest.raises(InputError, match=message):
             read_episodes(bag, OPTIONS)
     with pytest.raises(InputError, match=r"camera topic '/cam' is missing"):
-        read_episodes(good, ConversionOptions(topics=__import__("vidpred_ros.messages").messages.Topics(image="/cam")))
+        read_episodes(good, ConversionOptions(topics=Topics(image="/cam")))
     out = tmp_path / "shards"
     with pytest.raises(InputError, match="truncated"):
         convert_all([truncated, good], out, OPTIONS, progress=False)
