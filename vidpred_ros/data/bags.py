@@ -25,9 +25,9 @@ from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.sync import synchronise
-from vidpred_ros.data.vectors import pose_to_vector
+from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics, message_to_rgb, pose_to_arrays, stamp_to_ns
+from vidpred_ros.messages import Topics, message_to_rgb, stamp_to_ns
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
@@ -65,10 +65,6 @@ def header_stamp_ns(raw: bytes | memoryview) -> int:
     little = bytes(raw[1:2]) == b"\x01"  # CDR encapsulation: 0x0001 little endian, 0x0000 big
     sec, nanosec = struct.unpack("<iI" if little else ">iI", bytes(raw[4:12]))
     return sec * 1_000_000_000 + nanosec
-
-
-def _pose_vector(msg: Any) -> np.ndarray:
-    return pose_to_vector(*pose_to_arrays(msg))
 
 
 def _connection(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str):
@@ -145,7 +141,7 @@ def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode]
             for connection, _, raw in reader.messages(connections=connections):
                 msg = reader.deserialize(raw, connection.msgtype)
                 stamps.append(stamp_to_ns(msg.header.stamp))
-                vectors.append(_pose_vector(msg))
+                vectors.append(pose_message_to_vector(msg))
             order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
             streams[role] = (np.array(stamps, dtype=np.int64)[order],
                              np.array(vectors, dtype=np.float32).reshape(-1, 5)[order])

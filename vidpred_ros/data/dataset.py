@@ -17,10 +17,16 @@ import numpy as np
 import torch
 
 from vidpred_ros.data.preprocess import to_model_input
-from vidpred_ros.data.shards import load_manifest, verify
+from vidpred_ros.data.shards import episode_field, load_manifest, verify
 from vidpred_ros.errors import InputError
 
 SPLITS = ("train", "val", "all")
+
+
+def split_key(episode: dict) -> str:
+    """The episode's id without the shard's path hash: the split follows the recording, not where it lies."""
+    shard, index = episode["id"].rsplit("/", 1)
+    return f"{shard.rsplit('-', 1)[0]}/{index}"
 
 
 def is_validation(episode_id: str, fraction: float, seed: int = 0) -> bool:
@@ -47,9 +53,9 @@ class ShardDataset(torch.utils.data.Dataset):
         self.sequence_length = sequence_length
         windows = []
         for episode in self.manifest["episodes"]:
-            if filters and any(episode.get(k, (episode.get("push") or {}).get(k)) != v for k, v in filters.items()):
+            if filters and any(episode_field(episode, k) != v for k, v in filters.items()):
                 continue
-            if split != "all" and is_validation(episode["id"], val_fraction, seed) != (split == "val"):
+            if split != "all" and is_validation(split_key(episode), val_fraction, seed) != (split == "val"):
                 continue
             for offset in range(0, episode["length"] - sequence_length + 1, stride):
                 windows.append((episode["shard"], episode["start"] + offset))

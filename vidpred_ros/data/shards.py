@@ -33,6 +33,11 @@ VERSION = 1
 ARRAYS = ("frames", "states", "actions", "episodes")
 
 
+def episode_field(episode: dict, key: str):
+    """A manifest episode's field, also when it came from a bag's push event (e.g. "objects")."""
+    return episode.get(key, (episode.get("push") or {}).get(key))
+
+
 def shard_name(source: str | Path) -> str:
     """A stable folder name for the shard of one source: its stem plus a hash of its full path."""
     path = Path(source).resolve()

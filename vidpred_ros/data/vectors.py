@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vidpred_ros.messages import pose_to_arrays
+
 VECTOR_FIELDS = ("x", "y", "z", "pitch", "yaw")
 VECTOR_DIM = len(VECTOR_FIELDS)
 
@@ -39,3 +41,8 @@ def pose_to_vector(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
     yaw = np.arctan2(axis_x[..., 1], axis_x[..., 0])
     return np.concatenate([np.asarray(position, dtype=np.float64), pitch[..., None], yaw[..., None]],
                           axis=-1).astype(np.float32)
+
+
+def pose_message_to_vector(msg) -> np.ndarray:
+    """A geometry_msgs PoseStamped (rosbags' or rclpy's class) to its 5-D vector."""
+    return pose_to_vector(*pose_to_arrays(msg))

@@ -32,9 +32,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.vectors import pose_to_vector
+from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, pose_to_arrays, stamp_to_ns
+from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.serve.core import PredictorCore, PredictRequest
@@ -114,11 +114,11 @@ class PredictorNode(Node):
 
     def on_pose(self, msg: PoseStamped) -> None:
         with self.lock:
-            self.buffer.add_state(stamp_to_ns(msg.header.stamp), pose_to_vector(*pose_to_arrays(msg)))
+            self.buffer.add_state(stamp_to_ns(msg.header.stamp), pose_message_to_vector(msg))
 
     def on_command(self, msg: PoseStamped) -> None:
         with self.lock:
-            self.buffer.add_command(stamp_to_ns(msg.header.stamp), pose_to_vector(*pose_to_arrays(msg)))
+            self.buffer.add_command(stamp_to_ns(msg.header.stamp), pose_message_to_vector(msg))
 
     # -- service -----------------------------------------------------------------------------
     def _prediction_context(self, request) -> Context:
@@ -132,7 +132,7 @@ class PredictorNode(Node):
             raise InputError(f"explicit context needs {k} context_images and {k} context_poses, got "
                              f"{len(request.context_images)} and {len(request.context_poses)}")
         frames = np.stack([crop_and_resize(image_to_rgb(m), config.image_size) for m in request.context_images])
-        states = np.stack([pose_to_vector(*pose_to_arrays(m)) for m in request.context_poses])
+        states = np.stack([pose_message_to_vector(m) for m in request.context_poses])
         actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) \
             else states[1:].reshape(-1)
         if actions.size != (k - 1) * config.action_dim:

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from vidpred_ros.data.dataset import ShardDataset
+from vidpred_ros.data.shards import episode_field, load_manifest
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
@@ -25,11 +26,7 @@ ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
 
 
 def object_groups(root: Path) -> list[str]:
-    from vidpred_ros.data.shards import load_manifest
-    groups = set()
-    for episode in load_manifest(root)["episodes"]:
-        groups.add(episode.get("objects") or (episode.get("push") or {}).get("objects") or "all")
-    return sorted(groups)
+    return sorted({episode_field(episode, "objects") or "all" for episode in load_manifest(root)["episodes"]})
 
 
 @torch.no_grad()
