@@ -37,14 +37,26 @@ class Prediction:
     physical units; masks (B, T, M, H, W), component 0 the previous frame, then
     the generated image (if any), then the transformed images; transforms:
     CDNA (B, T, K, k, k) kernels, DNA (B, T, k*k, H, W) per-pixel kernels,
-    STP (B, T, K, 2, 3) affine maps; None where the model has none or they were
-    not asked for.
+    STP (B, T, K, 2, 3) affine maps; pixel_maps (B, T, D, H, W): probability
+    maps moved by the masks and transforms exactly like the image (designated
+    pixels, for planning); None where the model has none or they were not asked for.
     """
 
     frames: torch.Tensor
     states: torch.Tensor
     masks: torch.Tensor | None = None
     transforms: torch.Tensor | None = None
+    pixel_maps: torch.Tensor | None = None
+
+    FIELDS = ("frames", "states", "masks", "transforms", "pixel_maps")
+
+    @classmethod
+    def concatenate(cls, parts: list[Prediction]) -> Prediction:
+        """Candidates of several chunks, in order."""
+        if len(parts) == 1:
+            return parts[0]
+        return cls(*(None if getattr(parts[0], f) is None else torch.cat([getattr(p, f) for p in parts])
+                     for f in cls.FIELDS))
 
 
 @dataclass
@@ -89,7 +101,7 @@ class Predictor(nn.Module):
     def rollout(self, context_frames: torch.Tensor, context_states: torch.Tensor,
                 context_actions: torch.Tensor, actions: torch.Tensor,
                 return_masks: bool = True, return_transforms: bool = True,
-                chunk_size: int | None = None) -> Prediction:
+                chunk_size: int | None = None, pixel_maps: torch.Tensor | None = None) -> Prediction:
         """Imagine N candidate futures of T steps from one shared context of K frames.
 
         context_frames (K, C, H, W) in [0, 1], K >= context_frames of the config;
@@ -98,23 +110,41 @@ class Predictor(nn.Module):
         candidates, action t moving predicted frame t-1 (the last context frame
         for t = 0) to frame t. Returns a Prediction over the T future frames.
         ``chunk_size`` bounds memory: the context is computed once, then the
-        candidates are imagined that many at a time.
+        candidates are imagined that many at a time. ``pixel_maps`` (D, H, W):
+        see ``imagine``.
         """
+        context = self.encode_context(context_frames, context_states, context_actions)
+        _check_tensor("actions", actions, 3, {2: self.config.action_dim})
+        if chunk_size is not None and chunk_size <= 0:
+            raise InputError(f"chunk_size must be positive, got {chunk_size}")
+        return Prediction.concatenate([self.imagine(context, chunk, return_masks, return_transforms, pixel_maps)
+                                       for chunk in actions.split(chunk_size or max(1, actions.shape[0]))])
+
+    @torch.no_grad()
+    def encode_context(self, context_frames: torch.Tensor, context_states: torch.Tensor,
+                       context_actions: torch.Tensor) -> tuple:
+        """Run the shared context once (batch 1); ``imagine`` continues from the result."""
         self._check_context(context_frames, context_states, context_actions)
+        return self._warm_up(context_frames, self._norm_state(context_states[:1]),
+                             self._norm_action(context_actions[None])[0])
+
+    @torch.no_grad()
+    def imagine(self, context: tuple, actions: torch.Tensor, return_masks: bool = True,
+                return_transforms: bool = True, pixel_maps: torch.Tensor | None = None) -> Prediction:
+        """N candidate futures (N, T, A) from an ``encode_context`` result; never changes it.
+
+        ``pixel_maps`` (D, H, W): non-negative maps over the last context frame
+        (e.g. one-hot at designated pixels), pushed through every step's masks and
+        transforms like the image, with no mass for the generated-pixel channel
+        (REFERENCE section 5); returned as ``pixel_maps`` (N, T, D, H, W).
+        """
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if actions.shape[0] == 0 or actions.shape[1] == 0:
             raise InputError(f"actions must hold at least one candidate of one step, got shape {tuple(actions.shape)}")
         _check_finite("actions", actions)
-        if chunk_size is not None and chunk_size <= 0:
-            raise InputError(f"chunk_size must be positive, got {chunk_size}")
-        context = self._warm_up(context_frames, self._norm_state(context_states[:1]),
-                                self._norm_action(context_actions[None])[0])
-        chunks = self._norm_action(actions).split(chunk_size or actions.shape[0])
-        parts = [self._imagine(context, chunk, return_masks, return_transforms) for chunk in chunks]
-        if len(parts) == 1:
-            return parts[0]
-        return Prediction(*(None if getattr(parts[0], f) is None else torch.cat([getattr(p, f) for p in parts])
-                            for f in ("frames", "states", "masks", "transforms")))
+        if pixel_maps is not None:
+            self._check_pixel_maps(pixel_maps)
+        return self._imagine(context, self._norm_action(actions), return_masks, return_transforms, pixel_maps)
 
     # -- normalisation of the robot vectors ---------------------------------------------------
     def _norm_state(self, state: torch.Tensor) -> torch.Tensor:
@@ -160,6 +190,13 @@ class Predictor(nn.Module):
         _check_finite("context_states", states)
         _check_finite("context_actions", actions)
 
+    def _check_pixel_maps(self, maps: torch.Tensor) -> None:
+        s = self.config.image_size
+        _check_tensor("pixel_maps", maps, 3, {1: s, 2: s})
+        _check_finite("pixel_maps", maps)
+        if maps.shape[0] == 0 or (maps < 0).any():
+            raise InputError(f"pixel_maps must hold at least one non-negative map, got shape {tuple(maps.shape)}")
+
     def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
                  return_transforms) -> Prediction:
         raise NotImplementedError
@@ -168,7 +205,7 @@ class Predictor(nn.Module):
         """Run the shared context once; returns what ``_imagine`` continues from."""
         raise NotImplementedError
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
         raise NotImplementedError
 
 
@@ -275,29 +312,42 @@ class VideoPredictor(Predictor):
         generated = enc7[:, :self.generated_channels] if self.generated_channels else None
         if config.kind == "dna":
             transforms = normalize_kernels(enc7[:, self.generated_channels:], dim=1)
-            transformed = dna_transform(prev_image, transforms).unsqueeze(1)
         else:
             flat = hidden5.flatten(1)
             if config.kind == "cdna":
                 k = config.kernel_size
-                logits = self.cdna_kernels(flat).view(-1, config.num_transforms, k, k)
-                transforms = normalize_kernels(logits, dim=(2, 3))
-                transformed = cdna_transform(prev_image, transforms)
+                transforms = normalize_kernels(self.cdna_kernels(flat).view(-1, config.num_transforms, k, k),
+                                               dim=(2, 3))
             else:
                 hidden = F.relu(self.stp_hidden(flat))
                 transforms = self.stp_affine(hidden).view(-1, config.num_transforms, 2, 3)
-                transformed = stp_transform(prev_image, transforms)
-        if config.drop_last_transform:
-            transformed = transformed[:, :-1]
         parts = [prev_image.unsqueeze(1)]
         if generated is not None:
             parts.append(torch.sigmoid(generated).unsqueeze(1))
-        parts.append(transformed)
+        parts.append(self._apply_transforms(prev_image, transforms))
         components = torch.cat(parts, dim=1)
         masks = torch.softmax(self.mask_logits(enc6), dim=1)
         image = composite(components, masks.to(components.dtype))
         return _Step(image, next_state, masks if want_masks else None,
                      transforms if want_transforms else None)
+
+    def _apply_transforms(self, images: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) images, any C, under one step's transforms: (B, K, C, H, W) transformed images."""
+        kind = self.config.kind
+        if kind == "dna":
+            transformed = dna_transform(images, transforms).unsqueeze(1)
+        elif kind == "cdna":
+            transformed = cdna_transform(images, transforms)
+        else:
+            transformed = stp_transform(images, transforms)
+        return transformed[:, :-1] if self.config.drop_last_transform else transformed
+
+    def _advect(self, maps: torch.Tensor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
+        """Move (B, D, H, W) maps like the image; the generated image's mask multiplies zero."""
+        components = torch.cat([maps.unsqueeze(1), self._apply_transforms(maps, transforms)], dim=1)
+        if self.generated_channels:
+            masks = torch.cat([masks[:, :1], masks[:, 2:]], dim=1)
+        return composite(components, masks.to(components.dtype))
 
     def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
               lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False) -> _Step:
@@ -329,24 +379,35 @@ class VideoPredictor(Predictor):
             state = self._step(frames[i:i + 1], state, context_actions[i:i + 1], lstm).state
         return lstm, state, frames[-1:]
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
         lstm, state, image = context
         lstm = list(lstm)  # each chunk expands its own copy; the context tensors are never changed
+        track = pixel_maps is not None
+        if track and not self.config.is_advection:
+            raise InputError(f"pixel_maps need a pixel-advection model (cdna, dna, stp or copy); "
+                             f"{self.config.kind} regresses pixels")
+        maps = pixel_maps.to(image.dtype)[None].expand(actions.shape[0], -1, -1, -1) if track else None
         steps: list[_Step] = []
+        map_steps: list[torch.Tensor] = []
         for t in range(actions.shape[1]):
-            step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms)
+            step = self._step(image, state, actions[:, t], lstm, return_masks or track, return_transforms or track)
+            if track:
+                maps = self._advect(maps, step.masks, step.transforms)
+                map_steps.append(maps)
             image, state = step.image, step.state
-            steps.append(step)
-        return self._stack(steps)
+            steps.append(_Step(step.image, step.state, step.masks if return_masks else None,
+                               step.transforms if return_transforms else None))
+        return self._stack(steps, map_steps)
 
-    def _stack(self, steps: list[_Step]) -> Prediction:
+    def _stack(self, steps: list[_Step], map_steps: list[torch.Tensor] | None = None) -> Prediction:
         def stacked(values: list[torch.Tensor | None]) -> torch.Tensor | None:
-            return None if values[0] is None else torch.stack(values, dim=1)
+            return None if not values or values[0] is None else torch.stack(values, dim=1)
 
         return Prediction(frames=torch.stack([s.image for s in steps], dim=1),
                           states=self._denorm_state(torch.stack([s.state for s in steps], dim=1)),
                           masks=stacked([s.masks for s in steps]),
-                          transforms=stacked([s.transforms for s in steps]))
+                          transforms=stacked([s.transforms for s in steps]),
+                          pixel_maps=stacked(map_steps or []))
 
 
 class CopyLastFrame(Predictor):
@@ -363,12 +424,14 @@ class CopyLastFrame(Predictor):
     def _warm_up(self, frames, state, context_actions) -> tuple:
         return frames[-1], state
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
         frame, state = context
         count, horizon = actions.shape[:2]
         predicted = frame[None, None].expand(count, horizon, *frame.shape)
         states = self._denorm_state(state)[:, None].expand(count, horizon, -1)
-        return Prediction(frames=predicted, states=states)
+        maps = None if pixel_maps is None else pixel_maps.to(frame.dtype)[None, None].expand(
+            count, horizon, *pixel_maps.shape)
+        return Prediction(frames=predicted, states=states, pixel_maps=maps)
 
 
 def build_model(config: ModelConfig) -> Predictor:

@@ -1,0 +1,1 @@
+"""Planning with the predictor: costs in the model's own terms and the cross-entropy method."""
