@@ -1,0 +1,119 @@
+"""The cross-entropy method over action sequences, as visual foresight uses it (REFERENCE section 5).
+
+A plan is ``distinct_actions`` knots of a P-dimensional action, each held for
+``action_repeat`` steps. Each iteration samples ``samples`` plans from a
+diagonal Gaussian (clipped to the bounds), scores them all in one call, and
+refits the Gaussian to the ``elites`` cheapest. Plain NumPy: the cost function
+may be an in-process model or a ROS service.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vidpred_ros.errors import InputError
+
+#: Scores (N, T, P) action sequences, returns (N,) costs (lower is better).
+CostFunction = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class CEMConfig:
+    samples: int = 200
+    iterations: int = 3
+    elites: int = 10
+    distinct_actions: int = 5
+    action_repeat: int = 3
+    low: tuple[float, ...] = (-1.0,)
+    high: tuple[float, ...] = (1.0,)
+    #: Initial standard deviation as a fraction of each dimension's half range.
+    initial_std: float = 0.5
+    #: Refitted deviations never fall below this fraction of the half range, so the search stays alive.
+    min_std: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("samples", "iterations", "elites", "distinct_actions", "action_repeat"):
+            if int(getattr(self, name)) <= 0:
+                raise InputError(f"CEM {name} must be positive, got {getattr(self, name)}")
+        if self.elites > self.samples:
+            raise InputError(f"CEM elites ({self.elites}) cannot exceed samples ({self.samples})")
+        low, high = np.asarray(self.low, float), np.asarray(self.high, float)
+        if low.shape != high.shape or low.ndim != 1 or not np.all(low < high):
+            raise InputError(f"CEM bounds need low < high in every dimension, got low={self.low} high={self.high}")
+        if not 0 < self.min_std <= self.initial_std:
+            raise InputError(f"CEM needs 0 < min_std <= initial_std, got {self.min_std} and {self.initial_std}")
+
+    @property
+    def horizon(self) -> int:
+        return self.distinct_actions * self.action_repeat
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.low)
+
+    def centre(self) -> np.ndarray:
+        return (np.asarray(self.low) + np.asarray(self.high)) / 2
+
+    def half_range(self) -> np.ndarray:
+        return (np.asarray(self.high) - np.asarray(self.low)) / 2
+
+
+@dataclass
+class CEMResult:
+    actions: np.ndarray        # (T, P) the cheapest sequence seen, knots repeated
+    cost: float
+    mean: np.ndarray           # (distinct_actions, P) the final distribution, for a warm start
+    std: np.ndarray
+    iteration_costs: list[tuple[float, float]] = field(default_factory=list)  # (best, elite mean) per iteration
+    evaluations: int = 0
+    seconds: float = 0.0
+
+
+def expand(knots: np.ndarray, repeat: int) -> np.ndarray:
+    """(..., K, P) knots to (..., K * repeat, P) steps."""
+    return np.repeat(knots, repeat, axis=-2)
+
+
+def shift_plan(mean: np.ndarray, executed_steps: int, config: CEMConfig) -> np.ndarray:
+    """Warm start after executing steps: the rest of the plan, padded with the centre of the bounds."""
+    if executed_steps < 0:
+        raise InputError(f"executed_steps must be >= 0, got {executed_steps}")
+    steps = expand(mean, config.action_repeat)[executed_steps:]
+    padding = np.tile(config.centre(), (config.horizon - len(steps), 1)) if len(steps) < config.horizon \
+        else np.zeros((0, config.action_dim))
+    return np.concatenate([steps, padding])[:config.horizon:config.action_repeat]
+
+
+def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
+        initial_mean: np.ndarray | None = None) -> CEMResult:
+    """Minimise ``cost_fn`` over action sequences; ``initial_mean`` (K, P) warm-starts the search."""
+    start = time.perf_counter()
+    shape = (config.distinct_actions, config.action_dim)
+    low, high = np.asarray(config.low), np.asarray(config.high)
+    mean = np.tile(config.centre(), (config.distinct_actions, 1)) if initial_mean is None \
+        else np.clip(np.asarray(initial_mean, dtype=float), low, high)
+    if mean.shape != shape:
+        raise InputError(f"initial_mean must have shape {shape}, got {mean.shape}")
+    std = np.tile(config.initial_std * config.half_range(), (config.distinct_actions, 1))
+    floor = config.min_std * config.half_range()
+    best_cost, best_knots = np.inf, mean
+    history = []
+    for _ in range(config.iterations):
+        knots = np.clip(mean + std * rng.standard_normal((config.samples, *shape)), low, high)
+        knots[0] = mean  # the current mean is always a candidate, so a warm start is never lost
+        costs = np.asarray(cost_fn(expand(knots, config.action_repeat)), dtype=float).reshape(-1)
+        if costs.shape != (config.samples,) or not np.all(np.isfinite(costs)):
+            raise InputError(f"the cost function must return {config.samples} finite costs, got shape "
+                             f"{costs.shape} with {int(np.sum(~np.isfinite(costs)))} non-finite")
+        order = np.argsort(costs, kind="stable")
+        elites = knots[order[:config.elites]]
+        if costs[order[0]] < best_cost:
+            best_cost, best_knots = float(costs[order[0]]), knots[order[0]].copy()
+        mean, std = elites.mean(axis=0), np.maximum(elites.std(axis=0), floor)
+        history.append((float(costs[order[0]]), float(costs[order[:config.elites]].mean())))
+    return CEMResult(expand(best_knots, config.action_repeat), best_cost, mean, std, history,
+                     config.samples * config.iterations, time.perf_counter() - start)
