@@ -109,3 +109,34 @@ def test_pose_and_stamp_conversion_with_rosbags_classes() -> None:
     position, quaternion = pose_to_arrays(msg)
     assert position.tolist() == [1, 2, 3] and quaternion.tolist() == [0, 0, 0, 1]
     assert stamp_to_ns(msg.header.stamp) == 3_000_000_005
+
+
+def test_scoring_in_chunks_matches_scoring_the_whole_rollout(core: PredictorCore) -> None:
+    from vidpred_ros.data.preprocess import to_model_input
+    from vidpred_ros.plan.costs import Goal, pixel_maps_at, score
+
+    actions = np.random.default_rng(2).normal(size=(7, 4, 5)).astype(np.float32)
+    goal = Goal(designated_pixels=np.array([[3.0, 4.0], [10.5, 12.0]]), goal_pixels=np.array([[8.0, 8.0], [1.0, 2.0]]))
+    result = core.predict(context(), PredictRequest(actions.reshape(-1), 7, 4, return_frames=False, goal=goal,
+                                                    return_step_costs=True))
+    assert result.frames is None and result.masks is None  # a planner's answer is small
+    assert result.costs.shape == (7,) and result.step_costs.shape == (7, 4)
+    assert result.pixel_positions.shape == (7, 4, 2, 2)
+    ctx = context()
+    whole = core.model.rollout(torch.from_numpy(to_model_input(ctx.frames)), torch.from_numpy(ctx.states),
+                               torch.from_numpy(ctx.actions), torch.from_numpy(actions),
+                               pixel_maps=pixel_maps_at(goal.designated_pixels, 16))
+    reference = score(whole, goal)
+    np.testing.assert_allclose(result.costs, reference.costs.numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(result.pixel_positions, reference.pixel_positions.numpy(), rtol=1e-5, atol=1e-5)
+    image_goal = Goal(goal_image=ctx.frames[-1])
+    by_image = core.predict(ctx, PredictRequest(actions.reshape(-1), 7, 4, return_frames=False, goal=image_goal))
+    assert by_image.costs.shape == (7,) and by_image.pixel_positions is None and by_image.step_costs is None
+
+
+def test_bad_goals_are_refused_before_the_rollout(core: PredictorCore) -> None:
+    from vidpred_ros.plan.costs import Goal
+
+    goal = Goal(designated_pixels=np.array([[30.0, 4.0]]), goal_pixels=np.array([[8.0, 8.0]]))
+    with pytest.raises(InputError, match=r"designated_pixels\[0\] = \[30.0, 4.0\] lies outside the model's 16x16"):
+        core.predict(context(), PredictRequest(np.zeros(10, np.float32), 1, 2, goal=goal))

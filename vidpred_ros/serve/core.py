@@ -1,5 +1,8 @@
-"""The predictor core: validates a request, runs one chunked batched rollout, times it.
+"""The predictor core: validates a request, runs one chunked batched rollout, scores it, times it.
 
+The context is encoded once; candidates are then imagined a chunk at a time and,
+when the request carries a goal, scored as they come (``vidpred_ros.plan.costs``),
+so a planner's request for hundreds of candidates keeps costs, not frames.
 Everything a ROS service answers comes from here, so it is tested without ROS.
 """
 
@@ -14,6 +17,7 @@ import torch
 from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.network import Predictor
+from vidpred_ros.plan.costs import Goal, pixel_maps_at, score
 from vidpred_ros.serve.context import Context
 
 
@@ -24,6 +28,8 @@ class PredictRequest:
     horizon: int
     return_frames: bool = True
     return_masks: bool = False
+    goal: Goal | None = None          # score the candidates against it
+    return_step_costs: bool = False
 
 
 @dataclass
@@ -32,6 +38,9 @@ class PredictResult:
     masks: np.ndarray | None          # (N, T, M, S, S) float32
     states: np.ndarray                # (N, T, D) float32
     model_seconds: float
+    costs: np.ndarray | None = None            # (N,) float32, when a goal was given
+    step_costs: np.ndarray | None = None       # (N, T) float32, on request
+    pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
 class PredictorCore:
@@ -77,22 +86,37 @@ class PredictorCore:
 
     def predict(self, context: Context, request: PredictRequest) -> PredictResult:
         actions = self.validate(request)
-        c = self.config
+        c, goal = self.config, request.goal
         if context.actions.shape != (c.context_frames - 1, c.action_dim):
             raise InputError(f"context actions have shape {context.actions.shape}, the model needs "
                              f"({c.context_frames - 1}, {c.action_dim})")
-        device = self.device
+        if goal is not None:
+            goal.validate(c.image_size, request.horizon)
+        device, model = self.device, self.model
         start = time.perf_counter()
-        prediction = self.model.rollout(
-            torch.from_numpy(to_model_input(context.frames)).to(device),
-            torch.from_numpy(context.states).to(device), torch.from_numpy(context.actions).to(device),
-            torch.from_numpy(actions).to(device), return_masks=request.return_masks, return_transforms=False,
-            chunk_size=self.chunk_size)
-        frames = None
-        if request.return_frames:
-            frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
-            frames = frames.cpu().numpy()
-        masks = prediction.masks.float().cpu().numpy() if request.return_masks and prediction.masks is not None \
-            else None
-        states = prediction.states.float().cpu().numpy()
-        return PredictResult(frames, masks, states, time.perf_counter() - start)
+        encoded = model.encode_context(torch.from_numpy(to_model_input(context.frames)).to(device),
+                                       torch.from_numpy(context.states).to(device),
+                                       torch.from_numpy(context.actions).to(device))
+        maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
+        parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
+        for chunk in torch.from_numpy(actions).to(device).split(self.chunk_size):
+            prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
+                                       pixel_maps=maps)
+            parts["states"].append(prediction.states.float().cpu().numpy())
+            if request.return_frames:
+                frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
+                parts["frames"].append(frames.cpu().numpy())
+            if request.return_masks and prediction.masks is not None:
+                parts["masks"].append(prediction.masks.float().cpu().numpy())
+            if goal is not None:
+                scored = score(prediction, goal)
+                parts["costs"].append(scored.costs.float().cpu().numpy())
+                if request.return_step_costs:
+                    parts["step_costs"].append(scored.step_costs.float().cpu().numpy())
+                if scored.pixel_positions is not None:
+                    parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
+        joined = {name: np.concatenate(values) if values else None for name, values in parts.items()}
+        return PredictResult(model_seconds=time.perf_counter() - start, **joined)
+
+
+PARTS = ("frames", "masks", "states", "costs", "step_costs", "pixel_positions")
