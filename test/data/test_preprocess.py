@@ -25,3 +25,17 @@ def test_downsampling_is_an_area_average() -> None:
 def test_bad_image_is_named() -> None:
     with pytest.raises(InputError, match="uint8 RGB"):
         preprocess_image(np.zeros((4, 4), dtype=np.uint8), 2)
+
+
+def test_camera_pixels_map_to_where_the_resized_image_puts_them() -> None:
+    from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, model_to_camera_pixels
+
+    image = np.zeros((128, 160, 3), dtype=np.uint8)
+    image[20:22, 40:42] = 255  # a 2x2 block centred on camera pixel (u, v) = (40.5, 20.5)
+    small = crop_and_resize(image, 64)[..., 0].astype(float)
+    v, u = np.nonzero(small)
+    centre = [np.average(u, weights=small[v, u]), np.average(v, weights=small[v, u])]
+    np.testing.assert_allclose(camera_to_model_pixels(np.array([40.5, 20.5]), 160, 128, 64), centre)
+    points = np.random.default_rng(0).uniform(0, 120, size=(5, 2))
+    np.testing.assert_allclose(model_to_camera_pixels(camera_to_model_pixels(points, 160, 128, 64), 160, 128, 64),
+                               points)

@@ -31,6 +31,23 @@ def crop_and_resize(image: np.ndarray, size: int) -> np.ndarray:
     return np.asarray(square)
 
 
+def camera_to_model_pixels(pixels: np.ndarray, width: int, height: int, size: int) -> np.ndarray:
+    """(..., 2) pixels (u, v) of a width x height camera image to the model's size x size image.
+
+    Pixel centres at integers: the crop shifts, the box resize scales about pixel edges.
+    """
+    side = min(width, height)
+    offset = np.array([(width - side) // 2, (height - side) // 2], dtype=float)
+    return (np.asarray(pixels, dtype=float) - offset + 0.5) * (size / side) - 0.5
+
+
+def model_to_camera_pixels(pixels: np.ndarray, width: int, height: int, size: int) -> np.ndarray:
+    """The inverse of ``camera_to_model_pixels``."""
+    side = min(width, height)
+    offset = np.array([(width - side) // 2, (height - side) // 2], dtype=float)
+    return (np.asarray(pixels, dtype=float) + 0.5) * (side / size) - 0.5 + offset
+
+
 def to_model_input(images: np.ndarray) -> np.ndarray:
     """(..., S, S, 3) uint8 -> (..., 3, S, S) float32 in [0, 1], the models' input."""
     return np.moveaxis(np.asarray(images, dtype=np.float32) / 255.0, -1, -3)

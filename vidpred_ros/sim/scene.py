@@ -57,6 +57,24 @@ class CameraSetup:
         fy = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
         return np.array([[fy, 0.0, self.width / 2], [0.0, fy, self.height / 2], [0.0, 0.0, 1.0]])
 
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) world points to (..., 2) pixels (u, v) of the rendered image, pixel centres at integers.
+
+        The same look-at view (up = +z) and vertical field of view that ``observe``
+        renders with; row 0 is the top of the image.
+        """
+        eye, target = np.asarray(self.eye), np.asarray(self.target)
+        forward = (target - eye) / np.linalg.norm(target - eye)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        offset = np.asarray(points, dtype=float) - eye
+        depth = offset @ forward
+        focal = self.intrinsics()[1, 1]
+        u = self.width / 2 - 0.5 + focal * (offset @ right) / depth
+        v = self.height / 2 - 0.5 - focal * (offset @ up) / depth
+        return np.stack([u, v], axis=-1)
+
 
 @dataclass
 class SceneOptions:
@@ -241,6 +259,11 @@ class PushScene:
             frames.append(self.observe())
             self._physics(SUBSTEPS)
         return frames
+
+    def step(self, position: np.ndarray) -> None:
+        """Command a tool position and run one 10 Hz frame of physics (live control)."""
+        self._command(position)
+        self._physics(SUBSTEPS)
 
     def observe(self) -> Frame:
         client, camera = self.client, self.options.camera
