@@ -57,6 +57,23 @@ def cmd_demo(args: argparse.Namespace) -> None:
     _print(result, False)
 
 
+def cmd_plan_demo(args: argparse.Namespace) -> None:
+    import dataclasses
+
+    from vidpred_ros.plan_demo import PlanDemoOptions, plan_demo_table, run_plan_demo
+
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(PlanDemoOptions) if hasattr(args, f.name)}
+    if "policies" in given:
+        given["policies"] = tuple(given["policies"].split(","))
+    summary = run_plan_demo(args.out, args.checkpoint, PlanDemoOptions(**given), device=args.device,
+                            progress=not args.json)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return
+    print(plan_demo_table(summary))
+    print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     from vidpred_ros.sim.record import parse_image_size, simulate
 
@@ -320,6 +337,25 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
     demo.add_argument("--horizon", type=_positive, default=10)
     demo.add_argument("--seed", type=int, default=0)
+
+    plan = verb("plan-demo", cmd_plan_demo,
+                "closed-loop visual MPC in the simulator: push objects to goal pixels, against baselines")
+    plan.add_argument("--out", type=Path, default=Path("out/plan_demo"), help="folder for summary.json and the GIF")
+    plan.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
+    plan.add_argument("--device", default="cpu")
+    # Unset options keep PlanDemoOptions' defaults (4 trials of 30 steps, CEM 100 x 3, 4 actions x 2, replan every 2).
+    option = lambda flag, kind, text: plan.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=text)  # noqa: E731
+    option("--trials", _positive, "trials (scene seeds) per policy")
+    option("--steps", _positive, "10 Hz control steps per trial")
+    option("--seed", int, "first scene seed; seeds without a clean set-up are skipped")
+    option("--objects", str, "seen or novel object set")
+    option("--samples", _positive, "CEM samples per iteration")
+    option("--iterations", _positive, "CEM iterations")
+    option("--elites", _positive, "CEM elites")
+    option("--distinct-actions", _positive, "distinct actions per plan")
+    option("--action-repeat", _positive, "steps each distinct action is held")
+    option("--execute-steps", _positive, "steps executed before replanning")
+    option("--policies", str, "comma-separated, of cem, random, none, scripted")
     return parser
 
 

@@ -1,0 +1,242 @@
+"""`vidpred plan-demo`: visual MPC pushing objects to goal pixels in the simulator, without ROS.
+
+Each trial is a ``PushTask`` (an object, a goal point 8-12 cm away, the tool
+ready behind it). Every policy runs the same trials from the same start:
+
+* ``cem``: visual MPC with the model: CEM over planar moves, candidates scored
+  by the designated-pixel cost in the model's own terms (``PredictorCore``, as
+  the node's service scores them), first ``execute_steps`` actions executed,
+  then a warm replanning;
+* ``random``: random plans from the same action space, executed the same way;
+* ``none``: the tool holds still;
+* ``scripted``: a hand-written push along the true object-to-goal direction from
+  simulator ground truth, a reference for what the set-up allows (no model).
+
+The context is assembled by the node's ``ContextBuffer`` from the simulated
+frames and poses, so it is exactly what the predictor node would use. The
+designated pixel is re-measured before each plan from ground truth (the object
+centre projected into the camera), a stand-in for a tracker.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from vidpred_ros.data.preprocess import camera_to_model_pixels
+from vidpred_ros.data.vectors import pose_to_vector
+from vidpred_ros.errors import InputError
+from vidpred_ros.fileio import atomic_write_text
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.plan.costs import Goal
+from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
+from vidpred_ros.serve.context import ContextBuffer
+from vidpred_ros.serve.core import PredictorCore, PredictRequest
+from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene
+from vidpred_ros.viz import tile_rows, write_gif
+
+POLICIES = ("cem", "random", "none", "scripted")
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_MODEL = ROOT / "models" / "cdna_small.safetensors"
+
+
+@dataclass(frozen=True)
+class PlanDemoOptions:
+    trials: int = 4
+    steps: int = 30                  # 10 Hz control steps per trial
+    seed: int = 0                    # first scene seed; seeds without a clean set-up are skipped
+    objects: str = "novel"
+    samples: int = 100
+    iterations: int = 3
+    elites: int = 10
+    distinct_actions: int = 4
+    action_repeat: int = 2
+    execute_steps: int = 2           # replan after this many steps
+    max_step: float = 0.015          # metres per step, the training pushes' speed
+    success_distance: float = 0.04   # a trial succeeds if the object ends this close to the goal (metres)
+    policies: tuple[str, ...] = POLICIES
+    chunk_size: int = 256
+
+    def validate(self) -> None:
+        unknown = set(self.policies) - set(POLICIES)
+        if unknown or not self.policies:
+            raise InputError(f"policies must be some of {list(POLICIES)}, got {list(self.policies)}")
+        for name in ("trials", "steps", "execute_steps"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"{name} must be positive, got {getattr(self, name)}")
+        horizon = self.distinct_actions * self.action_repeat
+        if self.execute_steps > horizon:
+            raise InputError(f"execute_steps={self.execute_steps} exceeds the plan horizon {horizon} "
+                             f"(distinct_actions x action_repeat)")
+
+
+@dataclass
+class Trial:
+    seed: int
+    policy: str
+    initial_distance: float
+    final_distance: float
+    success: bool
+    plan_seconds: list[float] = field(default_factory=list)
+    frames: np.ndarray | None = None   # (T, H, W, 3) annotated camera images, for the GIF
+
+    def summary(self) -> dict[str, Any]:
+        row = asdict(self)
+        row.pop("frames")
+        row["plan_seconds"] = [round(s, 3) for s in self.plan_seconds]
+        return row
+
+
+def annotate(image: np.ndarray, designated: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Mark the designated pixel (red ring) and the goal (green cross) on a camera image."""
+    canvas = Image.fromarray(image)
+    draw = ImageDraw.Draw(canvas)
+    (u, v), (gu, gv) = designated, goal
+    draw.ellipse([u - 3, v - 3, u + 3, v + 3], outline=(255, 40, 40))
+    draw.line([gu - 3, gv, gu + 3, gv], fill=(40, 255, 40))
+    draw.line([gu, gv - 3, gu, gv + 3], fill=(40, 255, 40))
+    return np.asarray(canvas)
+
+
+class ClosedLoop:
+    """Runs one policy on one task: observe, (re)plan, command, step the physics."""
+
+    def __init__(self, core: PredictorCore, options: PlanDemoOptions):
+        self.core, self.options = core, options
+        config = core.config
+        self.period_ns = round(1e9 / config.frame_rate_hz)
+        self.moves = PlanarMoves(WORKSPACE_LOW, WORKSPACE_HIGH, options.max_step)
+
+    def _mpc(self, seed: int) -> VisualMPC:
+        o = self.options
+        return VisualMPC(self.moves, o.samples, o.iterations, o.elites, o.distinct_actions, o.action_repeat, seed)
+
+    def run(self, task: PushTask, policy: str, seed: int) -> Trial:
+        config, o = self.core.config, self.options
+        buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns, self.period_ns // 4)
+        mpc = self._mpc(seed)
+        queue: list[np.ndarray] = []
+        frames, plan_seconds = [], []
+        warm_up = config.context_frames - 1  # held steps that fill the model's context
+        camera = task.options.camera
+        for step in range(warm_up + o.steps):
+            frame = task.observe()
+            stamp = round(frame.time_s * 1e9)
+            buffer.add_image(stamp, frame.image)
+            buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
+            commanded = pose_to_vector(task.command_position, task.command_orientation)
+            designated, goal = task.pixels()
+            frames.append(annotate(frame.image, designated[0], goal[0]))
+            if step < warm_up or policy == "none":
+                queue = [commanded]
+            elif not queue:
+                if policy == "cem":
+                    start = time.perf_counter()
+                    context = buffer.context(stamp, max_age_ns=10**9)
+                    size = config.image_size
+                    model_goal = Goal(
+                        designated_pixels=np.clip(camera_to_model_pixels(designated, camera.width, camera.height,
+                                                                         size), 0, size - 1),
+                        goal_pixels=camera_to_model_pixels(goal, camera.width, camera.height, size))
+
+                    def score(actions: np.ndarray) -> np.ndarray:
+                        request = PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
+                                                 return_frames=False, goal=model_goal)
+                        return self.core.predict(context, request).costs
+
+                    plan = mpc.plan(commanded, score).actions
+                    plan_seconds.append(time.perf_counter() - start)
+                    mpc.executed(o.execute_steps)
+                elif policy == "random":
+                    plan = mpc.random_plan(commanded)
+                else:  # scripted: towards the goal along the true direction, stopping on arrival
+                    offset = task.goal[:2] - task.object_position()[:2]
+                    distance = float(np.linalg.norm(offset))
+                    move = offset / max(distance, 1e-9) * min(o.max_step, distance)
+                    plan = self.moves.to_actions(commanded, np.tile(move, (o.execute_steps, 1)))
+                queue = list(plan[:o.execute_steps])
+            action = queue.pop(0)
+            buffer.add_command(stamp, action)  # stamped with the frame it starts from, as in the bags
+            task.step(np.array([action[0], action[1], task.command_position[2]]))
+        final = task.distance_to_goal()
+        return Trial(seed, policy, task.initial_distance, final, final <= o.success_distance, plan_seconds,
+                     np.stack(frames[warm_up:]))
+
+
+def _tasks(options: PlanDemoOptions) -> list[int]:
+    """The first ``trials`` scene seeds from ``seed`` on that give a clean set-up."""
+    seeds, seed = [], options.seed
+    task_options = PushTaskOptions(objects=options.objects)
+    while len(seeds) < options.trials:
+        if seed - options.seed > 20 * options.trials:
+            raise InputError(f"no clean push set-up among seeds {options.seed}..{seed}")
+        try:
+            PushTask(seed, task_options).close()
+            seeds.append(seed)
+        except UnusableScene:
+            pass
+        seed += 1
+    return seeds
+
+
+def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOptions = PlanDemoOptions(),
+                  device: str = "cpu", progress: bool = False) -> dict[str, Any]:
+    """Run every policy on the same trials; writes summary.json and plan_demo.gif under ``out``."""
+    options.validate()
+    checkpoint = Path(checkpoint or DEFAULT_MODEL)
+    if not checkpoint.is_file():
+        raise InputError(f"model {checkpoint} does not exist (the shipped default is {DEFAULT_MODEL})")
+    start = time.perf_counter()
+    core = PredictorCore(load_model(checkpoint), device, max_candidate_steps=10**7, chunk_size=options.chunk_size)
+    loop = ClosedLoop(core, options)
+    trials: list[Trial] = []
+    for seed in _tasks(options):
+        for policy in options.policies:
+            task = PushTask(seed, PushTaskOptions(objects=options.objects))
+            try:
+                trials.append(loop.run(task, policy, seed))
+            finally:
+                task.close()
+            if progress:
+                t = trials[-1]
+                print(f"seed {seed} {policy:9s} {t.initial_distance * 100:5.1f} cm -> {t.final_distance * 100:5.1f} cm",
+                      flush=True)
+    out = Path(out)
+    gif = out / "plan_demo.gif"
+    first = [t for t in trials if t.seed == trials[0].seed]
+    write_gif(gif, tile_rows([t.frames for t in first], scale=2))
+    summary = {
+        "model": str(checkpoint), "options": asdict(options), "gif": str(gif), "gif_columns": list(options.policies),
+        "policies": {policy: _policy_summary([t for t in trials if t.policy == policy]) for policy in options.policies},
+        "trials": [t.summary() for t in trials], "seconds": time.perf_counter() - start,
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def _policy_summary(trials: list[Trial]) -> dict[str, Any]:
+    finals = np.array([t.final_distance for t in trials])
+    initials = np.array([t.initial_distance for t in trials])
+    seconds = [s for t in trials for s in t.plan_seconds]
+    row = {"trials": len(trials), "success_rate": float(np.mean([t.success for t in trials])),
+           "mean_initial_distance_m": float(initials.mean()), "mean_final_distance_m": float(finals.mean()),
+           "mean_improvement_m": float((initials - finals).mean())}
+    if seconds:
+        row.update(replans=len(seconds), plan_seconds_mean=float(np.mean(seconds)),
+                   plan_seconds_median=float(np.median(seconds)))
+    return row
+
+
+def plan_demo_table(summary: dict[str, Any]) -> str:
+    lines = [f"{'policy':10s} {'success':>8s} {'start cm':>9s} {'final cm':>9s} {'plan s':>7s}"]
+    for policy, row in summary["policies"].items():
+        plan = f"{row['plan_seconds_mean']:7.2f}" if "plan_seconds_mean" in row else f"{'-':>7s}"
+        lines.append(f"{policy:10s} {row['success_rate']:8.0%} {row['mean_initial_distance_m'] * 100:9.1f} "
+                     f"{row['mean_final_distance_m'] * 100:9.1f} {plan}")
+    return "\n".join(lines)
