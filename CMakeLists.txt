@@ -11,17 +11,19 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
+find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/PixelGoal.msg"
   "srv/PredictActions.srv"
-  DEPENDENCIES builtin_interfaces geometry_msgs sensor_msgs
+  DEPENDENCIES builtin_interfaces geometry_msgs sensor_msgs std_msgs
 )
 
 install(DIRECTORY vidpred_ros/
   DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE
 )
-install(PROGRAMS scripts/predictor scripts/bag2shards scripts/bench_service
+install(PROGRAMS scripts/predictor scripts/planner scripts/sim_robot scripts/bag2shards scripts/bench_service
   DESTINATION lib/${PROJECT_NAME}
 )
 install(DIRECTORY launch config models

@@ -44,7 +44,8 @@ def test_samples_respect_the_bounds_and_repeat_each_knot() -> None:
 
 
 def test_warm_start_mean_is_always_a_candidate_and_shifts_by_executed_steps() -> None:
-    config = CEMConfig(samples=20, iterations=1, elites=2, distinct_actions=3, action_repeat=2, low=(-1.0,), high=(1.0,))
+    config = CEMConfig(samples=20, iterations=1, elites=2, distinct_actions=3, action_repeat=2,
+                       low=(-1.0,), high=(1.0,))
     warm = np.array([[0.5], [0.25], [-0.5]])
     first = []
     cem(lambda s: first.append(s) or np.arange(len(s), dtype=float), config, np.random.default_rng(2), warm)

@@ -126,6 +126,27 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert mosaics and mosaics[0].width == 64 * horizon and mosaics[0].height == 128
     assert len(frames_seen) == horizon and frames_seen[0].encoding == "rgb8"
 
+    # A planner's request: a goal, costs back, no frames.
+    scored = srv.PredictActions.Request()
+    scored.actions, scored.num_candidates, scored.horizon = request.actions, n, horizon
+    scored.designated_pixels, scored.goal_pixels = [30.0, 20.0], [40.0, 30.0]  # camera pixels of the 60x48 image
+    scored.return_step_costs = True
+    answer = call(peer, scored)
+    assert answer.success, answer.message
+    assert len(answer.frames) == 0 and len(answer.masks) == 0
+    assert len(answer.costs) == n and answer.best_candidate == int(np.argmin(answer.costs))
+    assert len(answer.step_costs) == n * horizon and answer.num_designated == 1
+    positions = np.asarray(answer.pixel_positions).reshape(n, horizon, 1, 2)
+    assert np.all(np.abs(positions[:, 0, 0] - [30.0, 20.0]) < 8.0)  # one step moves the map only a little
+    goal_image = srv.PredictActions.Request()
+    goal_image.actions, goal_image.num_candidates, goal_image.horizon = request.actions, n, horizon
+    goal_image.goal_image = image_msg(start, 100)
+    answer = call(peer, goal_image)
+    assert answer.success and len(answer.costs) == n and len(answer.pixel_positions) == 0
+    scored.designated_pixels = [30.0]
+    answer = call(peer, scored)
+    assert not answer.success and "designated_pixels has 1 values" in answer.message
+
     bad = srv.PredictActions.Request()
     bad.actions, bad.num_candidates, bad.horizon = [0.0] * 7, 1, 1
     answer = call(peer, bad)

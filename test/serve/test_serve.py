@@ -63,7 +63,7 @@ def core() -> PredictorCore:
 def context(k: int = 2) -> Context:
     rng = np.random.default_rng(0)
     return Context(rng.integers(0, 256, (k, 16, 16, 3), dtype=np.uint8), rng.normal(size=(k, 5)).astype(np.float32),
-                   rng.normal(size=(k - 1, 5)).astype(np.float32), 0, 0.0)
+                   rng.normal(size=(k - 1, 5)).astype(np.float32), 0, 0.0, (16, 16))
 
 
 def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> None:
@@ -138,5 +138,21 @@ def test_bad_goals_are_refused_before_the_rollout(core: PredictorCore) -> None:
     from vidpred_ros.plan.costs import Goal
 
     goal = Goal(designated_pixels=np.array([[30.0, 4.0]]), goal_pixels=np.array([[8.0, 8.0]]))
-    with pytest.raises(InputError, match=r"designated_pixels\[0\] = \[30.0, 4.0\] lies outside the model's 16x16"):
+    with pytest.raises(InputError, match=r"designated_pixels\[0\] = \[30.0, 4.0\] \(model pixels\) lies outside"):
         core.predict(context(), PredictRequest(np.zeros(10, np.float32), 1, 2, goal=goal))
+
+
+def test_camera_goals_become_model_goals() -> None:
+    from vidpred_ros.serve.core import camera_goal
+
+    goal = camera_goal(np.array([40.5, 20.5, 80.0, 64.0], np.float32), np.array([16.0, 0.0, 143.0, 127.0]), None,
+                       np.zeros(0), (160, 128), 64)
+    np.testing.assert_allclose(goal.designated_pixels, [[12.0, 10.0], [31.75, 31.75]])
+    np.testing.assert_allclose(goal.goal_pixels, [[-0.25, -0.25], [63.25, 63.25]])
+    image = camera_goal(np.zeros(0), np.zeros(0), np.full((128, 160, 3), 7, np.uint8), np.ones(3), (160, 128), 64)
+    assert image.goal_image.shape == (64, 64, 3) and image.step_weights.tolist() == [1, 1, 1]
+    assert camera_goal(np.zeros(0), np.zeros(0), None, np.zeros(0), (160, 128), 64) is None
+    with pytest.raises(InputError, match="designated_pixels has 3 values"):
+        camera_goal(np.zeros(3), np.zeros(2), None, np.zeros(0), (160, 128), 64)
+    with pytest.raises(InputError, match="step_weights were given without a goal"):
+        camera_goal(np.zeros(0), np.zeros(0), None, np.ones(2), (160, 128), 64)

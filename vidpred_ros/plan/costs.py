@@ -60,8 +60,8 @@ class Goal:
             outside = (self.designated_pixels < 0) | (self.designated_pixels > image_size - 1)
             if outside.any():
                 row = int(np.flatnonzero(outside.any(axis=1))[0])
-                raise InputError(f"designated_pixels[{row}] = {self.designated_pixels[row].tolist()} lies outside "
-                                 f"the model's {image_size}x{image_size} image")
+                raise InputError(f"designated_pixels[{row}] = {self.designated_pixels[row].tolist()} (model pixels) "
+                                 f"lies outside the model's {image_size}x{image_size} image (the camera's centre crop)")
         else:
             shape = (image_size, image_size, 3)
             if self.goal_image.shape != shape or self.goal_image.dtype != np.uint8:

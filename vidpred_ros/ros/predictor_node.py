@@ -15,29 +15,28 @@ Topics (remap them): ``image`` (sensor_msgs/Image, best effort), ``pose`` and
 from __future__ import annotations
 
 import array
-import signal
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
-from vidpred_ros.data.preprocess import crop_and_resize
+from vidpred_ros.data.preprocess import crop_and_resize, model_to_camera_pixels
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.serve.context import Context, ContextBuffer
-from vidpred_ros.serve.core import PredictorCore, PredictRequest
+from vidpred_ros.ros.conversions import image_message
+from vidpred_ros.ros.runner import run_node
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, camera_goal
 from vidpred_ros.srv import PredictActions
 
 DEFAULT_MODEL = "cdna_small.safetensors"
@@ -49,17 +48,6 @@ def default_model_path() -> str:
         return str(Path(get_package_share_directory("vidpred_ros")) / "models" / DEFAULT_MODEL)
     except PackageNotFoundError:
         return str(Path(__file__).resolve().parents[2] / "models" / DEFAULT_MODEL)
-
-
-def image_message(rgb_or_mono: np.ndarray, stamp_ns: int, frame_id: str) -> Image:
-    msg = Image()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp_fields(stamp_ns).values()
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = int(rgb_or_mono.shape[0]), int(rgb_or_mono.shape[1])
-    mono = rgb_or_mono.ndim == 2
-    msg.encoding, msg.step = ("mono8", msg.width) if mono else ("rgb8", msg.width * 3)
-    msg.data = np.ascontiguousarray(rgb_or_mono, dtype=np.uint8).tobytes()  # bytes: ~1000x faster than an array
-    return msg
 
 
 class PredictorNode(Node):
@@ -139,16 +127,23 @@ class PredictorNode(Node):
             raise InputError(f"context_actions has {actions.size} values, expected (K-1) x A = "
                              f"{k - 1} x {config.action_dim}")
         stamp = stamp_to_ns(request.context_images[-1].header.stamp)
-        return Context(frames, states, actions.reshape(k - 1, config.action_dim).copy(), stamp, 0.0)
+        newest = request.context_images[-1]
+        return Context(frames, states, actions.reshape(k - 1, config.action_dim).copy(), stamp, 0.0,
+                       (int(newest.width), int(newest.height)))
 
     def on_predict(self, request, response):
         start = time.perf_counter()
         try:
             context = self._prediction_context(request)
+            config = self.core.config
+            goal = camera_goal(np.asarray(request.designated_pixels, np.float32),
+                               np.asarray(request.goal_pixels, np.float32),
+                               image_to_rgb(request.goal_image) if request.goal_image.height else None,
+                               np.asarray(request.step_weights, np.float32), context.camera_size, config.image_size)
             result = self.core.predict(context, PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
-                return_frames=request.return_frames or request.publish, return_masks=request.return_masks))
-            config = self.core.config
+                return_frames=request.return_frames or request.publish, return_masks=request.return_masks,
+                goal=goal, return_step_costs=request.return_step_costs))
             response.num_candidates, response.horizon = request.num_candidates, request.horizon
             response.image_size, response.state_dim = config.image_size, config.state_dim
             response.num_masks = int(getattr(self.core.model, "num_masks", 0))
@@ -157,6 +152,15 @@ class PredictorNode(Node):
             if result.masks is not None:
                 response.masks = array.array("f", result.masks.tobytes())
             response.states = array.array("f", result.states.tobytes())
+            if result.costs is not None:
+                response.costs = array.array("f", result.costs.tobytes())
+                response.best_candidate = int(np.argmin(result.costs))
+            if result.step_costs is not None:
+                response.step_costs = array.array("f", result.step_costs.tobytes())
+            if result.pixel_positions is not None:
+                camera = model_to_camera_pixels(result.pixel_positions, *context.camera_size, config.image_size)
+                response.num_designated = int(result.pixel_positions.shape[2])
+                response.pixel_positions = array.array("f", camera.astype(np.float32).tobytes())
             response.context_stamp.sec, response.context_stamp.nanosec = ns_to_stamp_fields(context.stamp_ns).values()
             response.sync_error_ms = float(context.sync_error_ms)
             response.model_seconds = result.model_seconds
@@ -188,20 +192,4 @@ class PredictorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PredictorNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        # ros2 launch forwards SIGINT after the terminal's own: a second one must not break the cleanup.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(PredictorNode, "predictor", num_threads=3, args=args)

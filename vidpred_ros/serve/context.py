@@ -27,6 +27,7 @@ class Context:
     actions: np.ndarray       # (K-1, A) float32, commanded poses between the context frames
     stamp_ns: int             # of the newest context frame
     sync_error_ms: float      # the worst stream's distance from its grid point
+    camera_size: tuple[int, int]  # (width, height) of the camera images before preprocessing
 
 
 class ContextBuffer:
@@ -38,11 +39,13 @@ class ContextBuffer:
         self.period_ns, self.tolerance_ns = period_ns, tolerance_ns
         length = int(history_s * max_rate_hz)
         self.images: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
+        self.camera_size = (0, 0)
         self.states: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
         self.commands: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
 
     def add_image(self, stamp_ns: int, rgb: np.ndarray) -> None:
         self.images.append((stamp_ns, crop_and_resize(rgb, self.image_size)))
+        self.camera_size = (int(rgb.shape[1]), int(rgb.shape[0]))
 
     def add_state(self, stamp_ns: int, vector: np.ndarray) -> None:
         self.states.append((stamp_ns, np.asarray(vector, dtype=np.float32)))
@@ -78,7 +81,7 @@ class ContextBuffer:
             worst = max(worst, int(error.max()))
         states = np.stack(picks["state"])
         actions = self._context_actions(grid, states)
-        return Context(np.stack(picks["image"]), states, actions, int(newest), worst / 1e6)
+        return Context(np.stack(picks["image"]), states, actions, int(newest), worst / 1e6, self.camera_size)
 
     def _context_actions(self, grid: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Commanded poses at the first K-1 grid times; without a command stream, the next measured pose."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, to_model_input
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.network import Predictor
 from vidpred_ros.plan.costs import Goal, pixel_maps_at, score
@@ -43,6 +43,29 @@ class PredictResult:
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
+def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_image: np.ndarray | None,
+                step_weights: np.ndarray, camera_size: tuple[int, int], image_size: int) -> Goal | None:
+    """A goal in camera terms (flat (u, v) pairs, a camera-sized RGB goal image) in the model's; None if empty."""
+    for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
+        if len(values) % 2:
+            raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
+    pixels = len(designated_pixels) or len(goal_pixels)
+    if not pixels and goal_image is None:
+        if len(step_weights):
+            raise InputError("step_weights were given without a goal (designated_pixels or goal_image)")
+        return None
+    width, height = camera_size
+
+    def to_model(values: np.ndarray) -> np.ndarray | None:
+        pairs = np.asarray(values, dtype=np.float64).reshape(-1, 2)
+        return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
+
+    return Goal(designated_pixels=to_model(designated_pixels) if pixels else None,
+                goal_pixels=to_model(goal_pixels) if pixels else None,
+                goal_image=None if goal_image is None else crop_and_resize(goal_image, image_size),
+                step_weights=np.asarray(step_weights, dtype=np.float32) if len(step_weights) else None)
+
+
 class PredictorCore:
     def __init__(self, model: Predictor, device: str = "cpu", max_candidate_steps: int = 20_000,
                  chunk_size: int = 256):
@@ -62,7 +85,7 @@ class PredictorCore:
         c = self.config
         k, s = c.context_frames, c.image_size
         context = Context(np.zeros((k, s, s, 3), np.uint8), np.zeros((k, c.state_dim), np.float32),
-                          np.zeros((k - 1, c.action_dim), np.float32), 0, 0.0)
+                          np.zeros((k - 1, c.action_dim), np.float32), 0, 0.0, (s, s))
         start = time.perf_counter()
         self.predict(context, PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1))
         return time.perf_counter() - start

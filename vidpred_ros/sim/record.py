@@ -101,14 +101,17 @@ def image_message(image: np.ndarray, ns: int, frame_id: str) -> Any:
     return TYPESTORE.types["sensor_msgs/msg/Image"](header=_header(ns, frame_id), **rgb_to_image_fields(image))
 
 
+def camera_info_fields(camera: CameraSetup) -> dict[str, Any]:
+    """sensor_msgs/CameraInfo fields of the simulated pinhole camera (for bags and the live node)."""
+    k = camera.intrinsics()
+    return {"height": camera.height, "width": camera.width, "distortion_model": "plumb_bob", "d": np.zeros(5),
+            "k": k.reshape(-1), "r": np.eye(3).reshape(-1), "p": np.hstack([k, np.zeros((3, 1))]).reshape(-1)}
+
+
 def camera_info_message(camera: CameraSetup, ns: int, frame_id: str) -> Any:
     types = TYPESTORE.types
-    k = camera.intrinsics()
-    projection = np.hstack([k, np.zeros((3, 1))])
     return types["sensor_msgs/msg/CameraInfo"](
-        header=_header(ns, frame_id), height=camera.height, width=camera.width, distortion_model="plumb_bob",
-        d=np.zeros(5), k=k.reshape(-1), r=np.eye(3).reshape(-1), p=projection.reshape(-1),
-        binning_x=0, binning_y=0,
+        header=_header(ns, frame_id), **camera_info_fields(camera), binning_x=0, binning_y=0,
         roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
 
 

@@ -21,8 +21,8 @@ from vidpred_ros.sim.scene import (PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF, Ca
                                    Frame, PushScene, SceneOptions)
 
 #: Where a planner may move the tool: the bin's inside, less a margin (x, y in metres).
-WORKSPACE_LOW = tuple(TRAY_CENTER - 0.85 * TRAY_INNER_HALF)
-WORKSPACE_HIGH = tuple(TRAY_CENTER + 0.85 * TRAY_INNER_HALF)
+WORKSPACE_LOW = tuple(float(v) for v in TRAY_CENTER - 0.85 * TRAY_INNER_HALF)
+WORKSPACE_HIGH = tuple(float(v) for v in TRAY_CENTER + 0.85 * TRAY_INNER_HALF)
 HIGH_ABOVE = 0.40
 
 
@@ -103,8 +103,11 @@ class PushTask:
         return self.scene.observe()
 
     def step(self, position: np.ndarray) -> None:
-        """Track a commanded tool position for one 10 Hz frame; the tool stays pointing down."""
-        self.scene.step(np.asarray(position, dtype=float))
+        """Track a commanded tool position for one 10 Hz frame, held inside the bin above push height
+        (the robot's safety box, whatever a planner asks); the tool stays pointing down."""
+        xy = np.clip(np.asarray(position[:2], dtype=float), WORKSPACE_LOW, WORKSPACE_HIGH)
+        z = float(np.clip(position[2], PUSH_HEIGHT, HIGH_ABOVE))
+        self.scene.step(np.array([*xy, z]))
 
     @property
     def command_position(self) -> np.ndarray:

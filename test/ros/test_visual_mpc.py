@@ -1,0 +1,96 @@
+"""Predictor + planner + simulated robot as a real ROS graph (skipped where ROS 2 Jazzy is absent).
+
+`ros2 launch vidpred_ros visual_mpc.launch.py` with a small CEM: the simulated
+robot publishes its camera, poses and pixel goal, the planner plans through the
+predictor's service and sends target poses, the robot tracks them, and every
+node stops cleanly on SIGINT to the launch's process group.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+
+from vidpred_ros.msg import PixelGoal  # noqa: E402
+from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW  # noqa: E402
+
+ROS2 = shutil.which("ros2")
+pytestmark = pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "visual_mpc.yaml"
+
+
+def environment() -> dict[str, str]:
+    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
+    return {**os.environ, "ROS_DOMAIN_ID": str(20 + os.getpid() % 19), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+
+
+def test_the_shipped_config_has_the_simulators_workspace() -> None:
+    import yaml
+
+    planner = yaml.safe_load(CONFIG.read_text())["planner"]["ros__parameters"]
+    np.testing.assert_allclose(planner["workspace_low"], WORKSPACE_LOW)
+    np.testing.assert_allclose(planner["workspace_high"], WORKSPACE_HIGH)
+
+
+def test_planner_without_a_workspace_exits_2_and_says_why() -> None:
+    result = subprocess.run([ROS2, "run", "vidpred_ros", "planner"], env=environment(), capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 2
+    assert "parameter workspace_low must be set" in result.stdout + result.stderr
+
+
+def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
+    env = environment()
+    params = tmp_path / "visual_mpc.yaml"
+    params.write_text(CONFIG.read_text().replace("samples: 100", "samples: 8").replace("iterations: 3", "iterations: 1")
+                      .replace("elites: 10", "elites: 2").replace("distinct_actions: 4", "distinct_actions: 2")
+                      .replace("action_repeat: 2", "action_repeat: 1").replace("execute_steps: 2", "execute_steps: 1"))
+    launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={params}"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("test_watcher", context=context)
+    targets, commands, goals = [], [], []
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(PoseStamped, "/gripper/target_pose", targets.append, reliable)
+    node.create_subscription(PoseStamped, "/gripper/commanded_pose", commands.append, qos_profile_sensor_data)
+    node.create_subscription(PixelGoal, "/sim_robot/goal", goals.append, reliable)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        deadline = time.time() + 150
+        while len(targets) < 2 and time.time() < deadline and launch.poll() is None:
+            time.sleep(0.2)
+        assert len(targets) >= 2, "the planner never sent a target"
+        time.sleep(0.5)
+        target = np.array([targets[-1].pose.position.x, targets[-1].pose.position.y])
+        tracked = [np.array([c.pose.position.x, c.pose.position.y]) for c in commands[-3:]]
+        assert any(np.allclose(t, target, atol=1e-6) for t in tracked), "the robot does not track the target"
+        assert len(goals[-1].designated_pixels) == 2 and len(goals[-1].goal_pixels) == 2
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        os.killpg(launch.pid, signal.SIGINT)
+        output, _ = launch.communicate(timeout=60)
+    assert "planned in" in output and "Traceback" not in output
+    assert launch.returncode == 0, output[-3000:]
+    assert output.count("process has finished cleanly") == 3, output[-3000:]  # robot, predictor, planner

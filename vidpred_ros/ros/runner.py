@@ -1,0 +1,67 @@
+"""One way to run a node of this package: spin until SIGINT or SIGTERM, then tear down in order.
+
+rclpy's own signal handler shuts the context down at once, while callbacks may
+still be publishing ("publisher's context is invalid") or an executor is
+building its wait set; under ``ros2 launch``, which signals every node, that
+race turned a clean stop into tracebacks and exit code 1. Here a signal only
+sets an event: the spin loop ends, the executor waits for its callbacks, then
+the node and the context go.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from vidpred_ros.errors import InputError
+
+
+def run_node(create: Callable[[], Node], name: str, num_threads: int = 1,
+             work: Callable[[Node, threading.Event], None] | None = None, args: list[str] | None = None) -> int:
+    """Create the node and spin it; ``work(node, stop)``, if given, runs in the main thread meanwhile.
+
+    Returns the exit code: 0 after a signal, 2 when the node refuses its parameters.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    node = executor = spinner = None
+
+    def spin() -> None:
+        try:
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            stop.set()
+
+    try:
+        node = create()
+        executor = MultiThreadedExecutor(num_threads=num_threads) if num_threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        if work is None:
+            spin()
+        else:
+            spinner = threading.Thread(target=spin, daemon=True)
+            spinner.start()
+            work(node, stop)
+    except InputError as error:
+        rclpy.logging.get_logger(name).fatal(str(error))
+        return 2
+    finally:
+        stop.set()
+        if spinner is not None:
+            spinner.join()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
