@@ -74,6 +74,24 @@ def cmd_plan_demo(args: argparse.Namespace) -> None:
     print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")
 
 
+def cmd_bench_plan(args: argparse.Namespace) -> None:
+    from vidpred_ros.model.checkpoint import load_model
+    from vidpred_ros.model.config import ModelConfig
+    from vidpred_ros.model.network import build_model
+    from vidpred_ros.plan_demo import DEFAULT_MODEL, benchmark_planning
+
+    # A preset other than the shipped checkpoint's is timed with fresh weights: speed does not need training.
+    model = build_model(ModelConfig.for_name(args.model, args.preset)) if args.preset \
+        else load_model(args.checkpoint or DEFAULT_MODEL)
+    try:
+        plans = [tuple(int(v) for v in text.split("x")) for text in args.plans.split(",")]
+        samples = [int(v) for v in args.samples.split(",")]
+    except ValueError:
+        raise InputError(f"--plans must look like 4x2,5x3 and --samples like 100,200; got {args.plans!r}, "
+                         f"{args.samples!r}") from None
+    _print(benchmark_planning(model, samples, plans, args.iterations, args.device, args.repeats), True)
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     from vidpred_ros.sim.record import parse_image_size, simulate
 
@@ -337,6 +355,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
     demo.add_argument("--horizon", type=_positive, default=10)
     demo.add_argument("--seed", type=int, default=0)
+
+    bench_plan = verb("bench-plan", cmd_bench_plan,
+                      "seconds per CEM replanning step with the designated-pixel cost (JSON)")
+    bench_plan.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
+    bench_plan.add_argument("--model", default="cdna", help="with --preset: time fresh weights of this model")
+    bench_plan.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                            help="time a fresh model of this preset instead of a checkpoint")
+    bench_plan.add_argument("--samples", default="100,200,400", help="CEM samples per iteration, comma-separated")
+    bench_plan.add_argument("--plans", default="4x2,5x3", help="distinct actions x action repeat, comma-separated")
+    bench_plan.add_argument("--iterations", type=_positive, default=3)
+    bench_plan.add_argument("--repeats", type=_positive, default=3)
+    bench_plan.add_argument("--device", default="cpu")
 
     plan = verb("plan-demo", cmd_plan_demo,
                 "closed-loop visual MPC in the simulator: push objects to goal pixels, against baselines")

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from PIL import Image, ImageDraw
 
 from vidpred_ros.data.preprocess import camera_to_model_pixels
@@ -34,6 +35,7 @@ from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write_text
 from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.model.network import Predictor
 from vidpred_ros.plan.costs import Goal
 from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
 from vidpred_ros.serve.context import ContextBuffer
@@ -240,3 +242,51 @@ def plan_demo_table(summary: dict[str, Any]) -> str:
         lines.append(f"{policy:10s} {row['success_rate']:8.0%} {row['mean_initial_distance_m'] * 100:9.1f} "
                      f"{row['mean_final_distance_m'] * 100:9.1f} {plan}")
     return "\n".join(lines)
+
+
+def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[int, int]], iterations: int = 3,
+                       device: str = "cpu", repeats: int = 3, chunk_size: int = 256) -> dict[str, Any]:
+    """Seconds per replanning step (CEM ``iterations`` x samples x horizon, designated-pixel cost).
+
+    The context is a real one: two frames of the first pushing task, through the
+    node's context buffer; ``plans`` are (distinct actions, action repeat) pairs.
+    """
+    config = model.config
+    core = PredictorCore(model, device, max_candidate_steps=10**8, chunk_size=chunk_size)
+    core.warm_up()
+    loop = ClosedLoop(core, PlanDemoOptions())
+    task = PushTask(_tasks(PlanDemoOptions(trials=1))[0])
+    try:
+        buffer = ContextBuffer(config.context_frames, config.image_size, loop.period_ns, loop.period_ns // 4)
+        for _ in range(config.context_frames):
+            frame = task.observe()
+            stamp = round(frame.time_s * 1e9)
+            buffer.add_image(stamp, frame.image)
+            buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
+            buffer.add_command(stamp, pose_to_vector(task.command_position, task.command_orientation))
+            task.step(task.command_position)
+        context = buffer.context(stamp, max_age_ns=10**9)
+        camera = task.options.camera
+        designated, goal = (camera_to_model_pixels(p, camera.width, camera.height, config.image_size)
+                            for p in task.pixels())
+        commanded = pose_to_vector(task.command_position, task.command_orientation)
+    finally:
+        task.close()
+    model_goal = Goal(designated_pixels=np.clip(designated, 0, config.image_size - 1), goal_pixels=goal)
+
+    def score(actions: np.ndarray) -> np.ndarray:
+        return core.predict(context, PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
+                                                    return_frames=False, goal=model_goal)).costs
+
+    rows = []
+    for count in samples:
+        for distinct, repeat in plans:
+            mpc = VisualMPC(loop.moves, count, iterations, min(10, count), distinct, repeat)
+            mpc.plan(commanded, score)  # warm-up at this batch size
+            seconds = float(np.median([mpc.plan(commanded, score).seconds for _ in range(repeats)]))
+            frames = count * iterations * distinct * repeat
+            rows.append({"samples": count, "iterations": iterations, "distinct_actions": distinct,
+                         "action_repeat": repeat, "horizon": distinct * repeat, "seconds_per_replan": seconds,
+                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds})
+    return {"model": f"{config.name}/{config.preset}", "device": device, "threads": torch.get_num_threads(),
+            "results": rows}
