@@ -24,6 +24,7 @@ pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with col
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from vidpred_ros.msg import PixelGoal  # noqa: E402
 from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW  # noqa: E402
@@ -85,6 +86,13 @@ def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
         tracked = [np.array([c.pose.position.x, c.pose.position.y]) for c in commands[-3:]]
         assert any(np.allclose(t, target, atol=1e-6) for t in tracked), "the robot does not track the target"
         assert len(goals[-1].designated_pixels) == 2 and len(goals[-1].goal_pixels) == 2
+        reset = node.create_client(Trigger, "/sim_robot/reset")
+        assert reset.wait_for_service(timeout_sec=10.0)
+        future = reset.call_async(Trigger.Request())
+        deadline = time.time() + 30
+        while not future.done() and time.time() < deadline:
+            time.sleep(0.05)
+        assert future.result().success and future.result().message == "scene seed 2"  # seed 1 has no clean set-up
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vidpred_ros.sim.scene import PUSH_HEIGHT, CameraSetup
-from vidpred_ros.sim.task import PushTask, PushTaskOptions, UnusableScene
+from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene
 
 
 def test_projection_matches_pybullets_own_matrices() -> None:
@@ -49,6 +49,11 @@ def test_pushing_towards_the_goal_brings_the_object_closer(task: PushTask) -> No
     for _ in range(12):
         task.step(task.command_position + np.r_[direction * 0.01, 0.0])
     assert task.distance_to_goal() < task.initial_distance - 0.02
+
+
+def test_commands_are_held_inside_the_bin_above_push_height(task: PushTask) -> None:
+    task.step(np.array([5.0, -5.0, -1.0]))
+    np.testing.assert_allclose(task.command_position, [*WORKSPACE_HIGH[:1], WORKSPACE_LOW[1], PUSH_HEIGHT])
 
 
 def test_the_same_seed_gives_the_same_task_and_bad_set_ups_are_refused() -> None:
