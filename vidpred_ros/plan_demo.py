@@ -40,6 +40,7 @@ from vidpred_ros.plan.costs import Goal
 from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
 from vidpred_ros.serve.context import ContextBuffer
 from vidpred_ros.serve.core import PredictorCore, PredictRequest
+from vidpred_ros.sim.scene import Frame
 from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene
 from vidpred_ros.viz import tile_rows, write_gif
 
@@ -106,6 +107,22 @@ def annotate(image: np.ndarray, designated: np.ndarray, goal: np.ndarray) -> np.
     return np.asarray(canvas)
 
 
+def observe_into(task: PushTask, buffer: ContextBuffer) -> tuple[Frame, int]:
+    """Observe the task and feed the frame's image and measured pose to the context buffer."""
+    frame = task.observe()
+    stamp = round(frame.time_s * 1e9)
+    buffer.add_image(stamp, frame.image)
+    buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
+    return frame, stamp
+
+
+def task_goal(task: PushTask, image_size: int) -> Goal:
+    """The task's designated and goal pixels (camera, ground truth) in the model's image."""
+    camera = task.options.camera
+    designated, goal = (camera_to_model_pixels(p, camera.width, camera.height, image_size) for p in task.pixels())
+    return Goal(designated_pixels=np.clip(designated, 0, image_size - 1), goal_pixels=goal)
+
+
 class ClosedLoop:
     """Runs one policy on one task: observe, (re)plan, command, step the physics."""
 
@@ -126,12 +143,8 @@ class ClosedLoop:
         queue: list[np.ndarray] = []
         frames, plan_seconds = [], []
         warm_up = config.context_frames - 1  # held steps that fill the model's context
-        camera = task.options.camera
         for step in range(warm_up + o.steps):
-            frame = task.observe()
-            stamp = round(frame.time_s * 1e9)
-            buffer.add_image(stamp, frame.image)
-            buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
+            frame, stamp = observe_into(task, buffer)
             commanded = pose_to_vector(task.command_position, task.command_orientation)
             designated, goal = task.pixels()
             frames.append(annotate(frame.image, designated[0], goal[0]))
@@ -141,11 +154,7 @@ class ClosedLoop:
                 if policy == "cem":
                     start = time.perf_counter()
                     context = buffer.context(stamp, max_age_ns=10**9)
-                    size = config.image_size
-                    model_goal = Goal(
-                        designated_pixels=np.clip(camera_to_model_pixels(designated, camera.width, camera.height,
-                                                                         size), 0, size - 1),
-                        goal_pixels=camera_to_model_pixels(goal, camera.width, camera.height, size))
+                    model_goal = task_goal(task, config.image_size)
 
                     def score(actions: np.ndarray) -> np.ndarray:
                         request = PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
@@ -258,21 +267,15 @@ def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[i
     task = PushTask(_tasks(PlanDemoOptions(trials=1))[0])
     try:
         buffer = ContextBuffer(config.context_frames, config.image_size, loop.period_ns, loop.period_ns // 4)
+        commanded = pose_to_vector(task.command_position, task.command_orientation)
         for _ in range(config.context_frames):
-            frame = task.observe()
-            stamp = round(frame.time_s * 1e9)
-            buffer.add_image(stamp, frame.image)
-            buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
-            buffer.add_command(stamp, pose_to_vector(task.command_position, task.command_orientation))
+            _, stamp = observe_into(task, buffer)
+            buffer.add_command(stamp, commanded)
             task.step(task.command_position)
         context = buffer.context(stamp, max_age_ns=10**9)
-        camera = task.options.camera
-        designated, goal = (camera_to_model_pixels(p, camera.width, camera.height, config.image_size)
-                            for p in task.pixels())
-        commanded = pose_to_vector(task.command_position, task.command_orientation)
+        model_goal = task_goal(task, config.image_size)
     finally:
         task.close()
-    model_goal = Goal(designated_pixels=np.clip(designated, 0, config.image_size - 1), goal_pixels=goal)
 
     def score(actions: np.ndarray) -> np.ndarray:
         return core.predict(context, PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
