@@ -6,7 +6,7 @@ predictor:
   ros__parameters:
     # model: defaults to the shipped share/vidpred_ros/models/cdna_small.safetensors
     device: cpu
-    chunk_size: 256
+    chunk_size: 64             # on 2 CPU cores ~25 % faster than 256; raise it on a GPU
     context_max_age: 1.0       # s
     sync_tolerance: 0.045      # s: the simulated robot's 10 Hz timer jitters on a busy CPU
 planner:

@@ -89,7 +89,8 @@ def cmd_bench_plan(args: argparse.Namespace) -> None:
     except ValueError:
         raise InputError(f"--plans must look like 4x2,5x3 and --samples like 100,200; got {args.plans!r}, "
                          f"{args.samples!r}") from None
-    _print(benchmark_planning(model, samples, plans, args.iterations, args.device, args.repeats), True)
+    _print(benchmark_planning(model, samples, plans, args.iterations, args.device, args.repeats, args.chunk_size),
+           True)
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
@@ -366,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_plan.add_argument("--plans", default="4x2,5x3", help="distinct actions x action repeat, comma-separated")
     bench_plan.add_argument("--iterations", type=_positive, default=3)
     bench_plan.add_argument("--repeats", type=_positive, default=3)
+    bench_plan.add_argument("--chunk-size", type=_positive, default=64, help="candidates imagined at once")
     bench_plan.add_argument("--device", default="cpu")
 
     plan = verb("plan-demo", cmd_plan_demo,
