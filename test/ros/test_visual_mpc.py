@@ -27,7 +27,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # 
 from std_srvs.srv import Trigger  # noqa: E402
 
 from vidpred_ros.msg import PixelGoal  # noqa: E402
-from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW  # noqa: E402
 
 ROS2 = shutil.which("ros2")
 pytestmark = pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
@@ -38,14 +37,6 @@ def environment() -> dict[str, str]:
     # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
     return {**os.environ, "ROS_DOMAIN_ID": str(20 + os.getpid() % 19), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
             "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-
-
-def test_the_shipped_config_has_the_simulators_workspace() -> None:
-    import yaml
-
-    planner = yaml.safe_load(CONFIG.read_text())["planner"]["ros__parameters"]
-    np.testing.assert_allclose(planner["workspace_low"], WORKSPACE_LOW)
-    np.testing.assert_allclose(planner["workspace_high"], WORKSPACE_HIGH)
 
 
 def test_planner_without_a_workspace_exits_2_and_says_why() -> None:

@@ -1,5 +1,7 @@
 """The pushing task: camera projection, a clean set-up, ground truth that a push changes."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,15 @@ def test_pushing_towards_the_goal_brings_the_object_closer(task: PushTask) -> No
 def test_commands_are_held_inside_the_bin_above_push_height(task: PushTask) -> None:
     task.step(np.array([5.0, -5.0, -1.0]))
     np.testing.assert_allclose(task.command_position, [*WORKSPACE_HIGH[:1], WORKSPACE_LOW[1], PUSH_HEIGHT])
+
+
+def test_the_shipped_visual_mpc_config_has_this_workspace() -> None:
+    import yaml
+
+    config = Path(__file__).resolve().parents[2] / "config" / "visual_mpc.yaml"
+    planner = yaml.safe_load(config.read_text())["planner"]["ros__parameters"]
+    np.testing.assert_allclose(planner["workspace_low"], WORKSPACE_LOW)
+    np.testing.assert_allclose(planner["workspace_high"], WORKSPACE_HIGH)
 
 
 def test_the_same_seed_gives_the_same_task_and_bad_set_ups_are_refused() -> None:
