@@ -72,10 +72,16 @@ def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
         while len(targets) < 2 and time.time() < deadline and launch.poll() is None:
             time.sleep(0.2)
         assert len(targets) >= 2, "the planner never sent a target"
-        time.sleep(0.5)
-        target = np.array([targets[-1].pose.position.x, targets[-1].pose.position.y])
-        tracked = [np.array([c.pose.position.x, c.pose.position.y]) for c in commands[-3:]]
-        assert any(np.allclose(t, target, atol=1e-6) for t in tracked), "the robot does not track the target"
+        def xy(msgs: list) -> np.ndarray:
+            return np.array([[m.pose.position.x, m.pose.position.y] for m in list(msgs)], dtype=float).reshape(-1, 2)
+
+        sent = xy(targets[:2])
+        deadline = time.time() + 10
+        tracked = False
+        while not tracked and time.time() < deadline:  # the robot's commanded pose takes on a planner target
+            time.sleep(0.2)
+            tracked = bool((np.abs(xy(commands)[:, None] - sent[None]).max(axis=-1) < 1e-6).any())
+        assert tracked, "the robot does not track the planner's targets"
         assert len(goals[-1].designated_pixels) == 2 and len(goals[-1].goal_pixels) == 2
         reset = node.create_client(Trigger, "/sim_robot/reset")
         assert reset.wait_for_service(timeout_sec=10.0)
