@@ -37,11 +37,11 @@ from vidpred_ros.fileio import atomic_write_text
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.network import Predictor
 from vidpred_ros.plan.costs import Goal
-from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
-from vidpred_ros.serve.context import ContextBuffer
+from vidpred_ros.plan.mpc import PlanarMoves, ScoreFunction, VisualMPC
+from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.serve.core import PredictorCore, PredictRequest
 from vidpred_ros.sim.scene import Frame
-from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene
+from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, first_usable_task
 from vidpred_ros.viz import tile_rows, write_gif
 
 POLICIES = ("cem", "random", "none", "scripted")
@@ -116,6 +116,14 @@ def observe_into(task: PushTask, buffer: ContextBuffer) -> tuple[Frame, int]:
     return frame, stamp
 
 
+def scorer(core: PredictorCore, context: Context, goal: Goal) -> ScoreFunction:
+    """Costs of candidate action sequences from one context, scored by the core like the node's service."""
+    def score(actions: np.ndarray) -> np.ndarray:
+        return core.predict(context, PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
+                                                    return_frames=False, goal=goal)).costs
+    return score
+
+
 def task_goal(task: PushTask, image_size: int) -> Goal:
     """The task's designated and goal pixels (camera, ground truth) in the model's image."""
     camera = task.options.camera
@@ -132,35 +140,27 @@ class ClosedLoop:
         self.period_ns = round(1e9 / config.frame_rate_hz)
         self.moves = PlanarMoves(WORKSPACE_LOW, WORKSPACE_HIGH, options.max_step)
 
-    def _mpc(self, seed: int) -> VisualMPC:
-        o = self.options
-        return VisualMPC(self.moves, o.samples, o.iterations, o.elites, o.distinct_actions, o.action_repeat, seed)
-
-    def run(self, task: PushTask, policy: str, seed: int) -> Trial:
+    def run(self, task: PushTask, policy: str, record: bool = False) -> Trial:
+        """``record`` keeps the annotated camera frames (for the GIF)."""
         config, o = self.core.config, self.options
         buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns, self.period_ns // 4)
-        mpc = self._mpc(seed)
+        mpc = VisualMPC(self.moves, o.samples, o.iterations, o.elites, o.distinct_actions, o.action_repeat, task.seed)
         queue: list[np.ndarray] = []
         frames, plan_seconds = [], []
         warm_up = config.context_frames - 1  # held steps that fill the model's context
         for step in range(warm_up + o.steps):
             frame, stamp = observe_into(task, buffer)
             commanded = pose_to_vector(task.command_position, task.command_orientation)
-            designated, goal = task.pixels()
-            frames.append(annotate(frame.image, designated[0], goal[0]))
+            if record and step >= warm_up:
+                designated, goal = task.pixels()
+                frames.append(annotate(frame.image, designated[0], goal[0]))
             if step < warm_up or policy == "none":
                 queue = [commanded]
             elif not queue:
                 if policy == "cem":
                     start = time.perf_counter()
-                    context = buffer.context(stamp, max_age_ns=10**9)
-                    model_goal = task_goal(task, config.image_size)
-
-                    def score(actions: np.ndarray) -> np.ndarray:
-                        request = PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
-                                                 return_frames=False, goal=model_goal)
-                        return self.core.predict(context, request).costs
-
+                    score = scorer(self.core, buffer.context(stamp, max_age_ns=10**9),
+                                   task_goal(task, config.image_size))
                     plan = mpc.plan(commanded, score).actions
                     plan_seconds.append(time.perf_counter() - start)
                     mpc.executed(o.execute_steps)
@@ -174,26 +174,10 @@ class ClosedLoop:
                 queue = list(plan[:o.execute_steps])
             action = queue.pop(0)
             buffer.add_command(stamp, action)  # stamped with the frame it starts from, as in the bags
-            task.step(np.array([action[0], action[1], task.command_position[2]]))
+            task.step(action[:3])  # the plan keeps the commanded height; the task holds the tool down
         final = task.distance_to_goal()
-        return Trial(seed, policy, task.initial_distance, final, final <= o.success_distance, plan_seconds,
-                     np.stack(frames[warm_up:]))
-
-
-def _tasks(options: PlanDemoOptions) -> list[int]:
-    """The first ``trials`` scene seeds from ``seed`` on that give a clean set-up."""
-    seeds, seed = [], options.seed
-    task_options = PushTaskOptions(objects=options.objects)
-    while len(seeds) < options.trials:
-        if seed - options.seed > 20 * options.trials:
-            raise InputError(f"no clean push set-up among seeds {options.seed}..{seed}")
-        try:
-            PushTask(seed, task_options).close()
-            seeds.append(seed)
-        except UnusableScene:
-            pass
-        seed += 1
-    return seeds
+        return Trial(task.seed, policy, task.initial_distance, final, final <= o.success_distance, plan_seconds,
+                     np.stack(frames) if record else None)
 
 
 def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOptions = PlanDemoOptions(),
@@ -206,22 +190,27 @@ def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOp
     start = time.perf_counter()
     core = PredictorCore(load_model(checkpoint), device, max_candidate_steps=10**7, chunk_size=options.chunk_size)
     loop = ClosedLoop(core, options)
+    task_options = PushTaskOptions(objects=options.objects)
     trials: list[Trial] = []
-    for seed in _tasks(options):
+    seed = options.seed
+    for trial in range(options.trials):
+        first = first_usable_task(seed, task_options)
+        seed = first.seed
         for policy in options.policies:
-            task = PushTask(seed, PushTaskOptions(objects=options.objects))
+            # The usable set-up found above serves the first policy; the others rebuild the same scene.
+            task = first if policy == options.policies[0] else PushTask(seed, task_options)
             try:
-                trials.append(loop.run(task, policy, seed))
+                trials.append(loop.run(task, policy, record=trial == 0))
             finally:
                 task.close()
             if progress:
                 t = trials[-1]
                 print(f"seed {seed} {policy:9s} {t.initial_distance * 100:5.1f} cm -> {t.final_distance * 100:5.1f} cm",
                       flush=True)
+        seed += 1
     out = Path(out)
     gif = out / "plan_demo.gif"
-    first = [t for t in trials if t.seed == trials[0].seed]
-    write_gif(gif, tile_rows([t.frames for t in first], scale=2))
+    write_gif(gif, tile_rows([t.frames for t in trials[:len(options.policies)]], scale=2))
     summary = {
         "model": str(checkpoint), "options": asdict(options), "gif": str(gif), "gif_columns": list(options.policies),
         "policies": {policy: _policy_summary([t for t in trials if t.policy == policy]) for policy in options.policies},
@@ -264,7 +253,7 @@ def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[i
     core = PredictorCore(model, device, max_candidate_steps=10**8, chunk_size=chunk_size)
     core.warm_up()
     loop = ClosedLoop(core, PlanDemoOptions())
-    task = PushTask(_tasks(PlanDemoOptions(trials=1))[0])
+    task = first_usable_task(PlanDemoOptions().seed)
     try:
         buffer = ContextBuffer(config.context_frames, config.image_size, loop.period_ns, loop.period_ns // 4)
         commanded = pose_to_vector(task.command_position, task.command_orientation)
@@ -272,14 +261,9 @@ def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[i
             _, stamp = observe_into(task, buffer)
             buffer.add_command(stamp, commanded)
             task.step(task.command_position)
-        context = buffer.context(stamp, max_age_ns=10**9)
-        model_goal = task_goal(task, config.image_size)
+        score = scorer(core, buffer.context(stamp, max_age_ns=10**9), task_goal(task, config.image_size))
     finally:
         task.close()
-
-    def score(actions: np.ndarray) -> np.ndarray:
-        return core.predict(context, PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
-                                                    return_frames=False, goal=model_goal)).costs
 
     rows = []
     for count in samples:

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from vidpred_ros.sim.scene import PUSH_HEIGHT, CameraSetup
-from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene
+from vidpred_ros.sim.task import (WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene,
+                                  first_usable_task)
 
 
 def test_projection_matches_pybullets_own_matrices() -> None:
@@ -77,3 +78,6 @@ def test_the_same_seed_gives_the_same_task_and_bad_set_ups_are_refused() -> None
         second.close()
     with pytest.raises(UnusableScene, match="scene seed 1: coming down, the tool hit an object"):
         PushTask(1, PushTaskOptions())
+    usable = first_usable_task(1)
+    usable.close()
+    assert usable.seed == 2

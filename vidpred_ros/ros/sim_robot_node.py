@@ -35,7 +35,7 @@ from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.sim.record import camera_info_fields
 from vidpred_ros.sim.scene import FRAME_RATE_HZ
-from vidpred_ros.sim.task import PushTask, PushTaskOptions, UnusableScene
+from vidpred_ros.sim.task import PushTask, PushTaskOptions, UnusableScene, first_usable_task
 
 FRAMES = Topics()
 
@@ -50,10 +50,9 @@ class SimRobotNode(Node):
         self.declare_parameter("num_objects", 3, describe("objects in the bin"))
         param = lambda name: self.get_parameter(name).value  # noqa: E731
         self.options = PushTaskOptions(objects=param("objects"), num_objects=param("num_objects"))
-        self.seed = int(param("seed"))
-        self.task: PushTask | None = None
-        self.target: np.ndarray | None = None
-        self._start_task(self.seed)
+        self.task = self._start_task(int(param("seed")))
+        self.camera_info = CameraInfo(**{k: (list(map(float, v)) if isinstance(v, np.ndarray) else v)
+                                         for k, v in camera_info_fields(self.task.options.camera).items()})
 
         sensors = qos_profile_sensor_data
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -67,44 +66,35 @@ class SimRobotNode(Node):
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_timer(1.0 / FRAME_RATE_HZ, self.tick)
 
-    def _start_task(self, first_seed: int) -> None:
-        """The first usable scene from ``first_seed`` on."""
-        if self.task is not None:
-            self.task.close()
-            self.task = None
-        for seed in range(first_seed, first_seed + 50):
-            try:
-                self.task = PushTask(seed, self.options)
-                break
-            except UnusableScene as error:
-                self.get_logger().info(f"skipped: {error}")
-        if self.task is None:
-            raise UnusableScene(f"no clean push set-up among seeds {first_seed}..{first_seed + 49}")
-        self.seed, self.target = seed, self.task.command_position
-        self.get_logger().info(f"scene seed {seed}: push object {self.task.target} "
-                               f"{self.task.initial_distance * 100:.1f} cm to its goal")
+    def _start_task(self, first_seed: int) -> PushTask:
+        """The first usable scene from ``first_seed`` on, the tool holding where it starts."""
+        task = first_usable_task(first_seed, self.options)
+        self.target = task.command_position
+        self.get_logger().info(f"scene seed {task.seed}: push object {task.target} "
+                               f"{task.initial_distance * 100:.1f} cm to its goal")
+        return task
 
     def on_target(self, msg: PoseStamped) -> None:
         self.target = pose_to_arrays(msg)[0]
 
     def on_reset(self, request, response):
         try:
-            self._start_task(self.seed + 1)
-            response.success, response.message = True, f"scene seed {self.seed}"
-        except UnusableScene as error:
+            task = self._start_task(self.task.seed + 1)
+        except UnusableScene as error:  # the running scene goes on
             response.success, response.message = False, str(error)
+            return response
+        self.task.close()
+        self.task = task
+        response.success, response.message = True, f"scene seed {task.seed}"
         return response
 
     def tick(self) -> None:
         task = self.task
         frame = task.observe()
         stamp = self.get_clock().now().nanoseconds
-        camera = task.options.camera
         self.image_pub.publish(image_message(frame.image, stamp, FRAMES.camera_frame))
-        info = CameraInfo(**{k: (list(map(float, v)) if isinstance(v, np.ndarray) else v)
-                             for k, v in camera_info_fields(camera).items()})
-        set_header(info, stamp, FRAMES.camera_frame)
-        self.info_pub.publish(info)
+        set_header(self.camera_info, stamp, FRAMES.camera_frame)
+        self.info_pub.publish(self.camera_info)
         self.pose_pub.publish(pose_message(frame.tool_position, frame.tool_orientation, stamp, FRAMES.base_frame))
         self.command_pub.publish(pose_message(self.target, frame.command_orientation, stamp, FRAMES.base_frame))
         designated, goal_pixel = task.pixels()
@@ -116,8 +106,7 @@ class SimRobotNode(Node):
         task.step(self.target)
 
     def destroy_node(self) -> None:
-        if self.task is not None:
-            self.task.close()
+        self.task.close()
         super().destroy_node()
 
 

@@ -44,7 +44,7 @@ class PushTask:
     """One scene, one object to push, the tool ready behind it."""
 
     def __init__(self, seed: int, options: PushTaskOptions = PushTaskOptions()):
-        self.options = options
+        self.seed, self.options = seed, options
         self.scene = PushScene(seed, SceneOptions(options.objects, options.num_objects, options.camera))
         try:
             self.target, self.goal, start = self._choose(self.scene.rng)
@@ -130,3 +130,12 @@ class PushTask:
         camera = self.options.camera
         return camera.project(self.object_position()[None]), camera.project(self.goal[None])
 
+
+def first_usable_task(first_seed: int, options: PushTaskOptions = PushTaskOptions(), attempts: int = 50) -> PushTask:
+    """The task of the first seed from ``first_seed`` on that has a clean set-up (its ``seed`` says which)."""
+    for seed in range(first_seed, first_seed + attempts):
+        try:
+            return PushTask(seed, options)
+        except UnusableScene:
+            continue
+    raise UnusableScene(f"no clean push set-up among seeds {first_seed}..{first_seed + attempts - 1}")
