@@ -117,17 +117,24 @@ def _normalised(maps: torch.Tensor) -> torch.Tensor:
 
 def expected_positions(maps: torch.Tensor) -> torch.Tensor:
     """(..., S, S) maps to (..., 2) expected (u, v) of the renormalised map."""
-    u, v = _grid(maps.shape[-1], maps.device)
-    p = _normalised(maps.float())
-    return torch.stack([(p * u).sum(dim=(-2, -1)), (p * v).sum(dim=(-2, -1))], dim=-1)
+    return _positions(_normalised(maps.float()))
 
 
 def expected_distances(maps: torch.Tensor, goal_pixels: np.ndarray) -> torch.Tensor:
     """(..., D, S, S) maps and (D, 2) goals to (..., D) expected distances E||p - goal||."""
-    u, v = _grid(maps.shape[-1], maps.device)
-    goals = torch.as_tensor(np.asarray(goal_pixels), dtype=torch.float32, device=maps.device)
+    return _distances(_normalised(maps.float()), goal_pixels)
+
+
+def _positions(p: torch.Tensor) -> torch.Tensor:
+    u, v = _grid(p.shape[-1], p.device)
+    return torch.stack([(p * u).sum(dim=(-2, -1)), (p * v).sum(dim=(-2, -1))], dim=-1)
+
+
+def _distances(p: torch.Tensor, goal_pixels: np.ndarray) -> torch.Tensor:
+    u, v = _grid(p.shape[-1], p.device)
+    goals = torch.as_tensor(np.asarray(goal_pixels), dtype=torch.float32, device=p.device)
     distance = torch.hypot(u - goals[:, 0, None, None], v - goals[:, 1, None, None])  # (D, S, S)
-    return (_normalised(maps.float()) * distance).sum(dim=(-2, -1))
+    return (p * distance).sum(dim=(-2, -1))
 
 
 def score(prediction: Prediction, goal: Goal) -> Score:
@@ -137,8 +144,9 @@ def score(prediction: Prediction, goal: Goal) -> Score:
     if goal.uses_pixels:
         if prediction.pixel_maps is None:
             raise InputError("the prediction carries no pixel_maps; imagine it with pixel_maps_at(designated_pixels)")
-        step_costs = expected_distances(prediction.pixel_maps, goal.goal_pixels).sum(dim=-1)
-        positions = expected_positions(prediction.pixel_maps)
+        p = _normalised(prediction.pixel_maps.float())  # once for both expectations
+        step_costs = _distances(p, goal.goal_pixels).sum(dim=-1)
+        positions = _positions(p)
     else:
         target = torch.from_numpy(to_model_input(goal.goal_image)).to(prediction.frames.device)
         step_costs = ((prediction.frames.float().clamp(0, 1) - target) ** 2).mean(dim=(2, 3, 4))

@@ -81,7 +81,6 @@ class PlannerNode(Node):
         self.pose: PoseStamped | None = None
         self.goal: PixelGoal | None = None
         self.commanded: np.ndarray | None = None  # the last target sent, where the next plan starts
-        self.last_plan: dict = {}
         group = ReentrantCallbackGroup()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(PoseStamped, "pose", self.on_pose, qos_profile_sensor_data, callback_group=group)
@@ -127,7 +126,6 @@ class PlannerNode(Node):
         start = self.commanded if self.commanded is not None else pose_message_to_vector(pose)
         step = self.mpc.plan(start, lambda actions: self.score(actions, goal, stop))
         self.mpc.executed(self.execute_steps)
-        self.last_plan = {"cost": step.cost, "seconds": step.seconds}
         self.get_logger().info(f"planned in {step.seconds:.2f} s, cost {step.cost:.3f}")
         return list(step.actions[:self.execute_steps])
 
