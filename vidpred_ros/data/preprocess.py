@@ -15,9 +15,7 @@ from vidpred_ros.errors import InputError
 
 def center_crop_square(image: np.ndarray) -> np.ndarray:
     """(H, W, C) -> (S, S, C) with S = min(H, W), centred."""
-    height, width = image.shape[:2]
-    side = min(height, width)
-    top, left = (height - side) // 2, (width - side) // 2
+    side, left, top = _crop(image.shape[1], image.shape[0])
     return image[top:top + side, left:left + side]
 
 
@@ -36,16 +34,20 @@ def camera_to_model_pixels(pixels: np.ndarray, width: int, height: int, size: in
 
     Pixel centres at integers: the crop shifts, the box resize scales about pixel edges.
     """
-    side = min(width, height)
-    offset = np.array([(width - side) // 2, (height - side) // 2], dtype=float)
-    return (np.asarray(pixels, dtype=float) - offset + 0.5) * (size / side) - 0.5
+    side, left, top = _crop(width, height)
+    return (np.asarray(pixels, dtype=float) - (left, top) + 0.5) * (size / side) - 0.5
 
 
 def model_to_camera_pixels(pixels: np.ndarray, width: int, height: int, size: int) -> np.ndarray:
     """The inverse of ``camera_to_model_pixels``."""
+    side, left, top = _crop(width, height)
+    return (np.asarray(pixels, dtype=float) + 0.5) * (side / size) - 0.5 + (left, top)
+
+
+def _crop(width: int, height: int) -> tuple[int, int, int]:
+    """Side, left and top of the centred square crop of a width x height image."""
     side = min(width, height)
-    offset = np.array([(width - side) // 2, (height - side) // 2], dtype=float)
-    return (np.asarray(pixels, dtype=float) + 0.5) * (side / size) - 0.5 + offset
+    return side, (width - side) // 2, (height - side) // 2
 
 
 def to_model_input(images: np.ndarray) -> np.ndarray:
