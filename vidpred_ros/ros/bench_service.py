@@ -22,6 +22,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
+from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.srv import PredictActions
 
 
@@ -43,16 +44,16 @@ def main(argv: list[str] | None = None) -> int:
     threading.Thread(target=executor.spin, daemon=True).start()
     stop = threading.Event()
 
+    # Built once; only the stamps change (a 640x512 image is 1 MB to fill and copy).
+    image = image_message(np.full((512, 640, 3), 128, dtype=np.uint8), 0, "camera")
+    pose = pose_message(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), 0, "base_link")
+
     def publish_sensors() -> None:
         while not stop.is_set():
-            stamp = node.get_clock().now().to_msg()
-            image = Image(height=512, width=640, encoding="rgb8", step=640 * 3)
-            image.header.stamp = stamp
-            image.data = np.full((512, 640, 3), 128, dtype=np.uint8).tobytes()
+            stamp = node.get_clock().now().nanoseconds
+            set_header(image, stamp, "camera")
+            set_header(pose, stamp, "base_link")
             images.publish(image)
-            pose = PoseStamped()
-            pose.header.stamp = stamp
-            pose.pose.orientation.x = 1.0
             poses.publish(pose)
             time.sleep(1 / 30)
 
