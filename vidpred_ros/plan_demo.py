@@ -174,7 +174,8 @@ class ClosedLoop:
                 queue = list(plan[:o.execute_steps])
             action = queue.pop(0)
             buffer.add_command(stamp, action)  # stamped with the frame it starts from, as in the bags
-            task.step(action[:3])  # the plan keeps the commanded height; the task holds the tool down
+            # x, y from the plan; the height exactly as commanded (the plan holds it only in float32)
+            task.step(np.array([action[0], action[1], task.command_position[2]]))
         final = task.distance_to_goal()
         return Trial(task.seed, policy, task.initial_distance, final, final <= o.success_distance, plan_seconds,
                      np.stack(frames) if record else None)
