@@ -2,7 +2,8 @@
 
 Visual MPC without hardware: the simulated robot publishes the camera, the gripper poses and a
 pixel goal; the predictor imagines and scores candidate actions; the planner runs CEM through the
-predictor's service and sends target poses back to the robot.
+predictor's service and sends target poses back to the robot. All three use the package's topic
+names (vidpred_ros.messages.Topics), so nothing needs remapping.
 """
 
 from pathlib import Path
@@ -26,11 +27,7 @@ def generate_launch_description() -> LaunchDescription:
     robot = Node(package="vidpred_ros", executable="sim_robot", name="sim_robot", output="screen",
                  parameters=[params, {"seed": LaunchConfiguration("seed"), "objects": LaunchConfiguration("objects")}])
     predictor = Node(package="vidpred_ros", executable="predictor", name="predictor", output="screen",
-                     parameters=[params],
-                     remappings=[("image", "/camera/image_raw"), ("pose", "/gripper/pose"),
-                                 ("commanded_pose", "/gripper/commanded_pose")])
+                     parameters=[params])
     planner = Node(package="vidpred_ros", executable="planner", name="planner", output="screen",
-                   parameters=[params],
-                   remappings=[("pose", "/gripper/pose"), ("goal", "/sim_robot/goal"),
-                               ("target_pose", "/gripper/target_pose"), ("predict", "/predictor/predict")])
+                   parameters=[params])
     return LaunchDescription([*arguments, robot, predictor, planner])

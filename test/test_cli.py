@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
+from vidpred_ros.assets import sample_bag
 from vidpred_ros.cli import main
 
 
@@ -45,12 +46,11 @@ def test_bad_model_name_exits_2_with_a_clear_message(capsys) -> None:
     assert "unknown model 'vae'" in capsys.readouterr().err
 
 
-SAMPLES = Path(__file__).resolve().parents[1] / "bags"
 
 
 def test_bag2shards_verify_and_loader_bench(capsys, tmp_path: Path) -> None:
     out = tmp_path / "shards"
-    result = run_json(capsys, "bag2shards", str(SAMPLES / "sample_seen"), str(SAMPLES / "sample_novel"),
+    result = run_json(capsys, "bag2shards", str(sample_bag("seen")), str(sample_bag("novel")),
                       "--out", str(out), "--quiet")
     assert len(result["converted"]) == 2 and result["episodes_total"] == 10 and result["frames_per_s"] > 0
     assert run_json(capsys, "verify", str(out))["ok"] is True
@@ -65,7 +65,7 @@ def test_bag2shards_verify_and_loader_bench(capsys, tmp_path: Path) -> None:
 def test_bag2shards_errors(capsys, tmp_path: Path) -> None:
     assert main(["bag2shards", str(tmp_path / "missing"), "--out", str(tmp_path / "s"), "--quiet"]) == 2
     assert "missing does not exist" in capsys.readouterr().err
-    assert main(["bag2shards", str(tmp_path / "missing"), str(SAMPLES / "sample_novel"), "--out",
+    assert main(["bag2shards", str(tmp_path / "missing"), str(sample_bag("novel")), "--out",
                  str(tmp_path / "s"), "--quiet", "--keep-going"]) == 1
     assert "failed:" in capsys.readouterr().err
 
@@ -83,7 +83,7 @@ def test_plan_demo_runs_every_policy_on_the_same_trials(capsys, tmp_path: Path) 
     assert Image.open(summary["gif"]).n_frames == 6
     assert json.loads((tmp_path / "summary.json").read_text())["trials"] == summary["trials"]
     assert main(["plan-demo", "--out", str(tmp_path), "--policies", "cem,teleport"]) == 2
-    assert "policies must be some of" in capsys.readouterr().err
+    assert "policies must be one of" in capsys.readouterr().err
 
 
 def test_bench_plan_prints_seconds_per_replanning_step(capsys) -> None:
@@ -92,4 +92,4 @@ def test_bench_plan_prints_seconds_per_replanning_step(capsys) -> None:
     assert result["model"] == "cdna/small" and row["horizon"] == 2 and row["predicted_frames_per_replan"] == 16
     assert row["seconds_per_replan"] > 0 and row["predicted_frames_per_s"] > 0
     assert main(["bench-plan", "--plans", "4by2"]) == 2
-    assert "--plans must look like 4x2,5x3" in capsys.readouterr().err
+    assert "plans must look like 4x2,5x3" in capsys.readouterr().err

@@ -1,5 +1,7 @@
-"""`vidpred <verb>`: one thin function per verb, calling the library.
+"""`vidpred <verb>`: one class per verb, its flags beside its handler, both thin over the library.
 
+Flags that set a library option are generated from the option dataclasses
+(``vidpred_ros.options``), so their defaults and help are the library's own.
 Bad input raised as ``InputError`` is printed as one line on stderr with exit
 code 2, never as a traceback.
 """
@@ -8,15 +10,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, ClassVar
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.config import KINDS, PRESETS
+from vidpred_ros.options import add_flags, from_flags
+from vidpred_ros.typed_json import dump
 
 
-def _print(result: dict[str, Any], as_json: bool) -> None:
+def _print(result: Any, as_json: bool) -> None:
+    result = dump(result)
     if as_json:
         print(json.dumps(result, indent=2))
         return
@@ -26,373 +31,374 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
         print(f"{key:>22}: {value}")
 
 
-def cmd_info(args: argparse.Namespace) -> None:
-    from vidpred_ros.model.config import ModelConfig
-    from vidpred_ros.model.flops import model_info
-    from vidpred_ros.model.network import build_model
+class Verb:
+    """A verb: ``arguments`` declares its flags, ``run`` handles them (an exit code, or None for 0)."""
 
-    info = model_info(build_model(ModelConfig.for_name(args.model, args.preset)))
-    if not args.json:
-        info.pop("macs_by_layer")
-    _print(info, args.json)
+    name: ClassVar[str]
+    registry: ClassVar[list[type["Verb"]]] = []
 
+    def __init_subclass__(cls) -> None:
+        Verb.registry.append(cls)
 
-def cmd_bench(args: argparse.Namespace) -> None:
-    from vidpred_ros.model.bench import run_benchmark
+    def arguments(self, parser: argparse.ArgumentParser) -> None:
+        pass
 
-    _print(run_benchmark(args.model, args.preset, args.candidates, args.horizon, args.device,
-                         warmup=args.warmup, repeats=args.repeats, bf16=args.bf16,
-                         compare_independent=not args.no_independent), args.json)
+    def run(self, args: argparse.Namespace) -> int | None:
+        raise NotImplementedError
 
 
-def cmd_demo(args: argparse.Namespace) -> None:
-    from vidpred_ros.demo import run_demo
+class Info(Verb):
+    """parameters and analytic FLOPs per predicted frame"""
 
-    result = run_demo(args.out, bag=args.bag, checkpoint=args.checkpoint, simulate_pushes=args.simulate,
-                      horizon=args.horizon, seed=args.seed, progress=not args.json)
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return
-    print(result.pop("table"))
-    _print(result, False)
+    name = "info"
 
+    def arguments(self, parser):
+        from vidpred_ros.model.config import ModelChoice
+        add_flags(parser, ModelChoice)
 
-def cmd_plan_demo(args: argparse.Namespace) -> None:
-    import dataclasses
+    def run(self, args):
+        from vidpred_ros.model.config import ModelChoice
+        from vidpred_ros.model.flops import model_info
+        from vidpred_ros.model.network import build_model
 
-    from vidpred_ros.plan_demo import PlanDemoOptions, plan_demo_table, run_plan_demo
-
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(PlanDemoOptions) if hasattr(args, f.name)}
-    if "policies" in given:
-        given["policies"] = tuple(given["policies"].split(","))
-    summary = run_plan_demo(args.out, args.checkpoint, PlanDemoOptions(**given), device=args.device,
-                            progress=not args.json)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-        return
-    print(plan_demo_table(summary))
-    print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")
+        info = model_info(build_model(from_flags(ModelChoice, args).config()))
+        if not args.json:
+            info.pop("macs_by_layer")
+        _print(info, args.json)
 
 
-def cmd_bench_plan(args: argparse.Namespace) -> None:
-    from vidpred_ros.model.checkpoint import load_model
-    from vidpred_ros.model.config import ModelConfig
-    from vidpred_ros.model.network import build_model
-    from vidpred_ros.plan_demo import DEFAULT_MODEL, benchmark_planning
+class Bench(Verb):
+    """time batched rollouts against this machine's dense conv speed"""
 
-    # A preset other than the shipped checkpoint's is timed with fresh weights: speed does not need training.
-    model = build_model(ModelConfig.for_name(args.model, args.preset)) if args.preset \
-        else load_model(args.checkpoint or DEFAULT_MODEL)
-    try:
-        plans = [tuple(int(v) for v in text.split("x")) for text in args.plans.split(",")]
-        samples = [int(v) for v in args.samples.split(",")]
-    except ValueError:
-        raise InputError(f"--plans must look like 4x2,5x3 and --samples like 100,200; got {args.plans!r}, "
-                         f"{args.samples!r}") from None
-    _print(benchmark_planning(model, samples, plans, args.iterations, args.device, args.repeats, args.chunk_size),
-           True)
+    name = "bench"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.bench import BenchOptions
+        add_flags(parser, BenchOptions)
+
+    def run(self, args):
+        from vidpred_ros.apps.bench import BenchOptions, run_benchmark
+        _print(run_benchmark(from_flags(BenchOptions, args)), args.json)
 
 
-def cmd_simulate(args: argparse.Namespace) -> None:
-    from vidpred_ros.sim.record import parse_image_size, simulate
+class Simulate(Verb):
+    """simulate pushes in PyBullet and record them as a rosbag2"""
 
-    _print(simulate(args.out, args.pushes, objects=args.objects, seed=args.seed, storage=args.storage,
-                    workers=args.workers, image_size=parse_image_size(args.image_size),
-                    num_objects=args.num_objects, pushes_per_scene=args.pushes_per_scene,
-                    progress=not args.quiet, compress=args.compress), args.json)
+    name = "simulate"
 
+    def arguments(self, parser):
+        from vidpred_ros.sim.record import SimulationOptions
+        parser.add_argument("--out", type=Path, required=True, help="bag folder to create")
+        add_flags(parser, SimulationOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
-def _conversion_options(args: argparse.Namespace):
-    from vidpred_ros.data.bags import ConversionOptions
-    from vidpred_ros.messages import Topics
-
-    topics = Topics(image=args.camera_topic, pose=args.state_topic, command=args.action_topic,
-                    events=args.event_topic)
-    return ConversionOptions(topics=topics, image_size=args.image_size, rate_hz=args.rate,
-                             tolerance_s=args.tolerance, segment=args.segment, gap_s=args.gap,
-                             window=args.window, min_frames=args.min_frames)
+    def run(self, args):
+        from vidpred_ros.sim.record import SimulationOptions, simulate
+        _print(simulate(args.out, from_flags(SimulationOptions, args), progress=not args.quiet), args.json)
 
 
-def _print_conversion(result: dict[str, Any], as_json: bool) -> int:
+def _print_conversion(report: Any, as_json: bool) -> int:
+    result = dump(report)
     if not as_json:
-        result = {k: v for k, v in result.items() if k != "reports"}
+        result.pop("reports")
     _print(result, as_json)
-    for source, error in result["failed"].items():
+    for error in report.failed.values():
         print(f"failed: {error}", file=sys.stderr)
-    return 1 if result["failed"] else 0
+    return 1 if report.failed else 0
 
 
-def cmd_bag2shards(args: argparse.Namespace) -> int:
-    from vidpred_ros.data.convert import convert_all
+class Bag2Shards(Verb):
+    """convert recorded pushes (rosbag2) into training shards"""
 
-    return _print_conversion(convert_all(args.bags, args.out, _conversion_options(args), workers=args.workers,
-                                         keep_going=args.keep_going, progress=not args.quiet), args.json)
+    name = "bag2shards"
 
+    def arguments(self, parser):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions
+        from vidpred_ros.messages import Topics
+        parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
+        parser.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
+        add_flags(parser, ConversionOptions)
+        add_flags(parser, Topics, skip=("camera_info", "camera_frame", "base_frame"))
+        add_flags(parser, BatchOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
-def cmd_import_tfrecord(args: argparse.Namespace) -> int:
-    from vidpred_ros.data.bags import ConversionOptions
-    from vidpred_ros.data.convert import convert_all
+    def run(self, args):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions, convert_all
+        from vidpred_ros.messages import Topics
 
-    return _print_conversion(convert_all(args.files, args.out, ConversionOptions(image_size=args.image_size),
-                                         workers=args.workers, keep_going=args.keep_going,
-                                         progress=not args.quiet, kind=args.format), args.json)
-
-
-def cmd_verify(args: argparse.Namespace) -> int:
-    from vidpred_ros.data.shards import load_manifest, verify
-
-    problems = verify(args.dir)
-    manifest = load_manifest(args.dir)
-    files = sum(len(s["files"]) for s in manifest["shards"].values())
-    _print({"dir": str(args.dir), "files_checked": files, "episodes": len(manifest["episodes"]),
-            "frames": manifest["frames"], "ok": not problems, "problems": problems}, args.json)
-    return 1 if problems else 0
-
-
-def cmd_bench_loader(args: argparse.Namespace) -> None:
-    from vidpred_ros.data.dataset import benchmark_loader
-
-    _print(benchmark_loader(args.dir, args.sequence_length, args.batch_size, args.workers, args.in_memory,
-                            args.batches), args.json)
+        options = from_flags(ConversionOptions, args, topics=from_flags(Topics, args))
+        return _print_conversion(convert_all(args.bags, args.out, options, from_flags(BatchOptions, args),
+                                             progress=not args.quiet), args.json)
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from vidpred_ros.train.config import TrainConfig
-    from vidpred_ros.train.loop import TrainingError, train
+class ImportTFRecord(Verb):
+    """import the push or BAIR TFRecord datasets into shards"""
 
-    overrides = list(args.overrides)
-    overrides += [f"data={args.data}"] if args.data else []
-    overrides += [f"out={args.out}"] if args.out else []
-    config = TrainConfig.load(args.config, overrides)
-    try:
-        result = train(config, resume=args.resume, progress=not args.quiet)
-    except TrainingError as error:
-        print(f"vidpred train: {error}", file=sys.stderr)
-        return 3
-    if int(__import__("os").environ.get("RANK", "0")) == 0:
-        _print(result, args.json)
-    return 0
+    name = "import-tfrecord"
 
+    def arguments(self, parser):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions
+        from vidpred_ros.data.tfrecord_import import FORMATS
+        parser.add_argument("files", nargs="+", type=Path)
+        parser.add_argument("--format", choices=sorted(FORMATS), required=True)
+        parser.add_argument("--out", type=Path, required=True)
+        add_flags(parser, ConversionOptions, only=("image_size",))
+        add_flags(parser, BatchOptions)
+        parser.add_argument("--quiet", action="store_true")
 
-def cmd_eval(args: argparse.Namespace) -> None:
-    from vidpred_ros.train.evaluate import evaluate, metrics_table, plot_metrics
+    def run(self, args):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions, convert_all
 
-    results = evaluate(args.checkpoint, args.data, horizon=args.horizon, device=args.device)
-    if args.plot:
-        plot_metrics(results, args.plot)
-        results["plot"] = str(args.plot)
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        print(metrics_table(results))
+        options = from_flags(ConversionOptions, args)
+        return _print_conversion(convert_all(args.files, args.out, options, from_flags(BatchOptions, args),
+                                             progress=not args.quiet, kind=args.format), args.json)
 
 
-def cmd_predict(args: argparse.Namespace) -> None:
-    from vidpred_ros.data.bags import ConversionOptions, read_episodes
-    from vidpred_ros.data.shards import load_episode
-    from vidpred_ros.model.checkpoint import load_model
-    from vidpred_ros.train.pictures import predict_sequences, write_video
+class Verify(Verb):
+    """check every file of a shard folder against its manifest"""
 
-    model = load_model(args.checkpoint)
-    if (args.data is None) == (args.bag is None):
-        raise InputError("give either --data DIR --episode K or --bag BAG")
-    if args.bag is not None:
-        episodes, _ = read_episodes(args.bag, ConversionOptions(image_size=model.config.image_size))
-        if not 0 <= args.episode < len(episodes):
-            raise InputError(f"--episode {args.episode} is out of range: {args.bag} has {len(episodes)} pushes")
-        episode = episodes[args.episode]
-    else:
-        episode = load_episode(args.data, args.episode)
-    action_sets = args.actions.split(",")
-    rows, _ = predict_sequences(model, episode.images, episode.states, episode.actions, action_sets, args.horizon)
-    write_video(args.out, rows)
-    _print({"out": str(args.out), "columns": ["ground truth", *action_sets, "background mask", "top mask"][:len(rows)],
-            "horizon": args.horizon}, args.json)
+    name = "verify"
+
+    def arguments(self, parser):
+        parser.add_argument("dir", type=Path)
+
+    def run(self, args):
+        from vidpred_ros.data.shards import load_manifest, verify
+
+        problems = verify(args.dir)
+        manifest = load_manifest(args.dir)
+        files = sum(len(s.files) for s in manifest.shards.values())
+        _print({"dir": str(args.dir), "files_checked": files, "episodes": len(manifest.episodes),
+                "frames": manifest.frames, "ok": not problems, "problems": problems}, args.json)
+        return 1 if problems else 0
 
 
-def cmd_claims(args: argparse.Namespace) -> None:
-    from vidpred_ros.train.claims import run_claims, claims_table
-    from vidpred_ros.train.config import TrainConfig
+class BenchLoader(Verb):
+    """samples/s of the training data loader over shards"""
 
-    base = TrainConfig.load(args.config, list(args.overrides))
-    summary = run_claims(args.train, args.test, args.out, base, models=args.models.split(","),
-                         horizon=args.horizon, progress=not args.quiet)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(claims_table(summary))
+    name = "bench-loader"
 
+    def arguments(self, parser):
+        from vidpred_ros.apps.bench import LoaderBenchOptions
+        parser.add_argument("dir", type=Path)
+        add_flags(parser, LoaderBenchOptions)
 
-def _positive(text: str) -> int:
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
+    def run(self, args):
+        from vidpred_ros.apps.bench import LoaderBenchOptions, benchmark_loader
+        _print(benchmark_loader(args.dir, from_flags(LoaderBenchOptions, args)), args.json)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vidpred", description=__doc__.splitlines()[0])
+class Train(Verb):
+    """train a model on shards (paper defaults; torchrun for several GPUs)"""
+
+    name = "train"
+
+    def arguments(self, parser):
+        parser.add_argument("--config", default=None,
+                            help="training settings: a YAML file or a shipped name (cdna, cdna-small-cpu, ...)")
+        parser.add_argument("--data", default=None, help="shard folder")
+        parser.add_argument("--out", default=None, help="run folder (checkpoints, TensorBoard)")
+        parser.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+        parser.add_argument("--quiet", action="store_true")
+        parser.add_argument("overrides", nargs="*", metavar="key=value", help="override config settings")
+
+    def run(self, args):
+        from vidpred_ros.train.config import TrainConfig
+        from vidpred_ros.train.loop import TrainingError, train
+
+        overrides = list(args.overrides)
+        overrides += [f"data={args.data}"] if args.data else []
+        overrides += [f"out={args.out}"] if args.out else []
+        config = TrainConfig.load(args.config, overrides)
+        try:
+            result = train(config, resume=args.resume, progress=not args.quiet)
+        except TrainingError as error:
+            print(f"vidpred train: {error}", file=sys.stderr)
+            return 3
+        if int(os.environ.get("RANK", "0")) == 0:
+            _print(result, args.json)
+        return 0
+
+
+class Eval(Verb):
+    """per-step PSNR/SSIM of a model and copy-last-frame, seen and novel objects"""
+
+    name = "eval"
+
+    def arguments(self, parser):
+        from vidpred_ros.train.evaluate import EvalOptions
+        parser.add_argument("--checkpoint", type=Path, required=True)
+        parser.add_argument("--data", type=Path, nargs="+", required=True, help="shard folder(s) of test episodes")
+        add_flags(parser, EvalOptions)
+        parser.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
+
+    def run(self, args):
+        import dataclasses
+
+        from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
+
+        results = evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args))
+        if args.plot:
+            plot_metrics(results, args.plot)
+            results = dataclasses.replace(results, plot=str(args.plot))
+        if args.json:
+            _print(results, True)
+        else:
+            print(metrics_table(results))
+
+
+class Predict(Verb):
+    """ground truth, counterfactual predictions and masks as GIF/MP4"""
+
+    name = "predict"
+
+    def arguments(self, parser):
+        from vidpred_ros.infer.pictures import PredictOptions
+        parser.add_argument("--checkpoint", type=Path, required=True)
+        parser.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
+        parser.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
+        add_flags(parser, PredictOptions)
+        parser.add_argument("--out", type=Path, required=True, help="FILE.gif or FILE.mp4")
+
+    def run(self, args):
+        from vidpred_ros.data.bags import ConversionOptions, read_episodes
+        from vidpred_ros.data.shards import load_episode
+        from vidpred_ros.infer.pictures import PredictOptions, predict_sequences, write_video
+        from vidpred_ros.model.checkpoint import load_model
+
+        options = from_flags(PredictOptions, args)
+        model = load_model(args.checkpoint)
+        if (args.data is None) == (args.bag is None):
+            raise InputError("give either --data DIR --episode K or --bag BAG")
+        if args.bag is not None:
+            episodes, _ = read_episodes(args.bag, ConversionOptions(image_size=model.config.image_size))
+            if not options.episode < len(episodes):
+                raise InputError(f"--episode {options.episode} is out of range: {args.bag} has "
+                                 f"{len(episodes)} pushes")
+            episode = episodes[options.episode]
+        else:
+            episode = load_episode(args.data, options.episode)
+        picture = predict_sequences(model, episode.images, episode.states, episode.actions, options.actions,
+                                    options.horizon)
+        write_video(args.out, picture.rows)
+        _print({"out": str(args.out), "columns": picture.labels, "horizon": options.horizon}, args.json)
+
+
+class Claims(Verb):
+    """train CDNA, DNA, STP, raw and diff alike; compare on seen/novel objects"""
+
+    name = "claims"
+
+    def arguments(self, parser):
+        from vidpred_ros.train.claims import ClaimsOptions
+        parser.add_argument("--train", type=Path, required=True, help="shards of seen-object training pushes")
+        parser.add_argument("--test", type=Path, nargs="+", required=True,
+                            help="shards of seen and novel test pushes")
+        parser.add_argument("--out", type=Path, default=Path("runs/claims"), help="one run folder per model")
+        add_flags(parser, ClaimsOptions)
+        parser.add_argument("--quiet", action="store_true")
+        parser.add_argument("overrides", nargs="*", metavar="key=value", help="override training settings")
+
+    def run(self, args):
+        from vidpred_ros.train.claims import ClaimsOptions, claims_table, run_claims
+        from vidpred_ros.train.config import TrainConfig
+
+        options = from_flags(ClaimsOptions, args)
+        base = TrainConfig.load(options.config, list(args.overrides))
+        summary = run_claims(args.train, args.test, args.out, base, models=options.models,
+                             horizon=options.horizon, progress=not args.quiet)
+        if args.json:
+            _print(summary, True)
+        else:
+            print(claims_table(summary))
+
+
+class Demo(Verb):
+    """end to end: novel pushes -> shards -> shipped model -> metrics and GIF"""
+
+    name = "demo"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.demo import DemoOptions
+        parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for the GIF, plot and metrics")
+        add_flags(parser, DemoOptions)
+
+    def run(self, args):
+        from vidpred_ros.apps.demo import DemoOptions, run_demo
+
+        result = run_demo(args.out, from_flags(DemoOptions, args), progress=not args.json)
+        if args.json:
+            print(json.dumps(result, indent=2))
+            return
+        print(result.pop("table"))
+        _print(result, False)
+
+
+class BenchPlan(Verb):
+    """seconds per CEM replanning step with the designated-pixel cost (JSON)"""
+
+    name = "bench-plan"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.bench import PlanBenchOptions
+        add_flags(parser, PlanBenchOptions)
+
+    def run(self, args):
+        from vidpred_ros.apps.bench import PlanBenchOptions, benchmark_planning
+        _print(benchmark_planning(from_flags(PlanBenchOptions, args)), True)
+
+
+class PlanDemo(Verb):
+    """closed-loop visual MPC in the simulator: push objects to goal pixels, against baselines"""
+
+    name = "plan-demo"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.plan_demo import PlanDemoOptions
+        from vidpred_ros.plan.mpc import PlannerOptions
+        parser.add_argument("--out", type=Path, default=Path("out/plan_demo"),
+                            help="folder for summary.json and the GIF")
+        parser.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
+        parser.add_argument("--device", default="cpu", help="torch device")
+        add_flags(parser, PlanDemoOptions)
+        add_flags(parser, PlannerOptions)
+
+    def run(self, args):
+        from vidpred_ros.apps.plan_demo import PlanDemoOptions, plan_demo_table, run_plan_demo
+        from vidpred_ros.plan.mpc import PlannerOptions
+
+        options = from_flags(PlanDemoOptions, args, planner=from_flags(PlannerOptions, args))
+        summary = run_plan_demo(args.out, args.checkpoint, options, device=args.device, progress=not args.json)
+        if args.json:
+            print(json.dumps(summary, indent=2))
+            return
+        print(plan_demo_table(summary))
+        print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")
+
+
+def build_parser(verb_name: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``verb_name``'s flags are declared (declaring one imports its library modules)."""
+    parser = argparse.ArgumentParser(prog="vidpred", description="vidpred_ros: action-conditioned video "
+                                     "prediction (CDNA, DNA, STP) for ROS 2 robots, without ROS")
     verbs = parser.add_subparsers(dest="verb", required=True)
-
-    def verb(name: str, handler: Callable[[argparse.Namespace], None], help_text: str) -> argparse.ArgumentParser:
-        sub = verbs.add_parser(name, help=help_text, description=help_text)
-        sub.set_defaults(handler=handler)
+    for cls in Verb.registry:
+        verb = cls()
+        sub = verbs.add_parser(cls.name, help=cls.__doc__, description=cls.__doc__)
+        sub.set_defaults(handler=verb.run)
         sub.add_argument("--json", action="store_true", help="print JSON")
-        return sub
-
-    def model_args(sub: argparse.ArgumentParser) -> None:
-        sub.add_argument("--model", default="cdna",
-                         help=f"one of {list(KINDS)}, optionally with suffixes -noskip, -noaction, "
-                              "-faithful, -gen/-nogen (e.g. dna-noaction)")
-        sub.add_argument("--preset", default="paper", choices=sorted(PRESETS))
-
-    info = verb("info", cmd_info, "parameters and analytic FLOPs per predicted frame")
-    model_args(info)
-
-    bench = verb("bench", cmd_bench, "time batched rollouts against this machine's dense conv speed")
-    model_args(bench)
-    bench.add_argument("--candidates", type=_positive, default=32)
-    bench.add_argument("--horizon", type=_positive, default=10)
-    bench.add_argument("--device", default="cpu")
-    bench.add_argument("--warmup", type=int, default=1)
-    bench.add_argument("--repeats", type=_positive, default=3)
-    bench.add_argument("--bf16", action="store_true", help="bf16 autocast")
-    bench.add_argument("--no-independent", action="store_true",
-                       help="skip timing the same candidates with unshared contexts and as separate calls")
-
-    sim = verb("simulate", cmd_simulate, "simulate pushes in PyBullet and record them as a rosbag2")
-    sim.add_argument("--out", type=Path, required=True, help="bag folder to create")
-    sim.add_argument("--pushes", type=_positive, required=True)
-    sim.add_argument("--objects", choices=["seen", "novel"], default="seen")
-    sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
-    sim.add_argument("--workers", type=_positive, default=1)
-    sim.add_argument("--image-size", default="160x128", help="camera resolution WIDTHxHEIGHT (640x512 works)")
-    sim.add_argument("--num-objects", type=_positive, default=6, help="objects in the bin")
-    sim.add_argument("--pushes-per-scene", type=_positive, default=5,
-                     help="motions before the bin is refilled with new objects")
-    sim.add_argument("--compress", action="store_true", help="zstd compression (mcap chunks / sqlite3 messages)")
-    sim.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    convert = verb("bag2shards", cmd_bag2shards, "convert recorded pushes (rosbag2) into training shards")
-    convert.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
-    convert.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
-    convert.add_argument("--workers", type=_positive, default=1)
-    convert.add_argument("--image-size", type=_positive, default=64)
-    convert.add_argument("--camera-topic", default="/camera/image_raw")
-    convert.add_argument("--state-topic", default="/gripper/pose", help="measured gripper PoseStamped")
-    convert.add_argument("--action-topic", default="/gripper/commanded_pose", help="commanded gripper PoseStamped")
-    convert.add_argument("--event-topic", default="/push/event", help="push boundaries (std_msgs/String)")
-    convert.add_argument("--segment", choices=["events", "gaps", "window"], default="events")
-    convert.add_argument("--rate", type=float, default=10.0, help="training rate in Hz")
-    convert.add_argument("--tolerance", type=float, default=0.03, help="max sync error in seconds")
-    convert.add_argument("--gap", type=float, default=0.25, help="--segment gaps: seconds between pushes")
-    convert.add_argument("--window", type=_positive, default=30, help="--segment window: frames per episode")
-    convert.add_argument("--min-frames", type=_positive, default=10, help="drop shorter episodes")
-    convert.add_argument("--keep-going", action="store_true", help="convert the other bags when one fails")
-    convert.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    tfr = verb("import-tfrecord", cmd_import_tfrecord, "import the push or BAIR TFRecord datasets into shards")
-    tfr.add_argument("files", nargs="+", type=Path)
-    tfr.add_argument("--format", choices=["push", "bair"], required=True)
-    tfr.add_argument("--out", type=Path, required=True)
-    tfr.add_argument("--workers", type=_positive, default=1)
-    tfr.add_argument("--image-size", type=_positive, default=64)
-    tfr.add_argument("--keep-going", action="store_true")
-    tfr.add_argument("--quiet", action="store_true")
-
-    check = verb("verify", cmd_verify, "check every file of a shard folder against its manifest")
-    check.add_argument("dir", type=Path)
-
-    loader = verb("bench-loader", cmd_bench_loader, "samples/s of the training data loader over shards")
-    loader.add_argument("dir", type=Path)
-    loader.add_argument("--sequence-length", type=_positive, default=10)
-    loader.add_argument("--batch-size", type=_positive, default=32)
-    loader.add_argument("--workers", type=int, default=0)
-    loader.add_argument("--in-memory", action="store_true")
-    loader.add_argument("--batches", type=_positive, default=50)
-
-    trainer = verb("train", cmd_train, "train a model on shards (paper defaults; torchrun for several GPUs)")
-    trainer.add_argument("--config", type=Path, default=None, help="config/train/NAME.yaml")
-    trainer.add_argument("--data", default=None, help="shard folder")
-    trainer.add_argument("--out", default=None, help="run folder (checkpoints, TensorBoard)")
-    trainer.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
-    trainer.add_argument("--quiet", action="store_true")
-    trainer.add_argument("overrides", nargs="*", metavar="key=value", help="override config settings")
-
-    ev = verb("eval", cmd_eval, "per-step PSNR/SSIM of a model and copy-last-frame, seen and novel objects")
-    ev.add_argument("--checkpoint", type=Path, required=True)
-    ev.add_argument("--data", type=Path, nargs="+", required=True, help="shard folder(s) of test episodes")
-    ev.add_argument("--horizon", type=_positive, default=18)
-    ev.add_argument("--device", default="cpu")
-    ev.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
-
-    pr = verb("predict", cmd_predict, "ground truth, counterfactual predictions and masks as GIF/MP4")
-    pr.add_argument("--checkpoint", type=Path, required=True)
-    pr.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
-    pr.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
-    pr.add_argument("--episode", type=int, default=0)
-    pr.add_argument("--actions", default="recorded,zero,scale:1.5", help="comma-separated action sets")
-    pr.add_argument("--horizon", type=_positive, default=10)
-    pr.add_argument("--out", type=Path, required=True, help="FILE.gif or FILE.mp4")
-
-    claims = verb("claims", cmd_claims, "train CDNA, DNA, STP, raw and diff alike; compare on seen/novel objects")
-    claims.add_argument("--train", type=Path, required=True, help="shards of seen-object training pushes")
-    claims.add_argument("--test", type=Path, nargs="+", required=True, help="shards of seen and novel test pushes")
-    claims.add_argument("--out", type=Path, default=Path("runs/claims"))
-    claims.add_argument("--config", type=Path, default=Path(__file__).resolve().parents[1] / "config" / "train" /
-                        "cdna-small-cpu.yaml", help="shared settings (the model is set per run)")
-    claims.add_argument("--models", default="cdna,dna,stp,raw,diff")
-    claims.add_argument("--horizon", type=_positive, default=10)
-    claims.add_argument("--quiet", action="store_true")
-    claims.add_argument("overrides", nargs="*", metavar="key=value")
-
-    demo = verb("demo", cmd_demo, "end to end: novel pushes -> shards -> shipped model -> metrics and GIF")
-    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for the GIF, plot and metrics")
-    demo.add_argument("--bag", type=Path, default=None,
-                      help="rosbag2 of pushes (default: the shipped novel-object sample)")
-    demo.add_argument("--simulate", type=int, default=0, metavar="N",
-                      help="simulate N fresh novel-object pushes instead of using the sample bag")
-    demo.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
-    demo.add_argument("--horizon", type=_positive, default=10)
-    demo.add_argument("--seed", type=int, default=0)
-
-    bench_plan = verb("bench-plan", cmd_bench_plan,
-                      "seconds per CEM replanning step with the designated-pixel cost (JSON)")
-    bench_plan.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
-    bench_plan.add_argument("--model", default="cdna", help="with --preset: time fresh weights of this model")
-    bench_plan.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                            help="time a fresh model of this preset instead of a checkpoint")
-    bench_plan.add_argument("--samples", default="100,200,400", help="CEM samples per iteration, comma-separated")
-    bench_plan.add_argument("--plans", default="4x2,5x3", help="distinct actions x action repeat, comma-separated")
-    bench_plan.add_argument("--iterations", type=_positive, default=3)
-    bench_plan.add_argument("--repeats", type=_positive, default=3)
-    bench_plan.add_argument("--chunk-size", type=_positive, default=64, help="candidates imagined at once")
-    bench_plan.add_argument("--device", default="cpu")
-
-    plan = verb("plan-demo", cmd_plan_demo,
-                "closed-loop visual MPC in the simulator: push objects to goal pixels, against baselines")
-    plan.add_argument("--out", type=Path, default=Path("out/plan_demo"), help="folder for summary.json and the GIF")
-    plan.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
-    plan.add_argument("--device", default="cpu")
-    # Unset options keep PlanDemoOptions' defaults (4 trials of 30 steps, CEM 100 x 3, 4 actions x 2, replan every 2).
-    option = lambda flag, kind, text: plan.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=text)  # noqa: E731
-    option("--trials", _positive, "trials (scene seeds) per policy")
-    option("--steps", _positive, "10 Hz control steps per trial")
-    option("--seed", int, "first scene seed; seeds without a clean set-up are skipped")
-    option("--objects", str, "seen or novel object set")
-    option("--samples", _positive, "CEM samples per iteration")
-    option("--iterations", _positive, "CEM iterations")
-    option("--elites", _positive, "CEM elites")
-    option("--distinct-actions", _positive, "distinct actions per plan")
-    option("--action-repeat", _positive, "steps each distinct action is held")
-    option("--execute-steps", _positive, "steps executed before replanning")
-    option("--policies", str, "comma-separated, of cem, random, none, scripted")
+        if verb_name in (None, cls.name):
+            verb.arguments(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    chosen = next((a for a in argv if a in {cls.name for cls in Verb.registry}), "")
+    args = build_parser(chosen).parse_args(argv)
     try:
         return args.handler(args) or 0
     except InputError as error:

@@ -5,7 +5,7 @@ uint8 arrays. Works on any object with the messages' field names (rosbags'
 classes and rclpy's). Row padding (``step``) and byte order (``is_bigendian``) are honoured;
 16-bit images are scaled to 8 bits. Decoding of jpeg/png uses Pillow.
 Written by hand because cv_bridge's Python byteswap breaks on NumPy 2 and
-rosbags-image ignores ``step`` (REFERENCE section 6).
+rosbags-image ignores ``step`` (docs/ros.md).
 """
 
 from __future__ import annotations
@@ -17,18 +17,25 @@ import numpy as np
 from PIL import Image
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.options import option
+
 
 @dataclass(frozen=True)
 class Topics:
-    """Topic and frame names a pushing robot publishes (defaults of the simulator and converter)."""
+    """Topic and frame names a pushing robot publishes: the one owner of their defaults
+    (simulator, converter, nodes and launch files read them here)."""
 
-    image: str = "/camera/image_raw"
-    camera_info: str = "/camera/camera_info"
-    pose: str = "/gripper/pose"
-    command: str = "/gripper/commanded_pose"
-    events: str = "/push/event"
-    camera_frame: str = "camera_optical_frame"
-    base_frame: str = "base_link"
+    image: str = option("/camera/image_raw", "camera (sensor_msgs/Image or CompressedImage)", flag="camera-topic")
+    camera_info: str = option("/camera/camera_info", "camera intrinsics (sensor_msgs/CameraInfo)")
+    pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)", flag="state-topic")
+    command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)",
+                          flag="action-topic")
+    events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)", flag="event-topic")
+    target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
+    goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
+    predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")
+    camera_frame: str = option("camera_optical_frame", "frame of the camera images")
+    base_frame: str = option("base_link", "frame of the gripper poses")
 
 
 #: encoding -> (channels, bytes per channel, channel order to reach RGB)

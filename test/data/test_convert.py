@@ -1,5 +1,6 @@
 """Bag conversion: storages, sync, segmentation, shards, resume, determinism and bad input."""
 
+import json
 import shutil
 from pathlib import Path
 
@@ -8,7 +9,7 @@ import pytest
 import yaml
 
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
-from vidpred_ros.data.convert import convert_all
+from vidpred_ros.data.convert import BatchOptions, convert_all
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.errors import InputError
@@ -36,7 +37,7 @@ def test_synchronise_picks_nearest_within_tolerance_and_splits_at_gaps() -> None
 def test_30hz_camera_resampled_to_10hz_in_every_storage(write_bag, storage, compress) -> None:
     bag = write_bag(storage=storage, compress=compress)
     episodes, report = read_episodes(bag, OPTIONS)
-    assert len(episodes) == 2 and report["frames"] == 42
+    assert len(episodes) == 2 and report.frames == 42
     for push, episode in enumerate(episodes):
         assert episode.images.shape == (21, 16, 16, 3) and episode.images.dtype == np.uint8
         # Frame k shows time 0.1 k (red channel = 10 t): picked 100 ms apart from a 30 Hz camera.
@@ -44,9 +45,9 @@ def test_30hz_camera_resampled_to_10hz_in_every_storage(write_bag, storage, comp
         assert list(episode.images[:, 0, 0, 0]) == [int(round((t0 + k / 10) * 10)) % 256 for k in range(21)]
         np.testing.assert_allclose(episode.states[:, 0], t0 + np.arange(21) / 10, atol=1e-5)
         np.testing.assert_allclose(episode.actions[:, 0], t0 + np.arange(21) / 10 + 0.1, atol=1e-5)
-        assert episode.info["sync_error_ms"]["image"]["max"] <= 4.0
-        assert episode.info["push"] == {"push": push, "motion": "push", "objects": "seen"}
-        assert episode.info["topics"]["image"] == "/camera/image_raw"
+        assert episode.info.sync_error_ms["image"]["max"] <= 4.0
+        assert episode.info.push == {"push": push, "motion": "push", "objects": "seen"}
+        assert episode.info.topics["image"] == "/camera/image_raw"
 
 
 @pytest.mark.parametrize("kwargs", [{"encoding": "bgr8", "pad": 4}, {"encoding": "rgba8"}, {"encoding": "rgb16"},
@@ -93,25 +94,25 @@ def test_gap_in_the_camera_splits_the_push_and_short_runs_are_dropped(write_bag)
     bag = write_bag(pushes=1, push_s=3.0, camera_gap=(1.55, 1.85))
     episodes, report = read_episodes(bag, ConversionOptions(image_size=16, min_frames=10))
     assert [len(e.images) for e in episodes] == [16, 12]  # 1.6, 1.7, 1.8 s have no frame within 30 ms
-    assert report["dropped_grid_points"] == 3
+    assert report.dropped_grid_points == 3
     episodes, report = read_episodes(bag, ConversionOptions(image_size=16, min_frames=14))
-    assert [len(e.images) for e in episodes] == [16] and report["dropped_grid_points"] == 15
+    assert [len(e.images) for e in episodes] == [16] and report.dropped_grid_points == 15
 
 
 def test_shards_are_verified_byte_identical_and_resumable(write_bag, tmp_path: Path) -> None:
     bags = [write_bag("a"), write_bag("b", pushes=1)]
     first = convert_all(bags, tmp_path / "s1", OPTIONS, progress=False)
-    assert first["failed"] == {} and len(first["converted"]) == 2
+    assert first.failed == {} and len(first.converted) == 2
     manifest = load_manifest(tmp_path / "s1")
-    assert manifest["frames"] == 63 and len(manifest["episodes"]) == 3
-    assert manifest["image_size"] == 16 and manifest["state_dim"] == manifest["action_dim"] == 5
-    episode = manifest["episodes"][0]
+    assert manifest.frames == 63 and len(manifest.episodes) == 3
+    assert manifest.image_size == 16 and manifest.state_dim == manifest.action_dim == 5
+    episode = json.loads((tmp_path / "s1" / "manifest.json").read_text())["episodes"][0]
     assert {"source_bag", "topics", "time_range_ns", "sync_error_ms", "start", "length"} <= set(episode)
-    frames = [info for shard in manifest["shards"].values() for name, info in shard["files"].items()
+    frames = [info for shard in manifest.shards.values() for name, info in shard.files.items()
               if name.endswith("frames.npy")]
-    assert frames[0]["dtype"] == "uint8" and frames[0]["shape"][1:] == [16, 16, 3]
+    assert frames[0].dtype == "uint8" and frames[0].shape[1:] == (16, 16, 3)
     states = np.concatenate([np.load(p) for p in sorted((tmp_path / "s1").glob("*/states.npy"))])
-    np.testing.assert_allclose(manifest["stats"]["state_mean"], states.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(manifest.stats.state_mean, states.mean(0), rtol=1e-5)
     assert verify(tmp_path / "s1") == []
     # Same input, byte-identical output.
     convert_all(bags, tmp_path / "s2", OPTIONS, progress=False)
@@ -120,7 +121,7 @@ def test_shards_are_verified_byte_identical_and_resumable(write_bag, tmp_path: P
             assert path.read_bytes() == (tmp_path / "s2" / path.relative_to(tmp_path / "s1")).read_bytes()
     # A rerun skips finished bags.
     again = convert_all(bags, tmp_path / "s1", OPTIONS, progress=False)
-    assert again["converted"] == [] and len(again["skipped"]) == 2
+    assert again.converted == () and len(again.skipped) == 2
     # A flipped byte is caught.
     target = sorted((tmp_path / "s1").glob("*/frames.npy"))[0]
     data = bytearray(target.read_bytes())
@@ -151,7 +152,7 @@ def test_bad_bags_are_named_and_keep_going_converts_the_rest(write_bag, tmp_path
     out = tmp_path / "shards"
     with pytest.raises(InputError, match="truncated"):
         convert_all([truncated, good], out, OPTIONS, progress=False)
-    result = convert_all([good, truncated, wrong_type], out, OPTIONS, keep_going=True, progress=False)
-    assert result["converted"] == [str(good)] and set(result["failed"]) == {str(truncated), str(wrong_type)}
+    result = convert_all([good, truncated, wrong_type], out, OPTIONS, BatchOptions(keep_going=True), progress=False)
+    assert result.converted == (str(good),) and set(result.failed) == {str(truncated), str(wrong_type)}
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no partial shard
-    assert verify(out) == [] and len(load_manifest(out)["episodes"]) == 2
+    assert verify(out) == [] and len(load_manifest(out).episodes) == 2

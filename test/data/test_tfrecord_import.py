@@ -51,12 +51,12 @@ def test_push_format_with_the_papers_splits(tmp_path: Path) -> None:
     for f in files:
         write_push(f)
     result = convert_all(files, tmp_path / "shards", ConversionOptions(image_size=64), kind="push", progress=False)
-    assert result["failed"] == {} and result["frames"] == 16
+    assert result.failed == {} and result.frames == 16
     manifest = load_manifest(tmp_path / "shards")
     assert verify(tmp_path / "shards") == []
-    splits = {(e["split"], e.get("objects")) for e in manifest["episodes"]}
+    splits = {(e.split, e.objects) for e in manifest.episodes}
     assert splits == {("push_train", "seen"), ("push_testnovel", "novel")}
-    name = manifest["episodes"][0]["shard"]
+    name = manifest.episodes[0].shard
     frames = np.load(tmp_path / "shards" / name / "frames.npy")
     states = np.load(tmp_path / "shards" / name / "states.npy")
     assert frames.shape == (8, 64, 64, 3)
@@ -69,8 +69,8 @@ def test_bair_format(tmp_path: Path) -> None:
     write_bair(path)
     convert_all([path], tmp_path / "shards", ConversionOptions(image_size=64), kind="bair", progress=False)
     manifest = load_manifest(tmp_path / "shards")
-    assert manifest["state_dim"] == 3 and manifest["action_dim"] == 4 and manifest["frames"] == 5
-    name = manifest["episodes"][0]["shard"]
+    assert manifest.state_dim == 3 and manifest.action_dim == 4 and manifest.frames == 5
+    name = manifest.episodes[0].shard
     assert np.array_equal(np.load(tmp_path / "shards" / name / "frames.npy")[3], np.full((64, 64, 3), 30, np.uint8))
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.plan.cem import CEMConfig, cem, expand, shift_plan
-from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
+from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, VisualMPC
 
 TARGET = np.array([0.3, -0.2])
 
@@ -55,6 +55,9 @@ def test_warm_start_mean_is_always_a_candidate_and_shifts_by_executed_steps() ->
     np.testing.assert_array_equal(shift_plan(warm, 6, config), [[0.0], [0.0], [0.0]])
 
 
+SIZES = {"samples": 10, "iterations": 1, "elites": 2, "distinct_actions": 2, "action_repeat": 1}
+
+
 @pytest.mark.parametrize("options,message", [
     ({"samples": 0}, "samples must be positive"),
     ({"elites": 30, "samples": 20}, "elites .30. cannot exceed samples"),
@@ -63,14 +66,14 @@ def test_warm_start_mean_is_always_a_candidate_and_shifts_by_executed_steps() ->
 ])
 def test_bad_cem_configs_are_named(options: dict, message: str) -> None:
     with pytest.raises(InputError, match=message):
-        CEMConfig(**options)
+        CEMConfig(**{**SIZES, **options})
 
 
 def test_a_cost_function_that_returns_the_wrong_shape_is_named() -> None:
     with pytest.raises(InputError, match="must return 10 finite costs"):
-        cem(lambda s: np.zeros(3), CEMConfig(samples=10, elites=2), np.random.default_rng(0))
+        cem(lambda s: np.zeros(3), CEMConfig(**SIZES), np.random.default_rng(0))
     with pytest.raises(InputError, match="1 non-finite"):
-        cem(lambda s: np.r_[np.nan, np.zeros(9)], CEMConfig(samples=10, elites=2), np.random.default_rng(0))
+        cem(lambda s: np.r_[np.nan, np.zeros(9)], CEMConfig(**SIZES), np.random.default_rng(0))
 
 
 MOVES = PlanarMoves(workspace_low=(0.3, -0.2), workspace_high=(0.8, 0.2), max_step=0.02)
@@ -84,12 +87,13 @@ def test_planar_moves_accumulate_from_the_commanded_pose_and_stay_in_the_workspa
     far = MOVES.to_actions(commanded, np.full((1, 20, 2), 0.02))
     assert far[0, -1, 0] == pytest.approx(0.8) and far[0, -1, 1] == pytest.approx(0.2)
     with pytest.raises(InputError, match="workspace_low"):
-        PlanarMoves((0.5, 0.0), (0.4, 0.1))
+        PlanarMoves((0.5, 0.0), (0.4, 0.1), 0.01)
 
 
 def test_visual_mpc_drives_the_gripper_to_a_goal_by_replanning() -> None:
     goal = np.array([0.62, -0.05])
-    mpc = VisualMPC(MOVES, samples=60, iterations=3, elites=6, distinct_actions=3, action_repeat=2, seed=0)
+    mpc = VisualMPC(MOVES, PlannerOptions(samples=60, iterations=3, elites=6, distinct_actions=3, action_repeat=2),
+                    seed=0)
     commanded = np.array([0.5, 0.05, 0.075, 1.57, 0.0], np.float32)
 
     def score(actions: np.ndarray) -> np.ndarray:  # the last pose's distance to the goal, like a pixel cost

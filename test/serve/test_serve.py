@@ -11,7 +11,7 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.messages import pose_to_arrays, stamp_to_ns
 from vidpred_ros.model import ModelConfig, build_model
 from vidpred_ros.serve.context import Context, ContextBuffer
-from vidpred_ros.serve.core import PredictorCore, PredictRequest
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
 
 MS = 1_000_000
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,7 +57,7 @@ def test_context_errors_name_the_problem() -> None:
 def core() -> PredictorCore:
     torch.manual_seed(0)
     model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
-    return PredictorCore(model, max_candidate_steps=100, chunk_size=3)
+    return PredictorCore(model, ServeOptions(max_candidate_steps=100, chunk_size=3))
 
 
 def context(k: int = 2) -> Context:
@@ -72,7 +72,8 @@ def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> Non
     assert result.frames.shape == (7, 4, 16, 16, 3) and result.frames.dtype == np.uint8
     assert result.masks.shape == (7, 4, 12, 16, 16) and result.states.shape == (7, 4, 5)
     np.testing.assert_allclose(result.masks.sum(axis=2), 1.0, atol=1e-5)
-    whole = PredictorCore(core.model, chunk_size=100).predict(context(), PredictRequest(actions.reshape(-1), 7, 4))
+    whole = PredictorCore(core.model, ServeOptions(chunk_size=100)).predict(context(),
+                                                                     PredictRequest(actions.reshape(-1), 7, 4))
     assert np.abs(whole.frames.astype(int) - result.frames.astype(int)).max() <= 1
     assert core.warm_up() > 0
 
@@ -113,7 +114,7 @@ def test_pose_and_stamp_conversion_with_rosbags_classes() -> None:
 
 def test_scoring_in_chunks_matches_scoring_the_whole_rollout(core: PredictorCore) -> None:
     from vidpred_ros.data.preprocess import to_model_input
-    from vidpred_ros.plan.costs import Goal, pixel_maps_at, score
+    from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
 
     actions = np.random.default_rng(2).normal(size=(7, 4, 5)).astype(np.float32)
     goal = Goal(designated_pixels=np.array([[3.0, 4.0], [10.5, 12.0]]), goal_pixels=np.array([[8.0, 8.0], [1.0, 2.0]]))
@@ -135,7 +136,7 @@ def test_scoring_in_chunks_matches_scoring_the_whole_rollout(core: PredictorCore
 
 
 def test_bad_goals_are_refused_before_the_rollout(core: PredictorCore) -> None:
-    from vidpred_ros.plan.costs import Goal
+    from vidpred_ros.serve.costs import Goal
 
     goal = Goal(designated_pixels=np.array([[30.0, 4.0]]), goal_pixels=np.array([[8.0, 8.0]]))
     with pytest.raises(InputError, match=r"designated_pixels\[0\] = \[30.0, 4.0\] \(model pixels\) lies outside"):

@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from vidpred_ros.assets import sample_bag
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import Topics
-from vidpred_ros.sim.record import SceneJob, simulate, simulate_scene
-from vidpred_ros.sim.scene import OBJECT_SETS, CameraSetup, SceneOptions
+from vidpred_ros.sim.camera import CameraSetup
+from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
+from vidpred_ros.sim.scene import OBJECT_SETS, SceneOptions
 
 SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))
 
@@ -96,8 +98,8 @@ def _read(bag: Path) -> dict[str, list]:
 @pytest.mark.parametrize("storage,compress", [("mcap", False), ("sqlite3", True)])
 def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storage: str, compress: bool) -> None:
     bag = tmp_path / "pushes"
-    summary = simulate(bag, pushes=2, objects="novel", seed=1, storage=storage, image_size=(80, 64),
-                       num_objects=4, pushes_per_scene=1, progress=False, compress=compress)
+    summary = simulate(bag, SimulationOptions(pushes=2, objects="novel", seed=1, storage=storage, image_size="80x64",
+                                              num_objects=4, pushes_per_scene=1, compress=compress), progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pushes"]  # no staging folder left
     assert (bag / f"pushes.{'mcap' if storage == 'mcap' else 'db3'}").is_file()
     assert (bag / "metadata.yaml").read_text().count("version: 9") == 1
@@ -134,8 +136,8 @@ def test_bag_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:
     runs = []
     for workers in (1, 2):
         bag = tmp_path / f"w{workers}"
-        simulate(bag, pushes=2, seed=4, workers=workers, image_size=(48, 48), num_objects=3,
-                 pushes_per_scene=1, progress=False)
+        simulate(bag, SimulationOptions(pushes=2, seed=4, workers=workers, image_size="48x48", num_objects=3,
+                                        pushes_per_scene=1), progress=False)
         runs.append(_read(bag))
     for topic in runs[0]:
         assert [m[1] for m in runs[0][topic]] == [m[1] for m in runs[1][topic]]
@@ -145,16 +147,18 @@ def test_bag_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:
 def test_bad_arguments_are_named(tmp_path: Path) -> None:
     (tmp_path / "exists").mkdir()
     with pytest.raises(InputError, match="already exists"):
-        simulate(tmp_path / "exists", pushes=1, progress=False)
+        simulate(tmp_path / "exists", SimulationOptions(pushes=1), progress=False)
     with pytest.raises(InputError, match="objects must be one of"):
-        simulate(tmp_path / "a", pushes=1, objects="other", progress=False)
+        SimulationOptions(pushes=1, objects="other")
     with pytest.raises(InputError, match="storage must be one of"):
-        simulate(tmp_path / "b", pushes=1, storage="rosbag1", progress=False)
+        SimulationOptions(pushes=1, storage="rosbag1")
+    with pytest.raises(InputError, match="image_size must look like WIDTHxHEIGHT"):
+        SimulationOptions(pushes=1, image_size="640")
 
 
 @pytest.mark.parametrize("name,objects,pushes", [("sample_seen", "seen", 6), ("sample_novel", "novel", 4)])
 def test_shipped_sample_bags(name: str, objects: str, pushes: int) -> None:
-    bag = Path(__file__).resolve().parents[2] / "bags" / name
+    bag = sample_bag(objects)
     messages = _read(bag)
     events = [json.loads(m[2].data) for m in messages[Topics().events]]
     assert [e["push"] for e in events if e["event"] == "start"] == list(range(pushes))

@@ -1,11 +1,11 @@
 """The pushing task: camera projection, a clean set-up, ground truth that a push changes."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from vidpred_ros.sim.scene import PUSH_HEIGHT, CameraSetup
+from vidpred_ros.assets import CONFIG
+from vidpred_ros.sim.camera import CameraSetup
+from vidpred_ros.sim.scene import PUSH_HEIGHT
 from vidpred_ros.sim.task import (WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene,
                                   first_usable_task)
 
@@ -62,7 +62,7 @@ def test_commands_are_held_inside_the_bin_above_push_height(task: PushTask) -> N
 def test_the_shipped_visual_mpc_config_has_this_workspace() -> None:
     import yaml
 
-    config = Path(__file__).resolve().parents[2] / "config" / "visual_mpc.yaml"
+    config = CONFIG / "visual_mpc.yaml"
     planner = yaml.safe_load(config.read_text())["planner"]["ros__parameters"]
     np.testing.assert_allclose(planner["workspace_low"], WORKSPACE_LOW)
     np.testing.assert_allclose(planner["workspace_high"], WORKSPACE_HIGH)

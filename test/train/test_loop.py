@@ -14,7 +14,7 @@ from PIL import Image
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.train.config import TrainConfig
-from vidpred_ros.train.evaluate import evaluate, metrics_table, plot_metrics
+from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
 from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
 
 BASE = {"model": "cdna", "preset": "small", "iterations": 4, "batch_size": 4, "val_every": 2, "val_batches": 1,
@@ -61,11 +61,11 @@ def test_sequence_loss_is_the_originals() -> None:
 
 def test_resume_continues_exactly(tmp_path: Path, tiny_shards: Path) -> None:
     straight = train(config(tmp_path / "a", tiny_shards), progress=False)
-    assert straight["steps"] == 4
+    assert straight.steps == 4
     killed = train(config(tmp_path / "b", tiny_shards, iterations=2), progress=False)
-    assert killed["steps"] == 2
+    assert killed.steps == 2
     resumed = train(config(tmp_path / "b", tiny_shards), resume=True, progress=False)
-    assert resumed["trained_steps"] == 2
+    assert resumed.trained_steps == 2
     a = load_model(tmp_path / "a" / "run" / "checkpoints" / "step-00000004" / "model.safetensors").state_dict()
     b = load_model(tmp_path / "b" / "run" / "checkpoints" / "step-00000004" / "model.safetensors").state_dict()
     for name in a:
@@ -75,7 +75,7 @@ def test_resume_continues_exactly(tmp_path: Path, tiny_shards: Path) -> None:
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["last", "step-00000002", "step-00000004"]
     assert list((run / "tensorboard").iterdir())
     assert json.loads((run / "config.json").read_text())["model"] == "cdna"
-    assert len(straight["last_val"]["psnr"]) == 8 and straight["samples_per_s"] > 0
+    assert len(straight.last_val.psnr) == 8 and straight.samples_per_s > 0
     with pytest.raises(InputError, match="already holds checkpoints"):
         train(config(tmp_path / "a", tiny_shards), progress=False)
 
@@ -102,9 +102,9 @@ def test_two_process_ddp_on_cpu(tmp_path: Path, tiny_shards: Path) -> None:
 def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
     train(config(tmp_path, tiny_shards, iterations=2), progress=False)
     checkpoint = tmp_path / "run" / "checkpoints" / "step-00000002" / "model.safetensors"
-    results = evaluate(checkpoint, [tiny_shards], horizon=10)
-    group = results["groups"]["seen"]
-    assert group["sequences"] == 8 and len(group["model"]["psnr"]) == 10 and len(group["copy"]["ssim"]) == 10
+    results = evaluate(checkpoint, [tiny_shards], EvalOptions(horizon=10))
+    group = results.groups["seen"]
+    assert group.sequences == 8 and len(group.model.psnr) == 10 and len(group.copy.ssim) == 10
     assert "PSNR model" in metrics_table(results)
     plot_metrics(results, tmp_path / "curves.png")
     assert Image.open(tmp_path / "curves.png").size[0] > 500
@@ -115,7 +115,7 @@ def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
                      "--horizon", "6", "--out", str(out)]) == 0
         assert out.stat().st_size > 1000
     with pytest.raises(InputError, match="context 2 \\+ horizon 30"):
-        evaluate(checkpoint, [tiny_shards], horizon=30)
+        evaluate(checkpoint, [tiny_shards], EvalOptions(horizon=30))
 
 
 def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards: Path) -> None:

@@ -16,18 +16,20 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rosbags.highlevel import AnyReader
 
+from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import Topics, message_to_rgb, stamp_to_ns
+from vidpred_ros.options import check, option, settings
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
@@ -36,28 +38,28 @@ SEGMENTATIONS = ("events", "gaps", "window")
 
 @dataclass(frozen=True)
 class ConversionOptions:
+    """How recorded streams become episodes (``vidpred bag2shards`` flags, recorded in each shard)."""
+
     topics: Topics = Topics()
-    image_size: int = 64
-    rate_hz: float = 10.0
-    tolerance_s: float = 0.03          # a message may be this far from its grid point
-    segment: str = "events"
-    gap_s: float = 0.25                # "gaps": commanded poses further apart start a new push
-    window: int = 30                   # "window": frames per episode
-    min_frames: int = 10               # shorter synchronised runs are dropped (the training length)
+    image_size: int = option(64, "side of the square model image in pixels", low=1)
+    rate_hz: float = option(10.0, "training rate in Hz", above=0.0, flag="rate")
+    tolerance_s: float = option(0.03, "max sync error in seconds", above=0.0, flag="tolerance")
+    segment: str = option("events", "how pushes are found: push events, pauses of the commanded pose, "
+                          "or fixed windows", choices=SEGMENTATIONS)
+    gap_s: float = option(0.25, "--segment gaps: seconds between pushes", above=0.0, flag="gap")
+    window: int = option(30, "--segment window: frames per episode", low=1)
+    min_frames: int = option(10, "drop shorter episodes (the training length)", low=1)
+
+    def __post_init__(self) -> None:
+        check(self)
 
     @property
     def period_ns(self) -> int:
         return round(1e9 / self.rate_hz)
 
-
-@dataclass
-class Episode:
-    """One synchronised push: images (T, S, S, 3) uint8, states and actions (T, 5) float32."""
-
-    images: np.ndarray
-    states: np.ndarray
-    actions: np.ndarray
-    info: dict[str, Any] = field(default_factory=dict)
+    def snapshot(self) -> dict[str, Any]:
+        """The settings as a shard records them (topics are recorded per episode)."""
+        return {f.name: getattr(self, f.name) for f, _ in settings(type(self))}
 
 
 def header_stamp_ns(raw: bytes | memoryview) -> int:
@@ -110,7 +112,7 @@ def _segments(bag: Path, options: ConversionOptions, events: list[tuple[int, str
     raise InputError(f"segment must be one of {list(SEGMENTATIONS)}, got {options.segment!r}")
 
 
-def read_episodes(bag: str | Path, options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], dict]:
+def read_episodes(bag: str | Path, options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], SourceReport]:
     """Synchronised episodes of a bag, and a report (counts, dropped grid points)."""
     bag = Path(bag)
     if not bag.exists():
@@ -123,7 +125,7 @@ def read_episodes(bag: str | Path, options: ConversionOptions = ConversionOption
         raise InputError(f"bag {bag} cannot be read: {type(error).__name__}: {error}") from error
 
 
-def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode], dict]:
+def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode], SourceReport]:
     topics = options.topics
     with AnyReader([bag]) as reader:
         if reader.message_count == 0:
@@ -184,12 +186,12 @@ def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode]
 
     episodes = []
     for (run, meta), frames in zip(plans, images):
-        info = {"source_bag": str(bag), "segment": options.segment,
-                "topics": {"image": topics.image, "state": topics.pose, "action": topics.command},
-                "time_range_ns": [int(run.grid_ns[0]), int(run.grid_ns[-1])],
-                "sync_error_ms": run.error_summary_ms(), **({"push": meta} if meta else {})}
+        info = EpisodeInfo(source_bag=str(bag), segment=options.segment,
+                           topics={"image": topics.image, "state": topics.pose, "action": topics.command},
+                           time_range_ns=(int(run.grid_ns[0]), int(run.grid_ns[-1])),
+                           sync_error_ms=run.error_summary_ms(), push=meta or None)
         episodes.append(Episode(frames, streams["state"][1][run.indices["state"]],
                                 streams["action"][1][run.indices["action"]], info))
-    report = {"bag": str(bag), "episodes": len(episodes), "frames": int(sum(len(e.images) for e in episodes)),
-              "dropped_grid_points": dropped, "images_in_bag": int(image_stamps.size)}
+    report = SourceReport(str(bag), len(episodes), int(sum(len(e.images) for e in episodes)),
+                          int(image_stamps.size), dropped)
     return episodes, report

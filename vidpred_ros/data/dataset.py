@@ -11,21 +11,21 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from vidpred_ros.data.preprocess import to_model_input
-from vidpred_ros.data.shards import episode_field, load_manifest, verify
+from vidpred_ros.data.format import EpisodeEntry, Stats
+from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.errors import InputError
 
 SPLITS = ("train", "val", "all")
 
 
-def split_key(episode: dict) -> str:
+def split_key(episode: EpisodeEntry) -> str:
     """The episode's id without the shard's path hash: the split follows the recording, not where it lies."""
-    shard, index = episode["id"].rsplit("/", 1)
+    shard, index = episode.id.rsplit("/", 1)
     return f"{shard.rsplit('-', 1)[0]}/{index}"
 
 
@@ -35,11 +35,14 @@ def is_validation(episode_id: str, fraction: float, seed: int = 0) -> bool:
 
 
 class ShardDataset(torch.utils.data.Dataset):
-    """Sequences of ``sequence_length`` frames: dict(frames (L,3,S,S) float, states (L,D), actions (L-1,A))."""
+    """Sequences of ``sequence_length`` frames: dict(frames (L,3,S,S) float, states (L,D), actions (L-1,A)).
+
+    ``objects`` keeps only the episodes of one object set ("seen" or "novel").
+    """
 
     def __init__(self, root: str | Path, sequence_length: int = 10, split: str = "train",
                  val_fraction: float = 0.05, seed: int = 0, stride: int = 1, in_memory: bool = False,
-                 device: str | torch.device = "cpu", check: bool = True, filters: dict[str, Any] | None = None):
+                 device: str | torch.device = "cpu", check: bool = True, objects: str | None = None):
         self.root = Path(root)
         if split not in SPLITS:
             raise InputError(f"split must be one of {list(SPLITS)}, got {split!r}")
@@ -52,13 +55,13 @@ class ShardDataset(torch.utils.data.Dataset):
                 raise InputError(f"{self.root} failed verification: " + "; ".join(problems[:5]))
         self.sequence_length = sequence_length
         windows = []
-        for episode in self.manifest["episodes"]:
-            if filters and any(episode_field(episode, k) != v for k, v in filters.items()):
+        for episode in self.manifest.episodes:
+            if objects is not None and episode.object_set != objects:
                 continue
             if split != "all" and is_validation(split_key(episode), val_fraction, seed) != (split == "val"):
                 continue
-            for offset in range(0, episode["length"] - sequence_length + 1, stride):
-                windows.append((episode["shard"], episode["start"] + offset))
+            for offset in range(0, episode.length - sequence_length + 1, stride):
+                windows.append((episode.shard, episode.start + offset))
         self.shards = sorted({shard for shard, _ in windows})
         shard_index = {name: i for i, name in enumerate(self.shards)}
         self.windows = np.array([(shard_index[s], start) for s, start in windows], dtype=np.int64).reshape(-1, 2)
@@ -111,31 +114,5 @@ class ShardDataset(torch.utils.data.Dataset):
                 "actions": torch.from_numpy(np.array(arrays["actions"][shard][start:stop - 1]))}
 
     @property
-    def stats(self) -> dict[str, list[float]]:
-        return self.manifest["stats"]
-
-
-def benchmark_loader(root: str | Path, sequence_length: int = 10, batch_size: int = 32, workers: int = 0,
-                     in_memory: bool = False, batches: int = 50, seed: int = 0) -> dict[str, Any]:
-    """Samples per second drawn in shuffled batches, through a DataLoader or in-memory gathers."""
-    import time
-
-    data = ShardDataset(root, sequence_length=sequence_length, split="all", in_memory=in_memory)
-    generator = torch.Generator().manual_seed(seed)
-    start = time.perf_counter()
-    drawn = 0
-    if in_memory:
-        for _ in range(batches):
-            batch = data.batch(torch.randint(len(data), (batch_size,), generator=generator))
-            drawn += len(batch["frames"])
-    else:
-        loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, num_workers=workers,
-                                             generator=generator, persistent_workers=False)
-        for index, batch in enumerate(loader):
-            drawn += len(batch["frames"])
-            if index + 1 == batches:
-                break
-    seconds = time.perf_counter() - start
-    return {"dir": str(root), "windows": len(data), "sequence_length": sequence_length, "batch_size": batch_size,
-            "workers": workers, "in_memory": in_memory, "samples": drawn, "seconds": seconds,
-            "samples_per_s": drawn / seconds}
+    def stats(self) -> Stats:
+        return self.manifest.stats

@@ -25,7 +25,7 @@ from PIL import Image
 from tfrecord import example_pb2
 from tfrecord.reader import tfrecord_iterator
 
-from vidpred_ros.data.bags import Episode
+from vidpred_ros.data.format import Episode, EpisodeInfo
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.errors import InputError
 
@@ -111,7 +111,7 @@ def read_tfrecord(path: Path, fmt: TFRecordFormat, image_size: int) -> list[Epis
         actions = np.stack([_floats(example, fmt.action_key.format(i=i), fmt.action_dim, path, index)
                             for i in range(steps)])
         episodes.append(Episode(images, states, actions,
-                                {"source_file": str(path), "example": index, "format": fmt.name, **split_of(path)}))
+                                EpisodeInfo(source_file=str(path), example=index, format=fmt.name, **split_of(path))))
     if not episodes:
         raise InputError(f"{path}: holds no example")
     return episodes

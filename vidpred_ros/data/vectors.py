@@ -46,3 +46,13 @@ def pose_to_vector(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
 def pose_message_to_vector(msg) -> np.ndarray:
     """A geometry_msgs PoseStamped (rosbags' or rclpy's class) to its 5-D vector."""
     return pose_to_vector(*pose_to_arrays(msg))
+
+
+def next_state_actions(states: np.ndarray) -> np.ndarray:
+    """Actions where no command stream exists: the action at step t is the state measured at t + 1.
+
+    A position-controlled arm reaches each commanded pose within a control period,
+    so the next measured pose stands in for the command. (K, D) states give
+    (K - 1, D) actions. The one owner of this rule, for the converter and the node.
+    """
+    return np.asarray(states)[1:]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.options import check, option
 
 #: Per-layer ConvLSTM widths (hidden1..hidden7). ``paper`` is the original's
 #: ``lstm_size``; ``small`` keeps every layer at a quarter of the width and
@@ -36,9 +37,6 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "gen": {"generate_pixels": True},
     "nogen": {"generate_pixels": False},
 }
-
-CDNA_MODES = ("fixed", "faithful")
-
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -159,6 +157,21 @@ class ModelConfig:
         if not isinstance(data, dict):
             raise InputError(f"model config must be a JSON object, got {type(data).__name__}")
         return cls.from_dict(data)
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """A named model of a preset, fresh weights (``vidpred info``, ``bench``)."""
+
+    model: str = option("cdna", f"one of {list(KINDS)}, optionally with suffixes -noskip, -noaction, -faithful, "
+                                "-gen/-nogen (e.g. dna-noaction)")
+    preset: str = option("paper", "channel widths", choices=tuple(sorted(PRESETS)))
+
+    def __post_init__(self) -> None:
+        check(self)
+
+    def config(self, **overrides: Any) -> ModelConfig:
+        return ModelConfig.for_name(self.model, self.preset, **overrides)
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:

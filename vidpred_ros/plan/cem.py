@@ -1,4 +1,4 @@
-"""The cross-entropy method over action sequences, as visual foresight uses it (REFERENCE section 5).
+"""The cross-entropy method over action sequences, as visual foresight uses it (docs/planning.md).
 
 A plan is ``distinct_actions`` knots of a P-dimensional action, each held for
 ``action_repeat`` steps. Each iteration samples ``samples`` plans from a
@@ -23,11 +23,11 @@ CostFunction = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class CEMConfig:
-    samples: int = 200
-    iterations: int = 3
-    elites: int = 10
-    distinct_actions: int = 5
-    action_repeat: int = 3
+    samples: int
+    iterations: int
+    elites: int
+    distinct_actions: int
+    action_repeat: int
     low: tuple[float, ...] = (-1.0,)
     high: tuple[float, ...] = (1.0,)
     #: Initial standard deviation as a fraction of each dimension's half range.

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.options import check, option
 from vidpred_ros.plan.cem import CEMConfig, CEMResult, cem, expand, shift_plan
 
 #: Scores (N, T, A) candidate action sequences (absolute poses), returns (N,) costs.
@@ -29,7 +30,7 @@ class PlanarMoves:
 
     workspace_low: tuple[float, float]
     workspace_high: tuple[float, float]
-    max_step: float = 0.015
+    max_step: float
 
     def __post_init__(self) -> None:
         if not self.max_step > 0:
@@ -56,13 +57,42 @@ class PlanStep:
     seconds: float
 
 
+@dataclass(frozen=True)
+class PlannerOptions:
+    """The planner's search: the one owner of these defaults for plan-demo, bench-plan and the planner node.
+
+    Sized for a 2-core CPU; visual foresight on a GPU uses 200-800 samples over
+    5 distinct actions x 3 (docs/planning.md).
+    """
+
+    samples: int = option(100, "CEM samples per iteration", low=1)
+    iterations: int = option(3, "CEM iterations per plan", low=1)
+    elites: int = option(10, "CEM elites refitted per iteration", low=1)
+    distinct_actions: int = option(4, "distinct actions per plan", low=1)
+    action_repeat: int = option(2, "control steps each distinct action is held", low=1)
+    execute_steps: int = option(2, "actions executed before replanning", low=1)
+    max_step: float = option(0.015, "largest move per control step in x and y (m)", above=0.0)
+
+    def __post_init__(self) -> None:
+        check(self)
+        if self.elites > self.samples:
+            raise InputError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
+        if self.execute_steps > self.horizon:
+            raise InputError(f"execute_steps={self.execute_steps} exceeds the plan horizon {self.horizon} "
+                             f"(distinct_actions x action_repeat)")
+
+    @property
+    def horizon(self) -> int:
+        return self.distinct_actions * self.action_repeat
+
+
 class VisualMPC:
     """Replanning CEM over planar moves; ``executed`` shifts the last plan into the next warm start."""
 
-    def __init__(self, moves: PlanarMoves, samples: int = 200, iterations: int = 3, elites: int = 10,
-                 distinct_actions: int = 5, action_repeat: int = 3, seed: int = 0):
-        self.moves = moves
-        self.config = CEMConfig(samples, iterations, elites, distinct_actions, action_repeat, **moves.cem_bounds())
+    def __init__(self, moves: PlanarMoves, options: PlannerOptions = PlannerOptions(), seed: int = 0):
+        self.moves, self.options = moves, options
+        self.config = CEMConfig(options.samples, options.iterations, options.elites, options.distinct_actions,
+                                options.action_repeat, **moves.cem_bounds())
         self.rng = np.random.default_rng(seed)
         self.warm_start: np.ndarray | None = None
 

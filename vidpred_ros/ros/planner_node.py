@@ -1,11 +1,11 @@
 """The planner node: visual MPC through the predictor's service.
 
-It follows a ``goal`` (vidpred_ros/PixelGoal: designated and goal pixels in the
+It follows a goal (vidpred_ros/PixelGoal: designated and goal pixels in the
 camera image), plans with CEM (``vidpred_ros.plan.mpc``), every candidate scored
-by the predictor node's ``predict`` service (the designated-pixel cost, computed
-on the server), publishes the first ``execute_steps`` actions of the best plan
-as ``target_pose`` (geometry_msgs/PoseStamped) one per control period, and
-replans. Until a goal and a gripper pose arrive it waits.
+by the predictor node's service (the designated-pixel cost, computed on the
+server), publishes the first ``execute_steps`` actions of the best plan as the
+tool's target (geometry_msgs/PoseStamped) one per control period, and replans.
+Until a goal and a gripper pose arrive it waits. Names: ``vidpred_ros.messages.Topics``.
 
 The planning loop runs in the main thread and waits for each service answer
 while the executor spins the subscriptions and the client's responses in
@@ -18,64 +18,55 @@ from __future__ import annotations
 import array
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import pose_to_arrays
-from vidpred_ros.plan.mpc import PlanarMoves, VisualMPC
-from vidpred_ros.ros.conversions import pose_message
-from vidpred_ros.ros.runner import run_node
+from vidpred_ros.messages import Topics, pose_to_arrays
 from vidpred_ros.msg import PixelGoal
+from vidpred_ros.options import check, option
+from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, VisualMPC
+from vidpred_ros.ros.conversions import pose_message
+from vidpred_ros.ros.parameters import declare_options
+from vidpred_ros.ros.runner import run_node
 from vidpred_ros.srv import PredictActions
+
+TOPICS = Topics()
+
+
+@dataclass(frozen=True)
+class PlannerNodeOptions:
+    """The planner node's own parameters (the search's are ``PlannerOptions``)."""
+
+    # No default workspace: moving a real arm needs its own (assets/config/visual_mpc.yaml has the simulator's).
+    workspace_low: tuple[float, ...] = option(help="x, y lower bounds of the tool (m, base frame)", length=2)
+    workspace_high: tuple[float, ...] = option(help="x, y upper bounds of the tool (m, base frame)", length=2)
+    rate_hz: float = option(10.0, "control rate: the model's frame rate", above=0.0)
+    service_timeout: float = option(30.0, "seconds to wait for one predictor call", above=0.0)
+    seed: int = option(0, "CEM random seed", low=0)
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 class PlannerNode(Node):
     def __init__(self, **node_options) -> None:
         """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
         super().__init__("planner", **node_options)
-        describe = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter("samples", 100, describe("CEM samples per iteration"))
-        self.declare_parameter("iterations", 3, describe("CEM iterations per plan"))
-        self.declare_parameter("elites", 10, describe("CEM elites refitted per iteration"))
-        self.declare_parameter("distinct_actions", 4, describe("distinct actions per plan"))
-        self.declare_parameter("action_repeat", 2, describe("control steps each distinct action is held"))
-        self.declare_parameter("execute_steps", 2, describe("actions executed before replanning"))
-        self.declare_parameter("max_step", 0.015, describe("largest move per control step in x and y (m)"))
-        # No default workspace: moving a real arm needs its own (config/visual_mpc.yaml has the simulator's).
-        self.declare_parameter("workspace_low", Parameter.Type.DOUBLE_ARRAY, describe("x, y lower bounds (m)"))
-        self.declare_parameter("workspace_high", Parameter.Type.DOUBLE_ARRAY, describe("x, y upper bounds (m)"))
-        self.declare_parameter("rate_hz", 10.0, describe("control rate: the model's frame rate"))
-        self.declare_parameter("service_timeout", 30.0, describe("seconds to wait for one predictor call"))
-        self.declare_parameter("seed", 0, describe("CEM random seed"))
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        for name in ("workspace_low", "workspace_high"):
-            try:
-                value = param(name)
-            except ParameterUninitializedException:
-                value = None
-            if value is None or len(value) != 2:
-                raise InputError(f"parameter {name} must be set to [x, y] in metres (the base frame), "
-                                 f"got {value}; see config/visual_mpc.yaml")
-
-        moves = PlanarMoves(tuple(param("workspace_low")), tuple(param("workspace_high")), param("max_step"))
-        self.mpc = VisualMPC(moves, param("samples"), param("iterations"), param("elites"),
-                             param("distinct_actions"), param("action_repeat"), param("seed"))
-        self.execute_steps = int(param("execute_steps"))
-        if not 0 < self.execute_steps <= self.mpc.horizon:
-            raise InputError(f"execute_steps must be in [1, {self.mpc.horizon}] (the plan horizon), "
-                             f"got {self.execute_steps}")
-        self.period = 1.0 / float(param("rate_hz"))
-        self.timeout = float(param("service_timeout"))
+        planner: PlannerOptions = declare_options(self, PlannerOptions)
+        own: PlannerNodeOptions = declare_options(self, PlannerNodeOptions)
+        moves = PlanarMoves(own.workspace_low, own.workspace_high, planner.max_step)
+        self.mpc = VisualMPC(moves, planner, own.seed)
+        self.execute_steps = planner.execute_steps
+        self.period = 1.0 / own.rate_hz
+        self.timeout = own.service_timeout
 
         self.lock = threading.Lock()
         self.pose: PoseStamped | None = None
@@ -83,11 +74,12 @@ class PlannerNode(Node):
         self.commanded: np.ndarray | None = None  # the last target sent, where the next plan starts
         group = ReentrantCallbackGroup()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(PoseStamped, "pose", self.on_pose, qos_profile_sensor_data, callback_group=group)
-        self.create_subscription(PixelGoal, "goal", self.on_goal, reliable, callback_group=group)
-        self.target_pub = self.create_publisher(PoseStamped, "target_pose", reliable)
-        self.client = self.create_client(PredictActions, "predict", callback_group=group)
-        self.get_logger().info(f"CEM {param('samples')} x {param('iterations')} over {self.mpc.horizon} steps, "
+        self.create_subscription(PoseStamped, TOPICS.pose, self.on_pose, qos_profile_sensor_data,
+                                 callback_group=group)
+        self.create_subscription(PixelGoal, TOPICS.goal, self.on_goal, reliable, callback_group=group)
+        self.target_pub = self.create_publisher(PoseStamped, TOPICS.target, reliable)
+        self.client = self.create_client(PredictActions, TOPICS.predict, callback_group=group)
+        self.get_logger().info(f"CEM {planner.samples} x {planner.iterations} over {self.mpc.horizon} steps, "
                                f"executing {self.execute_steps} per plan")
 
     def on_pose(self, msg: PoseStamped) -> None:

@@ -5,8 +5,9 @@ core (``vidpred_ros.serve``). Sensor callbacks and the service live in separate
 callback groups under a MultiThreadedExecutor, so images and poses keep
 arriving while a prediction runs.
 
-Topics (remap them): ``image`` (sensor_msgs/Image, best effort), ``pose`` and
-``commanded_pose`` (geometry_msgs/PoseStamped). Published, reliable:
+Topics (defaults from ``vidpred_ros.messages.Topics``, remap them): the camera
+(sensor_msgs/Image, best effort), the measured and commanded gripper poses
+(geometry_msgs/PoseStamped). Parameters: ``vidpred_ros.serve.core.ServeOptions``. Published, reliable:
 ``~/prediction/frames`` (one Image per predicted step of candidate 0),
 ``~/prediction/masks`` (its background mask, mono8) and ``~/prediction/mosaic``
 (the whole predicted sequence side by side, over its background masks).
@@ -17,77 +18,59 @@ from __future__ import annotations
 import array
 import threading
 import time
-from pathlib import Path
-
 import numpy as np
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
+from vidpred_ros import assets
 from vidpred_ros.data.preprocess import crop_and_resize, model_to_camera_pixels
-from vidpred_ros.data.vectors import pose_message_to_vector
+from vidpred_ros.data.vectors import next_state_actions, pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, stamp_to_ns
+from vidpred_ros.messages import Topics, image_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
-from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.ros.conversions import image_message
+from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
-from vidpred_ros.serve.core import PredictorCore, PredictRequest, camera_goal
+from vidpred_ros.serve.context import Context, ContextBuffer
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
 from vidpred_ros.srv import PredictActions
 
-DEFAULT_MODEL = "cdna_small.safetensors"
-
-
-def default_model_path() -> str:
-    """The shipped model in the package's share directory (source checkout as a fallback)."""
-    try:
-        return str(Path(get_package_share_directory("vidpred_ros")) / "models" / DEFAULT_MODEL)
-    except PackageNotFoundError:
-        return str(Path(__file__).resolve().parents[2] / "models" / DEFAULT_MODEL)
+TOPICS = Topics()
 
 
 class PredictorNode(Node):
     def __init__(self, **node_options) -> None:
         """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
         super().__init__("predictor", **node_options)
-        describe = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter("model", default_model_path(), describe("checkpoint (.safetensors) to serve"))
-        self.declare_parameter("device", "cpu", describe("torch device, e.g. cpu or cuda"))
-        self.declare_parameter("max_candidate_steps", 20000,
-                               describe("largest num_candidates x horizon a request may ask for"))
-        self.declare_parameter("chunk_size", 256, describe("candidates imagined at once (bounds memory)"))
-        self.declare_parameter("context_max_age", 1.0, describe("seconds an image may be old to form a context"))
-        self.declare_parameter("sync_tolerance", 0.03, describe("seconds a message may be from its grid time"))
-        self.declare_parameter("frame_id", "camera_optical_frame", describe("frame of published predictions"))
-
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        model = load_model(param("model"))
-        self.core = PredictorCore(model, param("device"), param("max_candidate_steps"), param("chunk_size"))
+        options: ServeOptions = declare_options(self, ServeOptions)
+        checkpoint = assets.model_path(options.model)
+        model = load_model(checkpoint)
+        self.core = PredictorCore(model, options)
         config = model.config
         self.period_ns = round(1e9 / config.frame_rate_hz)
         self.buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns,
-                                    round(param("sync_tolerance") * 1e9))
-        self.max_age_ns = round(param("context_max_age") * 1e9)
-        self.frame_id = param("frame_id")
+                                    round(options.sync_tolerance * 1e9))
+        self.max_age_ns = round(options.context_max_age * 1e9)
+        self.frame_id = options.frame_id
         self.lock = threading.Lock()
         warm = self.core.warm_up()
 
         sensors, service = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
-        self.create_subscription(Image, "image", self.on_image, qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(PoseStamped, "pose", self.on_pose, qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(PoseStamped, "commanded_pose", self.on_command, qos_profile_sensor_data,
+        self.create_subscription(Image, TOPICS.image, self.on_image, qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(PoseStamped, TOPICS.pose, self.on_pose, qos_profile_sensor_data,
+                                 callback_group=sensors)
+        self.create_subscription(PoseStamped, TOPICS.command, self.on_command, qos_profile_sensor_data,
                                  callback_group=sensors)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.frames_pub = self.create_publisher(Image, "~/prediction/frames", reliable)
         self.masks_pub = self.create_publisher(Image, "~/prediction/masks", reliable)
         self.mosaic_pub = self.create_publisher(Image, "~/prediction/mosaic", reliable)
         self.create_service(PredictActions, "~/predict", self.on_predict, callback_group=service)
-        self.get_logger().info(f"serving {config.name}/{config.preset} from {param('model')} on "
-                               f"{param('device')} (warm-up {warm:.2f} s); context {config.context_frames} frames "
+        self.get_logger().info(f"serving {config.name}/{config.preset} from {checkpoint} on {options.device} "
+                               f"(warm-up {warm:.2f} s); context {config.context_frames} frames "
                                f"at {config.frame_rate_hz:g} Hz")
 
     # -- sensors -----------------------------------------------------------------------------
@@ -122,7 +105,7 @@ class PredictorNode(Node):
         frames = np.stack([crop_and_resize(image_to_rgb(m), config.image_size) for m in request.context_images])
         states = np.stack([pose_message_to_vector(m) for m in request.context_poses])
         actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) \
-            else states[1:].reshape(-1)
+            else next_state_actions(states).reshape(-1)
         if actions.size != (k - 1) * config.action_dim:
             raise InputError(f"context_actions has {actions.size} values, expected (K-1) x A = "
                              f"{k - 1} x {config.action_dim}")

@@ -5,24 +5,26 @@ simulator issue, an object to push and a goal point) runs at the model's frame
 rate. Each period the node publishes what a robot driver and a tracker would,
 stamped with the node's clock:
 
-| topic | type | |
+| topic (``Topics``) | type | |
 |---|---|---|
-| camera/image_raw | sensor_msgs/Image rgb8 | the camera, as in the recorded bags |
-| camera/camera_info | sensor_msgs/CameraInfo | its intrinsics |
-| gripper/pose | geometry_msgs/PoseStamped | measured tool pose |
-| gripper/commanded_pose | geometry_msgs/PoseStamped | the target being tracked this period |
-| ~/goal | vidpred_ros/PixelGoal | the object's pixel now and the goal pixel (ground truth) |
+| image | sensor_msgs/Image rgb8 | the camera, as in the recorded bags |
+| camera_info | sensor_msgs/CameraInfo | its intrinsics |
+| pose | geometry_msgs/PoseStamped | measured tool pose |
+| command | geometry_msgs/PoseStamped | the target being tracked this period |
+| goal | vidpred_ros/PixelGoal | the object's pixel now and the goal pixel (ground truth, for the planner) |
 | ~/distance_to_goal | std_msgs/Float64 | metres from the object to the goal point (ground truth) |
 
-then tracks the latest ``gripper/target_pose`` for one period of physics.
-``~/reset`` (std_srvs/Trigger) starts the next usable scene.
+then tracks the latest target (``Topics.target``) for one period of physics.
+``~/reset`` (std_srvs/Trigger) starts the next usable scene. Parameters: ``seed``
+and ``PushTaskOptions``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
@@ -31,38 +33,44 @@ from std_srvs.srv import Trigger
 
 from vidpred_ros.messages import Topics, pose_to_arrays
 from vidpred_ros.msg import PixelGoal
+from vidpred_ros.options import check, option
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
+from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
-from vidpred_ros.sim.record import camera_info_fields
+from vidpred_ros.sim.camera import camera_info_fields
 from vidpred_ros.sim.scene import FRAME_RATE_HZ
 from vidpred_ros.sim.task import PushTask, PushTaskOptions, UnusableScene, first_usable_task
 
-FRAMES = Topics()
+TOPICS = Topics()
+
+
+@dataclass(frozen=True)
+class SimRobotOptions:
+    seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 class SimRobotNode(Node):
     def __init__(self, **node_options) -> None:
         """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
         super().__init__("sim_robot", **node_options)
-        describe = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter("seed", 0, describe("first scene seed; seeds without a clean set-up are skipped"))
-        self.declare_parameter("objects", "novel", describe("object set: seen or novel"))
-        self.declare_parameter("num_objects", 3, describe("objects in the bin"))
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.options = PushTaskOptions(objects=param("objects"), num_objects=param("num_objects"))
-        self.task = self._start_task(int(param("seed")))
+        seed = declare_options(self, SimRobotOptions).seed
+        self.options: PushTaskOptions = declare_options(self, PushTaskOptions)
+        self.task = self._start_task(seed)
         self.camera_info = CameraInfo(**{k: (list(map(float, v)) if isinstance(v, np.ndarray) else v)
                                          for k, v in camera_info_fields(self.task.options.camera).items()})
 
         sensors = qos_profile_sensor_data
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.image_pub = self.create_publisher(Image, "camera/image_raw", sensors)
-        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", sensors)
-        self.pose_pub = self.create_publisher(PoseStamped, "gripper/pose", sensors)
-        self.command_pub = self.create_publisher(PoseStamped, "gripper/commanded_pose", sensors)
-        self.goal_pub = self.create_publisher(PixelGoal, "~/goal", reliable)
+        self.image_pub = self.create_publisher(Image, TOPICS.image, sensors)
+        self.info_pub = self.create_publisher(CameraInfo, TOPICS.camera_info, sensors)
+        self.pose_pub = self.create_publisher(PoseStamped, TOPICS.pose, sensors)
+        self.command_pub = self.create_publisher(PoseStamped, TOPICS.command, sensors)
+        self.goal_pub = self.create_publisher(PixelGoal, TOPICS.goal, reliable)
         self.distance_pub = self.create_publisher(Float64, "~/distance_to_goal", reliable)
-        self.create_subscription(PoseStamped, "gripper/target_pose", self.on_target, reliable)
+        self.create_subscription(PoseStamped, TOPICS.target, self.on_target, reliable)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_timer(1.0 / FRAME_RATE_HZ, self.tick)
 
@@ -92,15 +100,15 @@ class SimRobotNode(Node):
         task = self.task
         frame = task.observe()
         stamp = self.get_clock().now().nanoseconds
-        self.image_pub.publish(image_message(frame.image, stamp, FRAMES.camera_frame))
-        set_header(self.camera_info, stamp, FRAMES.camera_frame)
+        self.image_pub.publish(image_message(frame.image, stamp, TOPICS.camera_frame))
+        set_header(self.camera_info, stamp, TOPICS.camera_frame)
         self.info_pub.publish(self.camera_info)
-        self.pose_pub.publish(pose_message(frame.tool_position, frame.tool_orientation, stamp, FRAMES.base_frame))
-        self.command_pub.publish(pose_message(self.target, frame.command_orientation, stamp, FRAMES.base_frame))
+        self.pose_pub.publish(pose_message(frame.tool_position, frame.tool_orientation, stamp, TOPICS.base_frame))
+        self.command_pub.publish(pose_message(self.target, frame.command_orientation, stamp, TOPICS.base_frame))
         designated, goal_pixel = task.pixels()
         goal = PixelGoal(designated_pixels=designated.astype(np.float32).ravel().tolist(),
                          goal_pixels=goal_pixel.astype(np.float32).ravel().tolist())
-        set_header(goal, stamp, FRAMES.camera_frame)
+        set_header(goal, stamp, TOPICS.camera_frame)
         self.goal_pub.publish(goal)
         self.distance_pub.publish(Float64(data=task.distance_to_goal()))
         task.step(self.target)

@@ -17,6 +17,7 @@ import numpy as np
 
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.sync import nearest
+from vidpred_ros.data.vectors import next_state_actions
 from vidpred_ros.errors import InputError
 
 
@@ -91,4 +92,4 @@ class ContextBuffer:
             if np.all(error <= self.tolerance_ns):
                 ordered = sorted(self.commands, key=lambda item: item[0])
                 return np.stack([ordered[i][1] for i in index]) if len(index) else states[:0]
-        return states[1:]
+        return next_state_actions(states)

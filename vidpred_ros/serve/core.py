@@ -1,7 +1,7 @@
 """The predictor core: validates a request, runs one chunked batched rollout, scores it, times it.
 
 The context is encoded once; candidates are then imagined a chunk at a time and,
-when the request carries a goal, scored as they come (``vidpred_ros.plan.costs``),
+when the request carries a goal, scored as they come (``vidpred_ros.serve.costs``),
 so a planner's request for hundreds of candidates keeps costs, not frames.
 Everything a ROS service answers comes from here, so it is tested without ROS.
 """
@@ -16,8 +16,10 @@ import torch
 
 from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, to_model_input
 from vidpred_ros.errors import InputError
+from vidpred_ros.messages import Topics
 from vidpred_ros.model.network import Predictor
-from vidpred_ros.plan.costs import Goal, pixel_maps_at, score
+from vidpred_ros.options import check, option
+from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
 from vidpred_ros.serve.context import Context
 
 
@@ -43,9 +45,32 @@ class PredictResult:
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
+@dataclass(frozen=True)
+class ServeOptions:
+    """How a model is served: the predictor node's parameters, declared from here."""
+
+    model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
+    device: str = option("cpu", "torch device, e.g. cpu or cuda")
+    max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
+    chunk_size: int = option(256, "candidates imagined at once (bounds memory; 64 is faster on a 2-core CPU)",
+                             low=1)
+    context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
+    sync_tolerance: float = option(0.03, "seconds a message may be from its grid time", above=0.0)
+    frame_id: str = option(Topics().camera_frame, "frame of published predictions")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_image: np.ndarray | None,
-                step_weights: np.ndarray, camera_size: tuple[int, int], image_size: int) -> Goal | None:
-    """A goal in camera terms (flat (u, v) pairs, a camera-sized RGB goal image) in the model's; None if empty."""
+                step_weights: np.ndarray, camera_size: tuple[int, int], image_size: int,
+                clip: bool = False) -> Goal | None:
+    """A goal in camera terms (flat (u, v) pairs, a camera-sized RGB goal image) in the model's; None if empty.
+
+    The model sees the camera's centre crop; ``clip`` moves designated pixels
+    beside it onto its border (plan-demo's ground truth can fall just outside),
+    otherwise the goal's validation refuses them.
+    """
     for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
         if len(values) % 2:
             raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
@@ -60,21 +85,20 @@ def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_ima
         pairs = np.asarray(values, dtype=np.float64).reshape(-1, 2)
         return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
 
-    return Goal(designated_pixels=to_model(designated_pixels) if pixels else None,
+    designated = to_model(designated_pixels) if pixels else None
+    if clip and designated is not None:
+        designated = np.clip(designated, 0, image_size - 1)
+    return Goal(designated_pixels=designated,
                 goal_pixels=to_model(goal_pixels) if pixels else None,
                 goal_image=None if goal_image is None else crop_and_resize(goal_image, image_size),
                 step_weights=np.asarray(step_weights, dtype=np.float32) if len(step_weights) else None)
 
 
 class PredictorCore:
-    def __init__(self, model: Predictor, device: str = "cpu", max_candidate_steps: int = 20_000,
-                 chunk_size: int = 256):
-        if max_candidate_steps <= 0 or chunk_size <= 0:
-            raise InputError(f"max_candidate_steps and chunk_size must be positive, got "
-                             f"{max_candidate_steps}, {chunk_size}")
-        self.model = model.to(device).eval()
-        self.device = torch.device(device)
-        self.max_candidate_steps, self.chunk_size = max_candidate_steps, chunk_size
+    def __init__(self, model: Predictor, options: ServeOptions = ServeOptions()):
+        self.options = options
+        self.model = model.to(options.device).eval()
+        self.device = torch.device(options.device)
 
     @property
     def config(self):
@@ -95,9 +119,9 @@ class PredictorCore:
         n, t, a = request.num_candidates, request.horizon, self.config.action_dim
         if n <= 0 or t <= 0:
             raise InputError(f"num_candidates and horizon must be positive, got {n} and {t}")
-        if n * t > self.max_candidate_steps:
+        if n * t > self.options.max_candidate_steps:
             raise InputError(f"num_candidates x horizon = {n} x {t} = {n * t} exceeds the limit "
-                             f"max_candidate_steps={self.max_candidate_steps}")
+                             f"max_candidate_steps={self.options.max_candidate_steps}")
         actions = np.asarray(request.actions, dtype=np.float32).reshape(-1)
         if actions.size != n * t * a:
             raise InputError(f"actions has {actions.size} values; num_candidates x horizon x action_dim = "
@@ -122,7 +146,7 @@ class PredictorCore:
                                        torch.from_numpy(context.actions).to(device))
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
-        for chunk in torch.from_numpy(actions).to(device).split(self.chunk_size):
+        for chunk in torch.from_numpy(actions).to(device).split(self.options.chunk_size):
             prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
                                        pixel_maps=maps)
             parts["states"].append(prediction.states.float().cpu().numpy())

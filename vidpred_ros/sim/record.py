@@ -35,7 +35,9 @@ from tqdm import tqdm
 from vidpred_ros.messages import Topics, rgb_to_image_fields
 from vidpred_ros.errors import InputError
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
-from vidpred_ros.sim.scene import CameraSetup, Frame, PushScene, SceneOptions
+from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
+from vidpred_ros.options import check, option
+from vidpred_ros.sim.scene import OBJECT_SETS, Frame, PushScene, SceneOptions
 
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
 START_NS = 1_767_225_600 * 10**9
@@ -99,13 +101,6 @@ def _header(ns: int, frame_id: str) -> Any:
 
 def image_message(image: np.ndarray, ns: int, frame_id: str) -> Any:
     return TYPESTORE.types["sensor_msgs/msg/Image"](header=_header(ns, frame_id), **rgb_to_image_fields(image))
-
-
-def camera_info_fields(camera: CameraSetup) -> dict[str, Any]:
-    """sensor_msgs/CameraInfo fields of the simulated pinhole camera (for bags and the live node)."""
-    k = camera.intrinsics()
-    return {"height": camera.height, "width": camera.width, "distortion_model": "plumb_bob", "d": np.zeros(5),
-            "k": k.reshape(-1), "r": np.eye(3).reshape(-1), "p": np.hstack([k, np.zeros((3, 1))]).reshape(-1)}
 
 
 def camera_info_message(camera: CameraSetup, ns: int, frame_id: str) -> Any:
@@ -175,56 +170,68 @@ class BagRecorder:
         self.offset_ns = last + round(SCENE_GAP_S * 1e9)
 
 
-def parse_image_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--image-size must look like WIDTHxHEIGHT (e.g. 160x128), got {text!r}") from None
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise InputError(f"--image-size must be between 16 and 4096 pixels a side, got {text!r}")
-    return width, height
+@dataclass(frozen=True)
+class SimulationOptions:
+    pushes: int = option(help="motions to record", low=1)
+    objects: str = option("seen", "object set", choices=tuple(OBJECT_SETS))
+    seed: int = option(0, "everything random is a function of it", low=0)
+    storage: str = option("mcap", "rosbag2 storage plugin", choices=tuple(STORAGES))
+    workers: int = option(1, "scenes simulated in parallel (the bag does not depend on it)", low=1)
+    image_size: str = option("160x128", "camera resolution WIDTHxHEIGHT (640x512 works)")
+    num_objects: int = option(6, "objects in the bin", low=1)
+    pushes_per_scene: int = option(5, "motions before the bin is refilled with new objects", low=1)
+    compress: bool = option(False, "zstd compression (mcap chunks / sqlite3 messages)")
+
+    def __post_init__(self) -> None:
+        check(self)
+        self.camera_size  # validates the text
+
+    @property
+    def camera_size(self) -> tuple[int, int]:
+        try:
+            width, height = (int(v) for v in self.image_size.lower().split("x"))
+        except ValueError:
+            raise InputError(f"image_size must look like WIDTHxHEIGHT (e.g. 160x128), got {self.image_size!r}") \
+                from None
+        if not (16 <= width <= 4096 and 16 <= height <= 4096):
+            raise InputError(f"image_size must be between 16 and 4096 pixels a side, got {self.image_size!r}")
+        return width, height
 
 
-def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, storage: str = "mcap",
-             workers: int = 1, image_size: tuple[int, int] = (160, 128), num_objects: int = 6,
-             pushes_per_scene: int = 5, topics: Topics = Topics(), progress: bool = True,
-             compress: bool = False) -> dict[str, Any]:
-    """Simulate ``pushes`` motions and record them into the rosbag2 folder ``out``.
+def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), progress: bool = True) -> dict[str, Any]:
+    """Simulate ``options.pushes`` motions and record them into the rosbag2 folder ``out``.
 
     ``compress`` uses zstd: chunk compression inside mcap ("storage" mode), or
     per-message compression with sqlite3, as ``ros2 bag record`` would.
     """
     out = Path(out)
+    o = options
     if out.exists():
         raise InputError(f"output bag {out} already exists; choose a new path or remove it")
-    if storage not in STORAGES:
-        raise InputError(f"storage must be one of {list(STORAGES)}, got {storage!r}")
-    if pushes <= 0 or workers <= 0 or pushes_per_scene <= 0:
-        raise InputError(f"pushes, workers and pushes_per_scene must be positive, got "
-                         f"{pushes}, {workers}, {pushes_per_scene}")
-    camera = CameraSetup(width=image_size[0], height=image_size[1])
-    options = SceneOptions(objects=objects, num_objects=num_objects, camera=camera)
-    PushScene.check_options(options)
-    jobs = scene_jobs(pushes, seed, options, pushes_per_scene)
+    width, height = o.camera_size
+    camera = CameraSetup(width=width, height=height)
+    scene_options = SceneOptions(objects=o.objects, num_objects=o.num_objects, camera=camera)
+    PushScene.check_options(scene_options)
+    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene)
     # Written inside a staging folder so that the bag's own file is named after ``out``.
     staging = out.with_name(f".{out.name}.partial")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     tmp = staging / out.name
     start = time.perf_counter()
-    bar = tqdm(total=pushes, unit="push", desc=f"simulate {out.name}", disable=not progress)
+    bar = tqdm(total=o.pushes, unit="push", desc=f"simulate {out.name}", disable=not progress)
     try:
-        writer = Writer(tmp, version=9, storage_plugin=STORAGES[storage])
-        if compress:
-            mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+        writer = Writer(tmp, version=9, storage_plugin=STORAGES[o.storage])
+        if o.compress:
+            mode = CompressionMode.STORAGE if o.storage == "mcap" else CompressionMode.MESSAGE
             writer.set_compression(mode, CompressionFormat.ZSTD)
         with writer:
-            recorder = BagRecorder(writer, topics, camera, objects)
-            if workers == 1:
+            recorder = BagRecorder(writer, topics, camera, o.objects)
+            if o.workers == 1:
                 results = map(simulate_scene, jobs)
                 pool = None
             else:
-                pool = multiprocessing.get_context("spawn").Pool(workers)
+                pool = multiprocessing.get_context("spawn").Pool(o.workers)
                 results = pool.imap(simulate_scene, jobs)  # ordered: the bag does not depend on workers
             try:
                 for records in results:
@@ -241,7 +248,7 @@ def simulate(out: Path, pushes: int, objects: str = "seen", seed: int = 0, stora
     finally:
         bar.close()
     seconds = time.perf_counter() - start
-    return {"bag": str(out), "storage": storage, "pushes": pushes, "objects": objects, "seed": seed,
-            "workers": workers, "image_size": f"{image_size[0]}x{image_size[1]}",
+    return {"bag": str(out), "storage": o.storage, "pushes": o.pushes, "objects": o.objects, "seed": o.seed,
+            "workers": o.workers, "image_size": f"{width}x{height}",
             "frames": recorder.frames_written, "seconds": seconds,
-            "pushes_per_minute": 60 * pushes / seconds, "frames_per_s": recorder.frames_written / seconds}
+            "pushes_per_minute": 60 * o.pushes / seconds, "frames_per_s": recorder.frames_written / seconds}

@@ -21,6 +21,7 @@ import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.sim.camera import CameraSetup
 
 FRAME_RATE_HZ = 10.0
 PHYSICS_HZ = 240
@@ -38,42 +39,6 @@ RETRACT_POSITION = np.array([0.15, 0.62, 0.45])
 DOWN = (math.pi, 0.0, 0.0)    # tool pointing down, its x axis along +x (roll, pitch, yaw)
 ARM_LINKS = 7
 TOOL_LINK = 6
-
-
-@dataclass(frozen=True)
-class CameraSetup:
-    """Pinhole camera looking into the bin from the far side, opposite the arm."""
-
-    width: int = 160
-    height: int = 128
-    fov_deg: float = 50.0
-    eye: tuple[float, float, float] = (0.86, 0.0, 0.88)
-    target: tuple[float, float, float] = (0.56, 0.0, 0.0)
-    near: float = 0.05
-    far: float = 3.0
-
-    def intrinsics(self) -> np.ndarray:
-        """3x3 K of this projection: square pixels, centred principal point."""
-        fy = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
-        return np.array([[fy, 0.0, self.width / 2], [0.0, fy, self.height / 2], [0.0, 0.0, 1.0]])
-
-    def project(self, points: np.ndarray) -> np.ndarray:
-        """(..., 3) world points to (..., 2) pixels (u, v) of the rendered image, pixel centres at integers.
-
-        The same look-at view (up = +z) and vertical field of view that ``observe``
-        renders with; row 0 is the top of the image.
-        """
-        eye, target = np.asarray(self.eye), np.asarray(self.target)
-        forward = (target - eye) / np.linalg.norm(target - eye)
-        right = np.cross(forward, [0.0, 0.0, 1.0])
-        right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
-        offset = np.asarray(points, dtype=float) - eye
-        depth = offset @ forward
-        focal = self.intrinsics()[1, 1]
-        u = self.width / 2 - 0.5 + focal * (offset @ right) / depth
-        v = self.height / 2 - 0.5 - focal * (offset @ up) / depth
-        return np.stack([u, v], axis=-1)
 
 
 @dataclass

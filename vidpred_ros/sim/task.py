@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.sim.scene import (PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF, CameraSetup,
-                                   Frame, PushScene, SceneOptions)
+from vidpred_ros.options import check, option
+from vidpred_ros.sim.camera import CameraSetup
+from vidpred_ros.sim.scene import OBJECT_SETS, PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF, Frame, PushScene, SceneOptions
 
 #: Where a planner may move the tool: the bin's inside, less a margin (x, y in metres).
 WORKSPACE_LOW = tuple(float(v) for v in TRAY_CENTER - 0.85 * TRAY_INNER_HALF)
@@ -32,12 +33,16 @@ class UnusableScene(InputError):
 
 @dataclass(frozen=True)
 class PushTaskOptions:
-    objects: str = "novel"
-    num_objects: int = 3
-    goal_distance: tuple[float, float] = (0.08, 0.12)
-    #: Tool centre start: this far beyond the object's outline, away from the goal (the wrist is ~4 cm in radius).
-    start_gap: float = 0.06
+    objects: str = option("novel", "object set", choices=tuple(OBJECT_SETS))
+    num_objects: int = option(3, "objects in the bin", low=1)
+    goal_distance: tuple[float, ...] = option((0.08, 0.12), "range of the goal's distance from the object (m)",
+                                              above=0.0, length=2)
+    start_gap: float = option(0.06, "the tool starts this far beyond the object's outline, away from the goal (m; "
+                                    "the wrist is ~4 cm in radius)", above=0.0)
     camera: CameraSetup = field(default_factory=CameraSetup)
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 class PushTask:

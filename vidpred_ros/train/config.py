@@ -1,6 +1,6 @@
-"""Training run configuration: YAML files under config/train/ plus key=value overrides.
+"""Training run configuration: a YAML file (or a shipped one by name) plus key=value overrides.
 
-Defaults are the paper's (REFERENCE section 2): Adam 1e-3, batch 32, sequences
+Defaults are the paper's (docs/paper.md): Adam 1e-3, batch 32, sequences
 of 10 frames with 2 of context, scheduled sampling k = 900, l2 image loss plus
 1e-4 times the state loss, 100k iterations, 95/5 split.
 """
@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 
+from vidpred_ros import assets
 from vidpred_ros.errors import InputError
 
 
@@ -40,16 +41,14 @@ class TrainConfig:
     device: str = "auto"               # auto: cuda if available, else cpu
     bf16: bool = True                  # bf16 autocast on CUDA (ignored on CPU)
     in_memory: bool = True             # hold the shards on the device
-    workers: int = 0                   # DataLoader workers when not in memory
     threads: int = 0                   # torch CPU threads; 0 leaves PyTorch's default
 
     @classmethod
     def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "TrainConfig":
+        """``path`` is a YAML file or the name of a shipped one (``vidpred_ros/assets/config/train/``)."""
         values: dict[str, Any] = {}
         if path is not None:
-            path = Path(path)
-            if not path.is_file():
-                raise InputError(f"training config {path} does not exist")
+            path = assets.config_file("train", path)
             loaded = yaml.safe_load(path.read_text()) or {}
             if not isinstance(loaded, dict):
                 raise InputError(f"training config {path} must be a mapping, got {type(loaded).__name__}")

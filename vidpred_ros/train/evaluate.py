@@ -8,30 +8,57 @@ grouped by their ``objects`` (seen / novel) when the data says so.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from vidpred_ros.data.dataset import ShardDataset
-from vidpred_ros.data.shards import episode_field, load_manifest
+from vidpred_ros.data.shards import load_manifest
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
+from vidpred_ros.options import check, option
 from vidpred_ros.train.metrics import psnr, ssim
 
 ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
 
 
+@dataclass(frozen=True)
+class StepMetrics:
+    """Means over sequences, one value per predicted step."""
+
+    psnr: tuple[float, ...]
+    ssim: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class GroupResult:
+    data: str
+    sequences: int
+    model: StepMetrics
+    copy: StepMetrics
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    checkpoint: str
+    model: str
+    preset: str
+    horizon: int
+    groups: dict[str, GroupResult]    # by object set ("seen", "novel", or "all")
+    plot: str | None = None
+
+
 def object_groups(root: Path) -> list[str]:
-    return sorted({episode_field(episode, "objects") or "all" for episode in load_manifest(root)["episodes"]})
+    return sorted({episode.object_set or "all" for episode in load_manifest(root).episodes})
 
 
 @torch.no_grad()
 def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
-                     device: torch.device) -> dict[str, list[float]]:
+                     device: torch.device) -> StepMetrics:
     psnrs, ssims = [], []
     for start in range(0, len(dataset), batch_size):
         batch = dataset.batch(np.arange(start, min(len(dataset), start + batch_size)))
@@ -39,50 +66,58 @@ def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batc
         predicted = model(frames, states, actions).frames[:, context - 1:].float().clamp(0, 1)
         psnrs.append(psnr(predicted, frames[:, context:]).cpu())
         ssims.append(ssim(predicted, frames[:, context:]).cpu())
-    return {"psnr": torch.cat(psnrs).mean(0).tolist(), "ssim": torch.cat(ssims).mean(0).tolist()}
+    return StepMetrics(tuple(torch.cat(psnrs).mean(0).tolist()), tuple(torch.cat(ssims).mean(0).tolist()))
 
 
-def evaluate(checkpoint: Path, data: list[Path], horizon: int = 18, batch_size: int = 32,
-             device: str = "cpu") -> dict[str, Any]:
+@dataclass(frozen=True)
+class EvalOptions:
+    horizon: int = option(18, "predicted steps (the paper tests to 18)", low=1)
+    batch_size: int = option(32, "sequences per forward pass", low=1)
+    device: str = option("cpu", "torch device")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOptions()) -> EvalReport:
+    horizon, batch_size, device = options.horizon, options.batch_size, options.device
     model = load_model(checkpoint, device)
     config = model.config
     baseline = build_model(ModelConfig.for_name("copy", config.preset, image_size=config.image_size,
                                                 state_dim=config.state_dim, action_dim=config.action_dim,
                                                 context_frames=config.context_frames)).to(device)
     length = config.context_frames + horizon
-    results: dict[str, Any] = {"checkpoint": str(checkpoint), "model": config.name, "preset": config.preset,
-                               "horizon": horizon, "groups": {}}
+    groups: dict[str, GroupResult] = {}
     for root in data:
         for group in object_groups(root):
-            filters = None if group == "all" else {"objects": group}
-            dataset = ShardDataset(root, length, "all", stride=ONE_WINDOW_PER_EPISODE, filters=filters)
+            dataset = ShardDataset(root, length, "all", stride=ONE_WINDOW_PER_EPISODE,
+                                   objects=None if group == "all" else group)
             if len(dataset) == 0:
                 continue
-            key = group if group not in results["groups"] else f"{group}:{root.name}"
-            results["groups"][key] = {
-                "data": str(root), "sequences": len(dataset),
-                "model": per_step_metrics(model, dataset, config.context_frames, batch_size, torch.device(device)),
-                "copy": per_step_metrics(baseline, dataset, config.context_frames, batch_size, torch.device(device)),
-            }
-    if not results["groups"]:
+            key = group if group not in groups else f"{group}:{root.name}"
+            groups[key] = GroupResult(
+                str(root), len(dataset),
+                per_step_metrics(model, dataset, config.context_frames, batch_size, torch.device(device)),
+                per_step_metrics(baseline, dataset, config.context_frames, batch_size, torch.device(device)))
+    if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
                          f"horizon {horizon}) in {[str(d) for d in data]}")
-    return results
+    return EvalReport(str(checkpoint), config.name, config.preset, horizon, groups)
 
 
-def metrics_table(results: dict[str, Any]) -> str:
+def metrics_table(results: EvalReport) -> str:
     """PSNR / SSIM per step, model against copy-last-frame, as a plain-text table."""
     lines = []
-    for group, values in results["groups"].items():
-        lines.append(f"{group} objects ({values['sequences']} sequences)")
+    for group, values in results.groups.items():
+        lines.append(f"{group} objects ({values.sequences} sequences)")
         lines.append("step  PSNR model  PSNR copy  SSIM model  SSIM copy")
-        for t, (pm, pc, sm, sc) in enumerate(zip(values["model"]["psnr"], values["copy"]["psnr"],
-                                                 values["model"]["ssim"], values["copy"]["ssim"])):
+        for t, (pm, pc, sm, sc) in enumerate(zip(values.model.psnr, values.copy.psnr,
+                                                 values.model.ssim, values.copy.ssim)):
             lines.append(f"{t + 1:>4}  {pm:10.2f}  {pc:9.2f}  {sm:10.3f}  {sc:9.3f}")
     return "\n".join(lines)
 
 
-def plot_metrics(results: dict[str, Any], path: Path) -> None:
+def plot_metrics(results: EvalReport, path: Path) -> None:
     """PSNR and SSIM against the time step, like the paper's figures, written atomically."""
     import matplotlib
     matplotlib.use("Agg")
@@ -91,17 +126,19 @@ def plot_metrics(results: dict[str, Any], path: Path) -> None:
     from vidpred_ros.fileio import atomic_write
 
     figure, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for group, values in results["groups"].items():
-        steps = np.arange(1, len(values["model"]["psnr"]) + 1)
+    for group, values in results.groups.items():
+        steps = np.arange(1, len(values.model.psnr) + 1)
         for metric, axis in zip(("psnr", "ssim"), axes):
-            line, = axis.plot(steps, values["model"][metric], marker="o", ms=3, label=f"{results['model']} ({group})")
-            axis.plot(steps, values["copy"][metric], ls="--", color=line.get_color(), label=f"copy last frame ({group})")
+            line, = axis.plot(steps, getattr(values.model, metric), marker="o", ms=3,
+                              label=f"{results.model} ({group})")
+            axis.plot(steps, getattr(values.copy, metric), ls="--", color=line.get_color(),
+                      label=f"copy last frame ({group})")
     for axis, label in zip(axes, ("PSNR (dB)", "SSIM")):
         axis.set_xlabel("time step")
         axis.set_ylabel(label)
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8)
-    figure.suptitle(f"{results['model']} / {results['preset']}: per-step prediction quality")
+    figure.suptitle(f"{results.model} / {results.preset}: per-step prediction quality")
     figure.tight_layout()
     atomic_write(Path(path), lambda tmp: figure.savefig(tmp, format="png", dpi=110))
     plt.close(figure)

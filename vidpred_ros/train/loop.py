@@ -15,6 +15,7 @@ import json
 import os
 import time
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ import torch.distributed as dist
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from vidpred_ros import typed_json
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text
@@ -32,8 +34,30 @@ from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
+from vidpred_ros.train.run_folder import MODEL_FILE, TRAINER_FILE, RunFolder
 
-LAST = "last"
+@dataclass(frozen=True)
+class Validation:
+    """Free-running validation: loss, and PSNR/SSIM per predicted step."""
+
+    loss: float
+    psnr: tuple[float, ...]
+    ssim: tuple[float, ...]
+    sequences: int
+
+
+@dataclass(frozen=True)
+class TrainReport:
+    run: str
+    model: str
+    preset: str
+    steps: int
+    trained_steps: int
+    seconds: float
+    device: str
+    world_size: int
+    samples_per_s: float
+    last_val: Validation | None
 
 
 class TrainingError(RuntimeError):
@@ -69,12 +93,12 @@ def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
     """The model a run trains, with the data's image size, vector sizes and normalisation."""
     manifest, stats = dataset.manifest, dataset.stats
     # A constant component (e.g. pitch in the simulator) has std 0: leave it unscaled.
-    fix = [s if s > 1e-6 else 1.0 for s in stats["state_std"]], [s if s > 1e-6 else 1.0 for s in stats["action_std"]]
-    return ModelConfig.for_name(config.model, config.preset, image_size=manifest["image_size"],
-                                state_dim=manifest["state_dim"], action_dim=manifest["action_dim"],
-                                context_frames=config.context_frames, frame_rate_hz=manifest["frame_rate_hz"],
-                                state_mean=tuple(stats["state_mean"]), state_std=tuple(fix[0]),
-                                action_mean=tuple(stats["action_mean"]), action_std=tuple(fix[1]))
+    fix = [s if s > 1e-6 else 1.0 for s in stats.state_std], [s if s > 1e-6 else 1.0 for s in stats.action_std]
+    return ModelConfig.for_name(config.model, config.preset, image_size=manifest.image_size,
+                                state_dim=manifest.state_dim, action_dim=manifest.action_dim,
+                                context_frames=config.context_frames, frame_rate_hz=manifest.frame_rate_hz,
+                                state_mean=stats.state_mean, state_std=tuple(fix[0]),
+                                action_mean=stats.action_mean, action_std=tuple(fix[1]))
 
 
 def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
@@ -84,7 +108,7 @@ def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device)
 
 @torch.no_grad()
 def validate(model: Predictor, dataset: ShardDataset, config: TrainConfig, device: torch.device,
-             autocast) -> dict[str, Any]:
+             autocast) -> Validation:
     """Loss and per-step PSNR/SSIM on the validation split, scheduled sampling off."""
     model.eval()
     count = min(len(dataset), config.val_batches * config.batch_size)
@@ -100,52 +124,50 @@ def validate(model: Predictor, dataset: ShardDataset, config: TrainConfig, devic
         psnrs.append(psnr(predicted.clamp(0, 1), truth))
         ssims.append(ssim(predicted.clamp(0, 1), truth))
     model.train()
-    return {"loss": sum(losses) / count, "psnr": torch.cat(psnrs).mean(0).tolist(),
-            "ssim": torch.cat(ssims).mean(0).tolist(), "sequences": count}
+    return Validation(sum(losses) / count, tuple(torch.cat(psnrs).mean(0).tolist()),
+                      tuple(torch.cat(ssims).mean(0).tolist()), count)
 
 
-def save_training_checkpoint(run: Path, model: Predictor, optimizer: torch.optim.Optimizer, step: int,
+def save_training_checkpoint(run: RunFolder, model: Predictor, optimizer: torch.optim.Optimizer, step: int,
                              extra: dict[str, Any]) -> Path:
-    """Write checkpoints/step-N/ atomically, point ``last`` at it, keep the two newest."""
-    folder = run / "checkpoints" / f"step-{step:08d}"
+    """Write the step's checkpoint folder atomically and make it the latest."""
+    folder = run.step_folder(step)
     state = optimizer.state_dict()
     tensors = {f"state.{i}.{k}": v.detach().cpu().contiguous() for i, s in state["state"].items()
                for k, v in s.items()}
     meta = {"step": str(step), "param_groups": json.dumps(state["param_groups"]), "extra": json.dumps(extra)}
 
     def fill(tmp: Path) -> None:
-        save_checkpoint(tmp / "model.safetensors", model, extra={"step": str(step)})
-        save_file(tensors, str(tmp / "trainer.safetensors"), metadata=meta)
+        save_checkpoint(tmp / MODEL_FILE, model, extra={"step": str(step)})
+        save_file(tensors, str(tmp / TRAINER_FILE), metadata=meta)
 
     atomic_directory(folder, fill)
-    atomic_write_text(run / "checkpoints" / LAST, folder.name + "\n")
-    for old in sorted((run / "checkpoints").glob("step-*"))[:-2]:
-        for file in old.iterdir():
-            file.unlink()
-        old.rmdir()
+    run.mark_latest(folder)
     return folder
 
 
-def load_training_checkpoint(run: Path, model: Predictor, optimizer: torch.optim.Optimizer) -> tuple[int, dict]:
-    pointer = run / "checkpoints" / LAST
-    if not pointer.is_file():
-        raise InputError(f"--resume: {run} has no checkpoint to resume from ({pointer} is missing)")
-    folder = run / "checkpoints" / pointer.read_text().strip()
-    saved = load_model(folder / "model.safetensors")
+def load_training_checkpoint(run: RunFolder, model: Predictor,
+                             optimizer: torch.optim.Optimizer) -> tuple[int, Validation | None]:
+    """Restore the latest checkpoint into model and optimizer; its step and last validation."""
+    folder = run.latest()
+    if folder is None:
+        raise InputError(f"--resume: {run.root} has no checkpoint to resume from")
+    saved = load_model(folder / MODEL_FILE)
     if saved.config != model.config:
         raise InputError(f"--resume: {folder} holds model {saved.config.name} with another config than this run")
     model.load_state_dict(saved.state_dict())
-    meta = read_metadata(folder / "trainer.safetensors")
-    tensors = load_file(str(folder / "trainer.safetensors"))
+    meta = read_metadata(folder / TRAINER_FILE)
+    tensors = load_file(str(folder / TRAINER_FILE))
     state: dict[int, dict[str, torch.Tensor]] = {}
     for key, value in tensors.items():
         _, index, name = key.split(".", 2)
         state.setdefault(int(index), {})[name] = value
     optimizer.load_state_dict({"state": state, "param_groups": json.loads(meta["param_groups"])})
-    return int(meta["step"]), json.loads(meta["extra"])
+    last_val = json.loads(meta["extra"]).get("last_val")
+    return int(meta["step"]), typed_json.load(Validation, last_val, f"{folder}: last_val") if last_val else None
 
 
-def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> TrainReport:
     """Train (or resume) a run; returns a summary with throughput and the last validation."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -161,12 +183,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> d
         raise InputError(f"batch_size={config.batch_size} must divide evenly over {world} processes")
     if not config.data:
         raise InputError("no training data: set data=DIR (a shard folder) or pass --data")
-    run = Path(config.out)
+    run = RunFolder(config.out)
     if rank == 0:
-        run.mkdir(parents=True, exist_ok=True)
-        if not resume and (run / "checkpoints" / LAST).exists():
-            raise InputError(f"run folder {run} already holds checkpoints: pass --resume or choose another --out")
-        atomic_write_text(run / "config.json", json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
+        run.root.mkdir(parents=True, exist_ok=True)
+        if not resume and run.latest() is not None:
+            raise InputError(f"run folder {run.root} already holds checkpoints: pass --resume or choose another --out")
+        atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
 
     data_device = device if config.in_memory else torch.device("cpu")
     train_set = ShardDataset(config.data, config.sequence_length, "train", config.val_fraction, config.seed,
@@ -182,19 +204,18 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> d
     if not any(True for _ in model.parameters()):
         raise InputError(f"model {config.model!r} has no parameters to train")
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    step, extra = (load_training_checkpoint(run, model, optimizer) if resume else (0, {}))
+    step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
     trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" and config.bf16
                 else nullcontext())
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
-        writer = SummaryWriter(str(run / "tensorboard"), purge_step=step)
+        writer = SummaryWriter(str(run.tensorboard), purge_step=step)
 
     local_batch = config.batch_size // world
     bar = tqdm(total=config.iterations, initial=step, unit="it", disable=not progress or rank != 0,
                desc=f"train {model.config.name}/{model.config.preset}")
-    last_val: dict[str, Any] = extra.get("last_val", {})
     start_time, start_step = time.perf_counter(), step
     model.train()
     while step < config.iterations:
@@ -208,9 +229,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> d
         loss, image_loss, state_loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
                                                      config.state_loss_weight)
         if not torch.isfinite(loss):
-            good = (run / "checkpoints" / LAST).read_text().strip() if (run / "checkpoints" / LAST).exists() else None
             raise TrainingError(f"loss became {loss.item()} at step {step}; stopped without saving. "
-                                f"Last good checkpoint: {run / 'checkpoints' / good if good else 'none'}")
+                                f"Last good checkpoint: {run.latest() or 'none'}")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -229,15 +249,15 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> d
                 writer.add_scalar("train/samples_per_s", rate, step)
             if step % config.val_every == 0 or step == config.iterations:
                 last_val = validate(model, val_set, config, device, autocast)
-                writer.add_scalar("val/loss", last_val["loss"], step)
-                for t, (p, s) in enumerate(zip(last_val["psnr"], last_val["ssim"])):
+                writer.add_scalar("val/loss", last_val.loss, step)
+                for t, (p, s) in enumerate(zip(last_val.psnr, last_val.ssim)):
                     writer.add_scalar(f"val_psnr/step_{t + 1:02d}", p, step)
                     writer.add_scalar(f"val_ssim/step_{t + 1:02d}", s, step)
-                writer.add_scalar("val/psnr_mean", float(np.mean(last_val["psnr"])), step)
+                writer.add_scalar("val/psnr_mean", float(np.mean(last_val.psnr)), step)
             if step % config.image_every == 0 or step == config.iterations:
                 _log_images(writer, model, val_set, config, device, autocast, step)
             if step % config.checkpoint_every == 0 or step == config.iterations:
-                save_training_checkpoint(run, model, optimizer, step, {"last_val": last_val})
+                save_training_checkpoint(run, model, optimizer, step, {"last_val": typed_json.dump(last_val)})
                 writer.flush()
     bar.close()
     seconds = time.perf_counter() - start_time
@@ -245,10 +265,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> d
         writer.close()
     if world > 1:
         dist.barrier()
-    return {"run": str(run), "model": model.config.name, "preset": model.config.preset, "steps": step,
-            "trained_steps": step - start_step, "seconds": seconds, "device": str(device), "world_size": world,
-            "samples_per_s": (step - start_step) * config.batch_size / seconds if seconds > 0 else 0.0,
-            "last_val": last_val}
+    return TrainReport(str(run.root), model.config.name, model.config.preset, step, step - start_step, seconds,
+                       str(device), world, (step - start_step) * config.batch_size / seconds if seconds > 0 else 0.0,
+                       last_val)
 
 
 @torch.no_grad()

@@ -6,7 +6,7 @@ import torch
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model import ModelConfig, VideoPredictor, build_model
-from vidpred_ros.plan.costs import FINAL_WEIGHT, Goal, expected_distances, expected_positions, pixel_maps_at, score
+from vidpred_ros.serve.costs import FINAL_WEIGHT, Goal, expected_distances, expected_positions, pixel_maps_at, score
 
 SIZE = 16
 TINY = (4, 4, 8, 8, 8, 8, 4)

@@ -27,56 +27,41 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from PIL import Image, ImageDraw
 
-from vidpred_ros.data.preprocess import camera_to_model_pixels
+from vidpred_ros import assets
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write_text
+from vidpred_ros.infer.viz import tile_rows, write_gif
 from vidpred_ros.model.checkpoint import load_model
-from vidpred_ros.model.network import Predictor
-from vidpred_ros.plan.costs import Goal
-from vidpred_ros.plan.mpc import PlanarMoves, ScoreFunction, VisualMPC
+from vidpred_ros.options import check, option
+from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
 from vidpred_ros.serve.context import Context, ContextBuffer
-from vidpred_ros.serve.core import PredictorCore, PredictRequest
-from vidpred_ros.sim.scene import Frame
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
+from vidpred_ros.serve.costs import Goal
+from vidpred_ros.sim.scene import OBJECT_SETS, Frame
 from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, first_usable_task
-from vidpred_ros.viz import tile_rows, write_gif
 
 POLICIES = ("cem", "random", "none", "scripted")
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "models" / "cdna_small.safetensors"
 
 
 @dataclass(frozen=True)
 class PlanDemoOptions:
-    trials: int = 4
-    steps: int = 30                  # 10 Hz control steps per trial
-    seed: int = 0                    # first scene seed; seeds without a clean set-up are skipped
-    objects: str = "novel"
-    samples: int = 100
-    iterations: int = 3
-    elites: int = 10
-    distinct_actions: int = 4
-    action_repeat: int = 2
-    execute_steps: int = 2           # replan after this many steps
-    max_step: float = 0.015          # metres per step, the training pushes' speed
-    success_distance: float = 0.04   # a trial succeeds if the object ends this close to the goal (metres)
-    policies: tuple[str, ...] = POLICIES
-    chunk_size: int = 64             # candidates imagined at once: on 2 CPU cores 64 beats 256 by ~25 %
+    trials: int = option(4, "trials (scene seeds) per policy", low=1)
+    steps: int = option(30, "10 Hz control steps per trial", low=1)
+    seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
+    objects: str = option("novel", "object set", choices=tuple(OBJECT_SETS))
+    success_distance: float = option(0.04, "a trial succeeds if the object ends this close to its goal (m)",
+                                     above=0.0)
+    policies: tuple[str, ...] = option(POLICIES, "comma-separated policies", choices=POLICIES)
+    chunk_size: int = option(64, "candidates imagined at once: on 2 CPU cores 64 beats 256 by ~25 %", low=1)
+    planner: PlannerOptions = PlannerOptions()
 
-    def validate(self) -> None:
-        unknown = set(self.policies) - set(POLICIES)
-        if unknown or not self.policies:
-            raise InputError(f"policies must be some of {list(POLICIES)}, got {list(self.policies)}")
-        for name in ("trials", "steps", "execute_steps"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"{name} must be positive, got {getattr(self, name)}")
-        horizon = self.distinct_actions * self.action_repeat
-        if self.execute_steps > horizon:
-            raise InputError(f"execute_steps={self.execute_steps} exceeds the plan horizon {horizon} "
-                             f"(distinct_actions x action_repeat)")
+    def __post_init__(self) -> None:
+        check(self)
+        if not self.policies:
+            raise InputError(f"policies must be some of {list(POLICIES)}, got none")
 
 
 @dataclass
@@ -127,8 +112,8 @@ def scorer(core: PredictorCore, context: Context, goal: Goal) -> ScoreFunction:
 def task_goal(task: PushTask, image_size: int) -> Goal:
     """The task's designated and goal pixels (camera, ground truth) in the model's image."""
     camera = task.options.camera
-    designated, goal = (camera_to_model_pixels(p, camera.width, camera.height, image_size) for p in task.pixels())
-    return Goal(designated_pixels=np.clip(designated, 0, image_size - 1), goal_pixels=goal)
+    designated, goal = (p.reshape(-1) for p in task.pixels())
+    return camera_goal(designated, goal, None, np.zeros(0), (camera.width, camera.height), image_size, clip=True)
 
 
 class ClosedLoop:
@@ -138,13 +123,13 @@ class ClosedLoop:
         self.core, self.options = core, options
         config = core.config
         self.period_ns = round(1e9 / config.frame_rate_hz)
-        self.moves = PlanarMoves(WORKSPACE_LOW, WORKSPACE_HIGH, options.max_step)
+        self.moves = PlanarMoves(WORKSPACE_LOW, WORKSPACE_HIGH, options.planner.max_step)
 
     def run(self, task: PushTask, policy: str, record: bool = False) -> Trial:
         """``record`` keeps the annotated camera frames (for the GIF)."""
-        config, o = self.core.config, self.options
+        config, o, planner = self.core.config, self.options, self.options.planner
         buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns, self.period_ns // 4)
-        mpc = VisualMPC(self.moves, o.samples, o.iterations, o.elites, o.distinct_actions, o.action_repeat, task.seed)
+        mpc = VisualMPC(self.moves, planner, task.seed)
         queue: list[np.ndarray] = []
         frames, plan_seconds = [], []
         warm_up = config.context_frames - 1  # held steps that fill the model's context
@@ -163,15 +148,15 @@ class ClosedLoop:
                                    task_goal(task, config.image_size))
                     plan = mpc.plan(commanded, score).actions
                     plan_seconds.append(time.perf_counter() - start)
-                    mpc.executed(o.execute_steps)
+                    mpc.executed(planner.execute_steps)
                 elif policy == "random":
                     plan = mpc.random_plan(commanded)
                 else:  # scripted: towards the goal along the true direction, stopping on arrival
                     offset = task.goal[:2] - task.object_position()[:2]
                     distance = float(np.linalg.norm(offset))
-                    move = offset / max(distance, 1e-9) * min(o.max_step, distance)
-                    plan = self.moves.to_actions(commanded, np.tile(move, (o.execute_steps, 1)))
-                queue = list(plan[:o.execute_steps])
+                    move = offset / max(distance, 1e-9) * min(planner.max_step, distance)
+                    plan = self.moves.to_actions(commanded, np.tile(move, (planner.execute_steps, 1)))
+                queue = list(plan[:planner.execute_steps])
             action = queue.pop(0)
             buffer.add_command(stamp, action)  # stamped with the frame it starts from, as in the bags
             # x, y from the plan; the height exactly as commanded (the plan holds it only in float32)
@@ -184,12 +169,10 @@ class ClosedLoop:
 def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOptions = PlanDemoOptions(),
                   device: str = "cpu", progress: bool = False) -> dict[str, Any]:
     """Run every policy on the same trials; writes summary.json and plan_demo.gif under ``out``."""
-    options.validate()
-    checkpoint = Path(checkpoint or DEFAULT_MODEL)
-    if not checkpoint.is_file():
-        raise InputError(f"model {checkpoint} does not exist (the shipped default is {DEFAULT_MODEL})")
+    checkpoint = assets.model_path(checkpoint)
     start = time.perf_counter()
-    core = PredictorCore(load_model(checkpoint), device, max_candidate_steps=10**7, chunk_size=options.chunk_size)
+    core = PredictorCore(load_model(checkpoint), ServeOptions(device=device, max_candidate_steps=10**7,
+                                                              chunk_size=options.chunk_size))
     loop = ClosedLoop(core, options)
     task_options = PushTaskOptions(objects=options.objects)
     trials: list[Trial] = []
@@ -243,16 +226,9 @@ def plan_demo_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[int, int]], iterations: int = 3,
-                       device: str = "cpu", repeats: int = 3, chunk_size: int = 64) -> dict[str, Any]:
-    """Seconds per replanning step (CEM ``iterations`` x samples x horizon, designated-pixel cost).
-
-    The context is a real one: two frames of the first pushing task, through the
-    node's context buffer; ``plans`` are (distinct actions, action repeat) pairs.
-    """
-    config = model.config
-    core = PredictorCore(model, device, max_candidate_steps=10**8, chunk_size=chunk_size)
-    core.warm_up()
+def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, ScoreFunction]:
+    """The planner's moves, commanded pose and scorer on the first pushing task's context (for bench-plan)."""
+    config = core.config
     loop = ClosedLoop(core, PlanDemoOptions())
     task = first_usable_task(PlanDemoOptions().seed)
     try:
@@ -265,16 +241,4 @@ def benchmark_planning(model: Predictor, samples: list[int], plans: list[tuple[i
         score = scorer(core, buffer.context(stamp, max_age_ns=10**9), task_goal(task, config.image_size))
     finally:
         task.close()
-
-    rows = []
-    for count in samples:
-        for distinct, repeat in plans:
-            mpc = VisualMPC(loop.moves, count, iterations, min(10, count), distinct, repeat)
-            mpc.plan(commanded, score)  # warm-up at this batch size
-            seconds = float(np.median([mpc.plan(commanded, score).seconds for _ in range(repeats)]))
-            frames = count * iterations * distinct * repeat
-            rows.append({"samples": count, "iterations": iterations, "distinct_actions": distinct,
-                         "action_repeat": repeat, "horizon": distinct * repeat, "seconds_per_replan": seconds,
-                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds})
-    return {"model": f"{config.name}/{config.preset}", "device": device, "threads": torch.get_num_threads(),
-            "chunk_size": chunk_size, "results": rows}
+    return loop.moves, commanded, score

@@ -9,8 +9,8 @@ holds still there, ``scale:1.5`` moves 1.5 times as far as recorded.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -18,8 +18,29 @@ import torch
 from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write
-from vidpred_ros.model.network import Predictor
-from vidpred_ros.viz import tile_rows, to_uint8, write_gif
+from vidpred_ros.infer.viz import tile_rows, to_uint8, write_gif
+from vidpred_ros.model.network import Prediction, Predictor
+from vidpred_ros.options import check, option
+
+#: The paper's counterfactual figure: the recorded actions, no motion, and 1.5 times the motion.
+COUNTERFACTUALS = ("recorded", "zero", "scale:1.5")
+
+
+@dataclass(frozen=True)
+class PredictOptions:
+    actions: tuple[str, ...] = option(COUNTERFACTUALS, "comma-separated action sets: recorded, zero, scale:F")
+    horizon: int = option(10, "predicted steps", low=1)
+    episode: int = option(0, "which episode of the shards (or push of the bag)", low=0)
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+@dataclass
+class Picture:
+    rows: list[np.ndarray]     # (T, S, S, 3) uint8 each, side by side in the picture
+    labels: list[str]          # one per row
+    prediction: Prediction
 
 
 def counterfactual(kind: str, recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -38,8 +59,8 @@ def counterfactual(kind: str, recorded: np.ndarray, origin: np.ndarray) -> np.nd
 
 
 def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
-                      action_sets: list[str], horizon: int) -> tuple[list[np.ndarray], Any]:
-    """Rows for the picture, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
+                      action_sets: tuple[str, ...], horizon: int) -> Picture:
+    """The picture's rows and their labels, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
     k = model.config.context_frames
     if len(images) < k + horizon:
         raise InputError(f"the episode has {len(images)} frames, fewer than context {k} + horizon {horizon}")
@@ -51,12 +72,15 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
                                torch.from_numpy(candidates.astype(np.float32)))
     rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
                                      for i in range(len(action_sets))]
+    labels = ["ground truth", *action_sets]
     if prediction.masks is not None:
         masks = prediction.masks[0].numpy()
         rows.append(to_uint8(masks[:, :1]))
+        labels.append("background mask")
         if masks.shape[1] > 1:
             rows.append(to_uint8(masks[:, 1:].max(axis=1, keepdims=True)))
-    return rows, prediction
+            labels.append("top mask")
+    return Picture(rows, labels, prediction)
 
 
 def write_video(path: Path, rows: list[np.ndarray], fps: float = 5.0) -> None:

@@ -1,0 +1,1 @@
+"""What users run end to end: the demo, the planning demo, and the benchmarks."""

@@ -1,0 +1,177 @@
+"""The shard format's typed contracts: one owner for every field of the files and reports.
+
+```
+DIR/manifest.json            ShardManifest, written last: every file's sha256, shape, dtype; episodes; statistics
+DIR/<shard>/shard.json       ShardRecord: the shard's source, metadata, episodes and file hashes
+DIR/<shard>/frames.npy       (N, S, S, 3) uint8, preprocessed images of all episodes, concatenated
+DIR/<shard>/states.npy       (N, state_dim) float32
+DIR/<shard>/actions.npy      (N, action_dim) float32, action t moves frame t to frame t+1
+DIR/<shard>/episodes.npy     (N,) int32, the episode (within the shard) of each frame
+```
+
+A field added to the format is added here, once; readers and writers go
+through these classes, and ``vidpred_ros.typed_json`` checks them field by field on reading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+
+FORMAT = "vidpred-shards"
+VERSION = 1
+MANIFEST = "manifest.json"
+SHARD_RECORD = "shard.json"
+ARRAYS = ("frames", "states", "actions", "episodes")
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """Where an episode came from; bags fill the first group, TFRecord files the second."""
+
+    source_bag: str | None = None
+    segment: str | None = None
+    topics: dict[str, str] | None = None
+    time_range_ns: tuple[int, int] | None = None
+    sync_error_ms: dict[str, dict[str, float]] | None = None
+    push: dict[str, Any] | None = None          # the push event's fields (motion, objects, ...)
+    source_file: str | None = None
+    example: int | None = None
+    format: str | None = None
+    split: str | None = None
+    objects: str | None = None
+
+    @property
+    def object_set(self) -> str | None:
+        """"seen" or "novel" where the source says so (a TFRecord split, or a bag's push event)."""
+        return self.objects or (self.push or {}).get("objects")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeEntry(EpisodeInfo):
+    """One row of the episode table: rows [start, start + length) of its shard's arrays, and its origin."""
+
+    start: int
+    length: int
+    shard: str | None = None     # in the manifest only
+    id: str | None = None        # "<shard>/<index>", in the manifest only
+
+    @classmethod
+    def of(cls, info: EpisodeInfo, **row: Any) -> "EpisodeEntry":
+        return cls(**{f.name: getattr(info, f.name) for f in fields(EpisodeInfo)}, **row)
+
+    @property
+    def info(self) -> EpisodeInfo:
+        return EpisodeInfo(**{f.name: getattr(self, f.name) for f in fields(EpisodeInfo)})
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One synchronised push: images (T, S, S, 3) uint8, states (T, D) and actions (T, A) float32."""
+
+    images: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
+    info: EpisodeInfo = field(default_factory=EpisodeInfo)
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    sha256: str
+    shape: tuple[int, ...]
+    dtype: str
+
+
+@dataclass(frozen=True)
+class SourceId:
+    """What identifies a source for resuming: its path as given and its size in bytes."""
+
+    path: str
+    bytes: int
+
+
+@dataclass(frozen=True)
+class ShardMeta:
+    """What every shard of a folder must agree on."""
+
+    image_size: int
+    frame_rate_hz: float
+    state_dim: int
+    action_dim: int
+
+
+@dataclass(frozen=True)
+class ShardRecord:
+    name: str
+    source: SourceId
+    image_size: int
+    frame_rate_hz: float
+    state_dim: int
+    action_dim: int
+    conversion: dict[str, Any]
+    episodes: tuple[EpisodeEntry, ...]
+    files: dict[str, FileEntry] = field(default_factory=dict)
+
+    @property
+    def meta(self) -> ShardMeta:
+        return ShardMeta(self.image_size, self.frame_rate_hz, self.state_dim, self.action_dim)
+
+
+@dataclass(frozen=True)
+class ShardEntry:
+    source: SourceId
+    files: dict[str, FileEntry]   # path relative to the shard folder's parent -> entry
+
+
+@dataclass(frozen=True)
+class Stats:
+    state_mean: tuple[float, ...]
+    state_std: tuple[float, ...]
+    action_mean: tuple[float, ...]
+    action_std: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ShardManifest:
+    format: str
+    version: int
+    image_size: int
+    frame_rate_hz: float
+    state_dim: int
+    action_dim: int
+    frames: int
+    shards: dict[str, ShardEntry]
+    episodes: tuple[EpisodeEntry, ...]
+    stats: Stats
+
+
+@dataclass(frozen=True)
+class SourceReport:
+    """What converting one source gave."""
+
+    bag: str
+    episodes: int
+    frames: int
+    images_in_bag: int
+    dropped_grid_points: int = 0
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class ConversionReport:
+    """What ``vidpred bag2shards`` / ``import-tfrecord`` print."""
+
+    out: str
+    converted: tuple[str, ...]
+    skipped: tuple[str, ...]
+    failed: dict[str, str]
+    frames: int
+    seconds: float
+    input_images: int
+    input_images_per_s: float
+    frames_per_s: float
+    episodes_total: int
+    reports: tuple[SourceReport, ...]

@@ -1,0 +1,1 @@
+"""Inference for people: counterfactual predictions of an episode, drawn as pictures and videos."""

@@ -1,0 +1,142 @@
+"""Option dataclasses: one declaration of each setting, read by the library, the CLI and the nodes.
+
+A setting is a dataclass field made with ``option``: its default, a help text,
+and its bounds or choices. From that one declaration
+
+* ``check`` validates an instance (each options class calls it in ``__post_init__``),
+* ``add_flags`` / ``from_flags`` give the ``vidpred`` verbs their flags, whose
+  defaults are the dataclass's (an unset flag is simply not passed),
+* the ROS layer declares node parameters with the same names, descriptions
+  and ranges (``vidpred_ros.ros.parameters``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from dataclasses import MISSING, Field
+from typing import Any
+
+from vidpred_ros.errors import InputError
+
+
+def option(default: Any = MISSING, help: str = "", *, low: float | None = None, high: float | None = None,
+           above: float | None = None, choices: tuple[Any, ...] | None = None, flag: str | None = None,
+           length: int | None = None) -> Any:
+    """A dataclass field with its help, bounds (``low``/``high`` inclusive, ``above`` exclusive) and choices.
+
+    ``flag`` renames the command-line flag (default: the field name with dashes);
+    ``length`` fixes a tuple's length. Without a default the setting is required.
+    """
+    metadata = {"help": help, "low": low, "high": high, "above": above, "choices": choices, "flag": flag,
+                "length": length}
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("mutable defaults are not options; use a tuple")
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def settings(cls: type) -> list[tuple[Field, type]]:
+    """The option fields of a dataclass with their resolved types."""
+    hints = typing.get_type_hints(cls)
+    return [(f, hints[f.name]) for f in dataclasses.fields(cls) if "help" in f.metadata]
+
+
+def _scalar_type(kind: type) -> type:
+    """int, float, str or bool; for tuple[X, ...] the element type."""
+    if typing.get_origin(kind) is tuple:
+        return typing.get_args(kind)[0]
+    if typing.get_origin(kind) is typing.Union or type(kind).__name__ == "UnionType":
+        return next(a for a in typing.get_args(kind) if a is not type(None))
+    return kind
+
+
+def _check_value(name: str, value: Any, kind: type, meta: dict[str, Any]) -> Any:
+    scalar = _scalar_type(kind)
+    values = value if typing.get_origin(kind) is tuple else (value,)
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, (tuple, list)):
+            raise InputError(f"{name} must be a list, got {value!r}")
+        if meta["length"] is not None and len(value) != meta["length"]:
+            raise InputError(f"{name} must hold {meta['length']} values, got {list(value)}")
+    checked = []
+    for item in values:
+        if scalar is float and isinstance(item, int) and not isinstance(item, bool):
+            item = float(item)
+        if scalar is int and (not isinstance(item, int) or isinstance(item, bool)):
+            raise InputError(f"{name} must be an integer, got {item!r}")
+        if scalar is float and (not isinstance(item, float) or item != item):
+            raise InputError(f"{name} must be a number, got {item!r}")
+        if scalar in (str, bool) and not isinstance(item, scalar):
+            raise InputError(f"{name} must be a {scalar.__name__}, got {item!r}")
+        if meta["choices"] is not None and item not in meta["choices"]:
+            raise InputError(f"{name} must be one of {list(meta['choices'])}, got {item!r}")
+        if meta["low"] is not None and not item >= meta["low"]:
+            raise InputError(f"{name} must be at least {meta['low']}, got {item!r}")
+        if meta["high"] is not None and not item <= meta["high"]:
+            raise InputError(f"{name} must be at most {meta['high']}, got {item!r}")
+        if meta["above"] is not None and not item > meta["above"]:
+            raise InputError(f"{name} must be above {meta['above']}, got {item!r}")
+        checked.append(item)
+    return tuple(checked) if typing.get_origin(kind) is tuple else checked[0]
+
+
+def check(instance: Any) -> None:
+    """Validate every option of a (frozen) dataclass instance; normalises ints to floats and lists to tuples."""
+    for f, kind in settings(type(instance)):
+        value = getattr(instance, f.name)
+        if value is None and f.default is None:
+            continue
+        object.__setattr__(instance, f.name, _check_value(f.name, value, kind, dict(f.metadata)))
+
+
+def _parser(kind: type, scalar: type):
+    def parse(text: str):
+        try:
+            return scalar(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a valid {scalar.__name__}") from None
+
+    if typing.get_origin(kind) is tuple:
+        return lambda text: tuple(parse(part) for part in text.split(",") if part)
+    return parse
+
+
+def flag_name(f: Field) -> str:
+    return "--" + (f.metadata.get("flag") or f.name.replace("_", "-"))
+
+
+def add_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = (),
+              only: tuple[str, ...] | None = None) -> None:
+    """One flag per option of ``cls`` (or those in ``only``); an unset flag is not passed, so the default holds."""
+    for f, kind in settings(cls):
+        if f.name in skip or (only is not None and f.name not in only):
+            continue
+        scalar = _scalar_type(kind)
+        default = "required" if f.default is MISSING else (
+            ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default)
+        text = f"{f.metadata['help']} (default: {default})"
+        if scalar is bool:
+            parser.add_argument(flag_name(f), dest=f.name, action=argparse.BooleanOptionalAction,
+                                default=argparse.SUPPRESS, help=text)
+        else:
+            choices = f.metadata["choices"]
+            parser.add_argument(flag_name(f), dest=f.name, type=_parser(kind, scalar), default=argparse.SUPPRESS,
+                                required=f.default is MISSING, metavar=None if choices else scalar.__name__.upper(),
+                                help=text + (f"; one of {', '.join(map(str, choices))}" if choices else ""))
+
+
+def from_flags(cls: type, args: argparse.Namespace, **fixed: Any) -> Any:
+    """An instance of ``cls`` from the flags given (and ``fixed`` values); the rest keep their defaults."""
+    given = {f.name: getattr(args, f.name) for f, _ in settings(cls) if hasattr(args, f.name)}
+    return cls(**{**given, **fixed})
+
+
+def replace(instance: Any, values: dict[str, Any], source: str) -> Any:
+    """A copy with ``values`` (e.g. a YAML mapping) applied; unknown names are refused, naming ``source``."""
+    known = {f.name for f in dataclasses.fields(instance)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise InputError(f"{source}: unknown setting(s) {unknown}; known: {sorted(known)}")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return dataclasses.replace(instance, **values)

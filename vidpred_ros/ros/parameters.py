@@ -1,0 +1,75 @@
+"""Node parameters declared from the library's option dataclasses (``vidpred_ros.options``).
+
+Each option becomes a parameter of the same name, with its default, its help as
+the description and its bounds as the declared range, so ``ros2 param
+describe`` shows what the CLI's ``--help`` shows and the two cannot drift.
+"""
+
+from __future__ import annotations
+
+import typing
+from dataclasses import MISSING
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.options import settings
+
+_TYPES = {int: Parameter.Type.INTEGER, float: Parameter.Type.DOUBLE, str: Parameter.Type.STRING,
+          bool: Parameter.Type.BOOL}
+_ARRAYS = {int: Parameter.Type.INTEGER_ARRAY, float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY,
+           bool: Parameter.Type.BOOL_ARRAY}
+
+
+def descriptor(meta: dict[str, Any], scalar: type, read_only: bool) -> ParameterDescriptor:
+    text = meta["help"] + (f"; one of {', '.join(map(str, meta['choices']))}" if meta["choices"] else "")
+    result = ParameterDescriptor(description=text, read_only=read_only)
+    low = meta["low"] if meta["low"] is not None else meta["above"]
+    if low is not None or meta["high"] is not None:
+        if scalar is int:
+            result.integer_range = [IntegerRange(from_value=int(low if low is not None else -2**63),
+                                                 to_value=int(meta["high"] if meta["high"] is not None else 2**63 - 1),
+                                                 step=1)]
+        elif scalar is float:
+            result.floating_point_range = [FloatingPointRange(
+                from_value=float(low if low is not None else -1e308),
+                to_value=float(meta["high"] if meta["high"] is not None else 1e308), step=0.0)]
+    return result
+
+
+def declare_options(node: Node, cls: type, read_only: bool = True, skip: tuple[str, ...] = ()) -> Any:
+    """Declare ``cls``'s options as parameters and build an instance from their values.
+
+    ``read_only``: the values are read once at start-up, so a later ``ros2 param
+    set`` is refused rather than silently ignored. InputError names a bad value.
+    """
+    values = {}
+    for f, kind in settings(cls):
+        if f.name in skip:
+            continue
+        is_array = typing.get_origin(kind) is tuple
+        scalar = typing.get_args(kind)[0] if is_array else kind
+        if typing.get_origin(kind) is typing.Union or type(kind).__name__ == "UnionType":
+            raise TypeError(f"{cls.__name__}.{f.name}: optional options have no ROS parameter type")
+        meta = dict(f.metadata)
+        if f.default is MISSING:
+            node.declare_parameter(f.name, (_ARRAYS if is_array else _TYPES)[scalar],
+                                   descriptor(meta, scalar, read_only))
+            try:
+                value = node.get_parameter(f.name).value
+            except ParameterUninitializedException:
+                value = None
+            if value is None:
+                raise InputError(f"parameter {f.name} must be set ({meta['help']})")
+        else:
+            default = list(f.default) if is_array else f.default
+            value = node.declare_parameter(f.name, default, descriptor(meta, scalar, read_only)).value
+        values[f.name] = tuple(value) if is_array else value
+    try:
+        return cls(**values)
+    except InputError as error:
+        raise InputError(f"parameter {error}") from None

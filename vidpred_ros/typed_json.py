@@ -1,0 +1,102 @@
+"""JSON documents read into typed dataclasses, checked field by field against the type hints.
+
+The project's files (shard manifests and records, checkpoint headers, reports)
+are dataclasses; reading one goes through ``load``, so a file of the wrong
+shape is refused with an ``InputError`` that names the file and the field path
+(``manifest.json: episodes[3].start must be an integer, got "x"``) instead of
+failing later with a ``KeyError`` or, worse, loading. Hand-written rather than
+pydantic or jsonschema: those would be a second declaration of the types the
+dataclasses already state, and a dependency the ROS side would have to carry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Any
+
+from vidpred_ros.errors import InputError
+
+
+def dump(instance: Any) -> Any:
+    """A dataclass (or nested values) as JSON-ready values; fields that are None are left out."""
+    if dataclasses.is_dataclass(instance):
+        return {f.name: dump(getattr(instance, f.name)) for f in dataclasses.fields(instance)
+                if getattr(instance, f.name) is not None}
+    if isinstance(instance, (list, tuple)):
+        return [dump(v) for v in instance]
+    if isinstance(instance, dict):
+        return {k: dump(v) for k, v in instance.items()}
+    return instance
+
+
+def load(cls: type, data: Any, where: str) -> Any:
+    """``data`` (parsed JSON) as an instance of dataclass ``cls``; InputError names ``where`` and the field."""
+    return _convert(cls, data, where)
+
+
+def _fail(where: str, expected: str, value: Any) -> InputError:
+    shown = repr(value) if len(repr(value)) < 60 else repr(value)[:57] + "..."
+    return InputError(f"{where} must be {expected}, got {shown}")
+
+
+def _convert(kind: Any, value: Any, where: str) -> Any:
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if kind is Any:
+        return value
+    if origin is typing.Union or isinstance(kind, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(inner[0], value, where)
+    if dataclasses.is_dataclass(kind):
+        if not isinstance(value, dict):
+            raise _fail(where, "an object", value)
+        hints = typing.get_type_hints(kind)
+        fields = {f.name: f for f in dataclasses.fields(kind) if f.init}
+        unknown = sorted(set(value) - set(fields))
+        if unknown:
+            raise InputError(f"{where} has unknown field(s) {unknown}")
+        values = {}
+        for name, f in fields.items():
+            if name not in value:
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                    raise InputError(f"{where} lacks the field {name!r}")
+                continue
+            values[name] = _convert(hints[name], value[name], f"{where}.{name}")
+        try:
+            return kind(**values)
+        except InputError as error:
+            raise InputError(f"{where}: {error}") from None
+    if origin in (tuple, list):
+        if not isinstance(value, list):
+            raise _fail(where, "a list", value)
+        element = args[0] if args else Any
+        items = [_convert(element, v, f"{where}[{i}]") for i, v in enumerate(value)]
+        if origin is tuple and len(args) > 1 and args[1] is not Ellipsis:
+            if len(items) != len(args):
+                raise _fail(where, f"a list of {len(args)} values", value)
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise _fail(where, "an object", value)
+        return {str(k): _convert(args[1], v, f"{where}.{k}") for k, v in value.items()}
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise _fail(where, "true or false", value)
+        return value
+    if kind is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise _fail(where, "an integer", value)
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _fail(where, "a finite number", value)
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise _fail(where, "a string", value)
+        return value
+    raise TypeError(f"{where}: no JSON conversion for {kind!r}")
