@@ -1,17 +1,17 @@
 """ros2 launch vidpred_ros predictor.launch.py [camera:=...] [pose:=...] [commanded_pose:=...] [params:=...]
 
-The topic defaults are the package's own (vidpred_ros.messages.Topics), the ones `ros2 run` uses.
+The topic defaults are the package's own (vidpred_ros.topics.Topics), the ones `ros2 run` uses.
 """
 
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from vidpred_ros.messages import Topics
+from launch import LaunchDescription
+from vidpred_ros.topics import Topics
 
 TOPICS = Topics()
 #: launch argument -> (the node's topic, what it carries)

@@ -3,16 +3,17 @@
 Visual MPC without hardware: the simulated robot publishes the camera, the gripper poses and a
 pixel goal; the predictor imagines and scores candidate actions; the planner runs CEM through the
 predictor's service and sends target poses back to the robot. All three use the package's topic
-names (vidpred_ros.messages.Topics), so nothing needs remapping.
+names (vidpred_ros.topics.Topics), so nothing needs remapping.
 """
 
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -1,10 +1,25 @@
-"""Only the ROS adapter layer may import rclpy or ROS-generated interfaces."""
+"""The layout: only the ROS layer imports rclpy, the docs' module map matches the code, and the
+project stands alone (no comment or doc points at a file outside the repository)."""
 
 import ast
+import re
+import subprocess
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[1] / "vidpred_ros"
-ROS_MODULES = {"rclpy", "sensor_msgs", "geometry_msgs", "std_msgs", "std_srvs", "builtin_interfaces"}
+import tomllib
+
+import vidpred_ros
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "vidpred_ros"
+ROS_MODULES = {"rclpy", "sensor_msgs", "geometry_msgs", "std_msgs", "std_srvs", "builtin_interfaces",
+               "rcl_interfaces", "tf2_msgs", "ament_index_python"}
+
+
+def tracked_files() -> list[Path]:
+    listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                            capture_output=True, text=True, check=True).stdout.split()
+    return [ROOT / name for name in listed if (ROOT / name).is_file()]
 
 
 def test_no_ros_imports_outside_the_ros_layer() -> None:
@@ -19,3 +34,37 @@ def test_no_ros_imports_outside_the_ros_layer() -> None:
                    n.startswith("vidpred_ros.msg") for n in names):
                 offenders.append(f"{path.relative_to(PACKAGE)}: {names}")
     assert not offenders
+
+
+def test_the_module_map_lists_every_module_and_nothing_else() -> None:
+    listed = set(re.findall(r"`(vidpred_ros/[\w/]+\.py)`", (ROOT / "docs" / "architecture.md").read_text()))
+    modules = {str(p.relative_to(ROOT)) for p in PACKAGE.rglob("*.py")
+               if p.name != "__init__.py" or p.parent.name == "assets"}
+    assert sorted(modules - listed) == [], "modules missing from docs/architecture.md"
+    assert sorted(listed - modules) == [], "docs/architecture.md lists modules that do not exist"
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    outside = re.compile(r"REFERENCE (section|§)|REFERENCE\.md|\.\./shared|DESIGN\.md")
+    offenders = [f"{p.relative_to(ROOT)}:{n}" for p in tracked_files() if p.suffix in (".py", ".md", ".yaml", ".txt",
+                                                                                       ".srv", ".msg", ".xml", ".toml")
+                 or p.name in ("CMakeLists.txt", "run")
+                 for n, line in enumerate(p.read_text(errors="replace").splitlines(), 1) if outside.search(line)]
+    assert offenders == []
+
+
+def test_docs_cited_in_code_exist() -> None:
+    cited = {m for p in tracked_files() if p.suffix in (".py", ".md", ".srv", ".yaml") or p.name == "CMakeLists.txt"
+             for m in re.findall(r"docs/[\w-]+\.md", p.read_text(errors="replace"))}
+    assert cited and sorted(c for c in cited if not (ROOT / c).is_file()) == []
+
+
+def test_one_version() -> None:
+    package_xml = re.search(r"<version>([^<]+)</version>", (ROOT / "package.xml").read_text()).group(1)
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert package_xml == vidpred_ros.__version__
+    assert pyproject["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "vidpred_ros.__version__"}
+
+
+def test_no_file_over_15_mb() -> None:
+    assert [p.name for p in tracked_files() if p.stat().st_size > 15 * 2**20] == []

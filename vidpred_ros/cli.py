@@ -115,7 +115,7 @@ class Bag2Shards(Verb):
     def arguments(self, parser):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.data.convert import BatchOptions
-        from vidpred_ros.messages import Topics
+        from vidpred_ros.topics import Topics
         parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
         parser.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
         add_flags(parser, ConversionOptions)
@@ -126,7 +126,7 @@ class Bag2Shards(Verb):
     def run(self, args):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.data.convert import BatchOptions, convert_all
-        from vidpred_ros.messages import Topics
+        from vidpred_ros.topics import Topics
 
         options = from_flags(ConversionOptions, args, topics=from_flags(Topics, args))
         return _print_conversion(convert_all(args.bags, args.out, options, from_flags(BatchOptions, args),

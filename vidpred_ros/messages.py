@@ -1,8 +1,8 @@
 """The ROS-free message layer shared by the simulator, the converter and the node.
 
-Default topic names, and sensor_msgs Image / CompressedImage to and from RGB
-uint8 arrays. Works on any object with the messages' field names (rosbags'
-classes and rclpy's). Row padding (``step``) and byte order (``is_bigendian``) are honoured;
+sensor_msgs Image / CompressedImage to and from RGB uint8 arrays, stamps and
+poses. Works on any object with the messages' field names (rosbags' classes and
+rclpy's). Row padding (``step``) and byte order (``is_bigendian``) are honoured;
 16-bit images are scaled to 8 bits. Decoding of jpeg/png uses Pillow.
 Written by hand because cv_bridge's Python byteswap breaks on NumPy 2 and
 rosbags-image ignores ``step`` (docs/ros.md).
@@ -11,32 +11,11 @@ rosbags-image ignores ``step`` (docs/ros.md).
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
 
 import numpy as np
 from PIL import Image
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.options import option
-
-
-@dataclass(frozen=True)
-class Topics:
-    """Topic and frame names a pushing robot publishes: the one owner of their defaults
-    (simulator, converter, nodes and launch files read them here)."""
-
-    image: str = option("/camera/image_raw", "camera (sensor_msgs/Image or CompressedImage)", flag="camera-topic")
-    camera_info: str = option("/camera/camera_info", "camera intrinsics (sensor_msgs/CameraInfo)")
-    pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)", flag="state-topic")
-    command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)",
-                          flag="action-topic")
-    events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)", flag="event-topic")
-    target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
-    goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
-    predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")
-    camera_frame: str = option("camera_optical_frame", "frame of the camera images")
-    base_frame: str = option("base_link", "frame of the gripper poses")
-
 
 #: encoding -> (channels, bytes per channel, channel order to reach RGB)
 ENCODINGS: dict[str, tuple[int, int, tuple[int, ...]]] = {

@@ -13,7 +13,7 @@ from vidpred_ros.data.convert import BatchOptions, convert_all
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics
+from vidpred_ros.topics import Topics
 
 OPTIONS = ConversionOptions(image_size=16)
 

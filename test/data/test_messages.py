@@ -62,6 +62,7 @@ def test_bad_images_are_named() -> None:
 @pytest.mark.parametrize("fmt", ["png", "jpeg"])
 def test_compressed_images(fmt: str) -> None:
     import io
+
     from PIL import Image
     smooth = np.dstack([*np.meshgrid(np.arange(7) * 30, np.arange(5) * 40), np.full((5, 7), 90)]).astype(np.uint8)
     image = RGB if fmt == "png" else smooth  # jpeg is lossy: compare a smooth picture

@@ -8,8 +8,8 @@ import pytest
 from PIL import Image
 from tfrecord import TFRecordWriter
 
-from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.bags import ConversionOptions
+from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.errors import InputError
 

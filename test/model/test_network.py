@@ -94,7 +94,7 @@ def test_stp_starts_at_identity() -> None:
 @pytest.mark.parametrize("iteration,count", [(0, 32), (6000, 17), (8000, 4), (9800, 1), (9900, 0), (20000, 0),
                                              (10**7, 0)])
 def test_scheduled_sampling_counts(iteration: int, count: int) -> None:
-    """REFERENCE section 2: 32 at 0, 17 at 6k, 4 at 8k, 0 from ~9.85k on (B = 32, k = 900)."""
+    """docs/paper.md: 32 at 0, 17 at 6k, 4 at 8k, 0 from ~9.85k on (B = 32, k = 900)."""
     assert scheduled_sampling_count(iteration, 32, 900) == count
 
 

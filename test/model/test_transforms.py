@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from vidpred_ros.model.transforms import (cdna_transform, composite, dna_transform, normalize_kernels,
-                                          stp_transform)
+from vidpred_ros.model.transforms import cdna_transform, composite, dna_transform, normalize_kernels, stp_transform
 
 
 def loop_convolution(image: np.ndarray, kernel: np.ndarray, y: int, x: int) -> np.ndarray:

@@ -29,8 +29,10 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
 from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
+from vidpred_ros.topics import Topics  # noqa: E402
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+TOPICS = Topics()
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +80,7 @@ def pose_msg(t_ns: int) -> PoseStamped:
 
 
 def call(peer, request, timeout: float = 60.0):
-    client = peer.create_client(srv.PredictActions, "/predictor/predict")
+    client = peer.create_client(srv.PredictActions, TOPICS.predict)
     assert client.wait_for_service(timeout_sec=20.0)
     future = client.call_async(request)
     deadline = time.time() + timeout
@@ -90,12 +92,20 @@ def call(peer, request, timeout: float = 60.0):
 
 def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_graph) -> None:
     node, peer = ros_graph
-    images = peer.create_publisher(Image, "image", qos_profile_sensor_data)
-    poses = peer.create_publisher(PoseStamped, "pose", 10)
+    images = peer.create_publisher(Image, TOPICS.image, qos_profile_sensor_data)
+    poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
     mosaics = []
     peer.create_subscription(Image, "/predictor/prediction/mosaic", mosaics.append, 10)
     frames_seen = []
     peer.create_subscription(Image, "/predictor/prediction/frames", frames_seen.append, 10)
+
+    # The node's defaults are the package's topic names, the ones the launch files remap.
+    for topic in (TOPICS.image, TOPICS.pose, TOPICS.command):
+        assert [i.node_name for i in peer.get_subscriptions_info_by_topic(topic)] == ["predictor"], topic
+    # Parameters carry the options' help and bounds, and are read-only (a later set would change nothing).
+    described = node.describe_parameter("max_candidate_steps")
+    assert described.read_only and described.integer_range[0].from_value == 1
+    assert "num_candidates x horizon" in described.description
 
     empty = srv.PredictActions.Request()
     empty.actions, empty.num_candidates, empty.horizon = [0.0] * 5, 1, 1

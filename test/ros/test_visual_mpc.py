@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
@@ -25,12 +26,14 @@ from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-
 from vidpred_ros.msg import PixelGoal  # noqa: E402
+
+from vidpred_ros.assets import CONFIG  # noqa: E402
+from vidpred_ros.topics import Topics  # noqa: E402
 
 ROS2 = shutil.which("ros2")
 pytestmark = pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
-CONFIG = Path(__file__).resolve().parents[2] / "config" / "visual_mpc.yaml"
+TOPICS = Topics()
 
 
 def environment() -> dict[str, str]:
@@ -49,9 +52,10 @@ def test_planner_without_a_workspace_exits_2_and_says_why() -> None:
 def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
     env = environment()
     params = tmp_path / "visual_mpc.yaml"
-    params.write_text(CONFIG.read_text().replace("samples: 100", "samples: 8").replace("iterations: 3", "iterations: 1")
-                      .replace("elites: 10", "elites: 2").replace("distinct_actions: 4", "distinct_actions: 2")
-                      .replace("action_repeat: 2", "action_repeat: 1").replace("execute_steps: 2", "execute_steps: 1"))
+    shipped = yaml.safe_load((CONFIG / "visual_mpc.yaml").read_text())
+    shipped["planner"]["ros__parameters"].update(samples=8, iterations=1, elites=2, distinct_actions=2,
+                                                 action_repeat=1, execute_steps=1)
+    params.write_text(yaml.safe_dump(shipped))
     launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={params}"], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
@@ -60,9 +64,9 @@ def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
     node = rclpy.create_node("test_watcher", context=context)
     targets, commands, goals = [], [], []
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    node.create_subscription(PoseStamped, "/gripper/target_pose", targets.append, reliable)
-    node.create_subscription(PoseStamped, "/gripper/commanded_pose", commands.append, qos_profile_sensor_data)
-    node.create_subscription(PixelGoal, "/sim_robot/goal", goals.append, reliable)
+    node.create_subscription(PoseStamped, TOPICS.target, targets.append, reliable)
+    node.create_subscription(PoseStamped, TOPICS.command, commands.append, qos_profile_sensor_data)
+    node.create_subscription(PixelGoal, TOPICS.goal, goals.append, reliable)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)

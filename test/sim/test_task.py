@@ -6,8 +6,14 @@ import pytest
 from vidpred_ros.assets import CONFIG
 from vidpred_ros.sim.camera import CameraSetup
 from vidpred_ros.sim.scene import PUSH_HEIGHT
-from vidpred_ros.sim.task import (WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, UnusableScene,
-                                  first_usable_task)
+from vidpred_ros.sim.task import (
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    PushTask,
+    PushTaskOptions,
+    UnusableScene,
+    first_usable_task,
+)
 
 
 def test_projection_matches_pybullets_own_matrices() -> None:

@@ -28,8 +28,9 @@ from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.sync import synchronise
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics, message_to_rgb, stamp_to_ns
+from vidpred_ros.messages import message_to_rgb, stamp_to_ns
 from vidpred_ros.options import check, option, settings
+from vidpred_ros.topics import Topics
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
@@ -112,7 +113,8 @@ def _segments(bag: Path, options: ConversionOptions, events: list[tuple[int, str
     raise InputError(f"segment must be one of {list(SEGMENTATIONS)}, got {options.segment!r}")
 
 
-def read_episodes(bag: str | Path, options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], SourceReport]:
+def read_episodes(bag: str | Path,
+                  options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], SourceReport]:
     """Synchronised episodes of a bag, and a report (counts, dropped grid points)."""
     bag = Path(bag)
     if not bag.exists():

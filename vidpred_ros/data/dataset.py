@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.data.format import EpisodeEntry, Stats
+from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.errors import InputError
 

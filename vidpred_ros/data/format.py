@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-
 FORMAT = "vidpred-shards"
 VERSION = 1
 MANIFEST = "manifest.json"

@@ -17,8 +17,21 @@ from typing import Any
 import numpy as np
 
 from vidpred_ros import typed_json
-from vidpred_ros.data.format import (FORMAT, MANIFEST, SHARD_RECORD, VERSION, Episode, EpisodeEntry, FileEntry,
-                                     ShardEntry, ShardManifest, ShardMeta, ShardRecord, SourceId, Stats)
+from vidpred_ros.data.format import (
+    FORMAT,
+    MANIFEST,
+    SHARD_RECORD,
+    VERSION,
+    Episode,
+    EpisodeEntry,
+    FileEntry,
+    ShardEntry,
+    ShardManifest,
+    ShardMeta,
+    ShardRecord,
+    SourceId,
+    Stats,
+)
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text, sha256_file
 

@@ -1,4 +1,4 @@
-"""Importers of the real datasets' TFRecord files, without TensorFlow (REFERENCE section 3).
+"""Importers of the real datasets' TFRecord files, without TensorFlow (docs/data.md).
 
 - ``push``: Google's push dataset (the paper's): one Example per push with
   ``move/{i}/image/encoded`` (JPEG 640x512), ``move/{i}/endeffector/vec_pitch_yaw``

@@ -1,6 +1,6 @@
 """The paper's action-conditioned video prediction models (Finn et al. 2016).
 
-One file for the network: the stacked ConvLSTM trunk (REFERENCE section 1), the
+One file for the network: the stacked ConvLSTM trunk (docs/paper.md), the
 CDNA/DNA/STP heads, the raw-pixel and difference ablations, the copy-last-frame
 baseline, and the two ways of unrolling them in time:
 
@@ -23,8 +23,7 @@ from torch import nn
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.layers import ConvLSTMCell, LSTMState, init_xavier, layer_norm, upsample
-from vidpred_ros.model.transforms import (cdna_transform, composite, dna_transform, normalize_kernels,
-                                          stp_transform)
+from vidpred_ros.model.transforms import cdna_transform, composite, dna_transform, normalize_kernels, stp_transform
 
 IDENTITY_AFFINE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
@@ -136,7 +135,7 @@ class Predictor(nn.Module):
         ``pixel_maps`` (D, H, W): non-negative maps over the last context frame
         (e.g. one-hot at designated pixels), pushed through every step's masks and
         transforms like the image, with no mass for the generated-pixel channel
-        (REFERENCE section 5); returned as ``pixel_maps`` (N, T, D, H, W).
+        (docs/planning.md); returned as ``pixel_maps`` (N, T, D, H, W).
         """
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if actions.shape[0] == 0 or actions.shape[1] == 0:

@@ -86,6 +86,21 @@ class PlannerOptions:
         return self.distinct_actions * self.action_repeat
 
 
+@dataclass(frozen=True)
+class ControlOptions:
+    """Where the plan meets the robot: the planner node's own parameters (the search's are ``PlannerOptions``)."""
+
+    # No default workspace: moving a real arm needs its own (assets/config/visual_mpc.yaml has the simulator's).
+    workspace_low: tuple[float, ...] = option(help="x, y lower bounds of the tool (m, base frame)", length=2)
+    workspace_high: tuple[float, ...] = option(help="x, y upper bounds of the tool (m, base frame)", length=2)
+    rate_hz: float = option(10.0, "control rate: the model's frame rate", above=0.0)
+    service_timeout: float = option(30.0, "seconds to wait for one predictor call", above=0.0)
+    seed: int = option(0, "CEM random seed", low=0)
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 class VisualMPC:
     """Replanning CEM over planar moves; ``executed`` shifts the last plan into the next warm start."""
 

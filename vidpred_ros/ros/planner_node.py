@@ -5,7 +5,7 @@ camera image), plans with CEM (``vidpred_ros.plan.mpc``), every candidate scored
 by the predictor node's service (the designated-pixel cost, computed on the
 server), publishes the first ``execute_steps`` actions of the best plan as the
 tool's target (geometry_msgs/PoseStamped) one per control period, and replans.
-Until a goal and a gripper pose arrive it waits. Names: ``vidpred_ros.messages.Topics``.
+Until a goal and a gripper pose arrive it waits. Names: ``vidpred_ros.topics.Topics``.
 
 The planning loop runs in the main thread and waits for each service answer
 while the executor spins the subscriptions and the client's responses in
@@ -18,7 +18,6 @@ from __future__ import annotations
 import array
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import rclpy
@@ -29,31 +28,16 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics, pose_to_arrays
+from vidpred_ros.messages import pose_to_arrays
 from vidpred_ros.msg import PixelGoal
-from vidpred_ros.options import check, option
-from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, VisualMPC
+from vidpred_ros.plan.mpc import ControlOptions, PlanarMoves, PlannerOptions, VisualMPC
 from vidpred_ros.ros.conversions import pose_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.srv import PredictActions
+from vidpred_ros.topics import Topics
 
 TOPICS = Topics()
-
-
-@dataclass(frozen=True)
-class PlannerNodeOptions:
-    """The planner node's own parameters (the search's are ``PlannerOptions``)."""
-
-    # No default workspace: moving a real arm needs its own (assets/config/visual_mpc.yaml has the simulator's).
-    workspace_low: tuple[float, ...] = option(help="x, y lower bounds of the tool (m, base frame)", length=2)
-    workspace_high: tuple[float, ...] = option(help="x, y upper bounds of the tool (m, base frame)", length=2)
-    rate_hz: float = option(10.0, "control rate: the model's frame rate", above=0.0)
-    service_timeout: float = option(30.0, "seconds to wait for one predictor call", above=0.0)
-    seed: int = option(0, "CEM random seed", low=0)
-
-    def __post_init__(self) -> None:
-        check(self)
 
 
 class PlannerNode(Node):
@@ -61,7 +45,7 @@ class PlannerNode(Node):
         """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
         super().__init__("planner", **node_options)
         planner: PlannerOptions = declare_options(self, PlannerOptions)
-        own: PlannerNodeOptions = declare_options(self, PlannerNodeOptions)
+        own: ControlOptions = declare_options(self, ControlOptions)
         moves = PlanarMoves(own.workspace_low, own.workspace_high, planner.max_step)
         self.mpc = VisualMPC(moves, planner, own.seed)
         self.execute_steps = planner.execute_steps

@@ -5,7 +5,7 @@ core (``vidpred_ros.serve``). Sensor callbacks and the service live in separate
 callback groups under a MultiThreadedExecutor, so images and poses keep
 arriving while a prediction runs.
 
-Topics (defaults from ``vidpred_ros.messages.Topics``, remap them): the camera
+Topics (defaults from ``vidpred_ros.topics.Topics``, remap them): the camera
 (sensor_msgs/Image, best effort), the measured and commanded gripper poses
 (geometry_msgs/PoseStamped). Parameters: ``vidpred_ros.serve.core.ServeOptions``. Published, reliable:
 ``~/prediction/frames`` (one Image per predicted step of candidate 0),
@@ -18,6 +18,7 @@ from __future__ import annotations
 import array
 import threading
 import time
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -29,7 +30,7 @@ from vidpred_ros import assets
 from vidpred_ros.data.preprocess import crop_and_resize, model_to_camera_pixels
 from vidpred_ros.data.vectors import next_state_actions, pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics, image_to_rgb, ns_to_stamp_fields, stamp_to_ns
+from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
@@ -37,6 +38,7 @@ from vidpred_ros.ros.runner import run_node
 from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
 from vidpred_ros.srv import PredictActions
+from vidpred_ros.topics import Topics
 
 TOPICS = Topics()
 

@@ -21,8 +21,6 @@ and ``PushTaskOptions``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -31,25 +29,17 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from vidpred_ros.messages import Topics, pose_to_arrays
+from vidpred_ros.messages import pose_to_arrays
 from vidpred_ros.msg import PixelGoal
-from vidpred_ros.options import check, option
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.sim.camera import camera_info_fields
 from vidpred_ros.sim.scene import FRAME_RATE_HZ
-from vidpred_ros.sim.task import PushTask, PushTaskOptions, UnusableScene, first_usable_task
+from vidpred_ros.sim.task import PushTask, PushTaskOptions, SimRobotOptions, UnusableScene, first_usable_task
+from vidpred_ros.topics import Topics
 
 TOPICS = Topics()
-
-
-@dataclass(frozen=True)
-class SimRobotOptions:
-    seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
-
-    def __post_init__(self) -> None:
-        check(self)
 
 
 class SimRobotNode(Node):

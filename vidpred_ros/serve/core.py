@@ -16,11 +16,11 @@ import torch
 
 from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, to_model_input
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import Topics
 from vidpred_ros.model.network import Predictor
 from vidpred_ros.options import check, option
-from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
 from vidpred_ros.serve.context import Context
+from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
+from vidpred_ros.topics import Topics
 
 
 @dataclass

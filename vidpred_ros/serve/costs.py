@@ -1,4 +1,4 @@
-"""Costs of imagined futures for visual MPC (REFERENCE section 5), scored where the rollout runs.
+"""Costs of imagined futures for visual MPC (docs/planning.md), scored where the rollout runs.
 
 Designated-pixel cost: probability maps that start at the designated pixels are
 moved by the model's own masks and transforms like the image

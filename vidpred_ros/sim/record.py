@@ -32,12 +32,13 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
-from vidpred_ros.messages import Topics, rgb_to_image_fields
 from vidpred_ros.errors import InputError
-from vidpred_ros.sim.motions import MOTIONS, plan_motion
-from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
+from vidpred_ros.messages import rgb_to_image_fields
 from vidpred_ros.options import check, option
+from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
+from vidpred_ros.sim.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.scene import OBJECT_SETS, Frame, PushScene, SceneOptions
+from vidpred_ros.topics import Topics
 
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
 START_NS = 1_767_225_600 * 10**9

@@ -45,6 +45,16 @@ class PushTaskOptions:
         check(self)
 
 
+@dataclass(frozen=True)
+class SimRobotOptions:
+    """The sim_robot node's own parameter (its task's are ``PushTaskOptions``)."""
+
+    seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 class PushTask:
     """One scene, one object to push, the tool ready behind it."""
 

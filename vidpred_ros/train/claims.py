@@ -70,4 +70,5 @@ def claims_table(summary: ClaimsReport) -> str:
 
 def _row(name: str, group: str, values: StepMetrics) -> str:
     p, s = values.psnr, values.ssim
-    return f"{name:<8} {group:<7} {np.mean(p):9.2f} {p[0]:6.2f} {p[min(4, len(p) - 1)]:6.2f} {p[-1]:6.2f} {np.mean(s):9.3f}"
+    return (f"{name:<8} {group:<7} {np.mean(p):9.2f} {p[0]:6.2f} {p[min(4, len(p) - 1)]:6.2f} {p[-1]:6.2f} "
+            f"{np.mean(s):9.3f}")

@@ -1,6 +1,6 @@
 """`vidpred eval`: per-step PSNR and SSIM of a model and the copy-last-frame baseline.
 
-Protocol (REFERENCE section 4): the first window of context + horizon frames of
+Protocol (docs/metrics.md): the first window of context + horizon frames of
 every test episode, predicted free-running from the recorded actions; metrics
 per frame, averaged over sequences, reported per predicted step; episodes are
 grouped by their ``objects`` (seen / novel) when the data says so.

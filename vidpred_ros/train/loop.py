@@ -36,6 +36,7 @@ from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
 from vidpred_ros.train.run_folder import MODEL_FILE, TRAINER_FILE, RunFolder
 
+
 @dataclass(frozen=True)
 class Validation:
     """Free-running validation: loss, and PSNR/SSIM per predicted step."""

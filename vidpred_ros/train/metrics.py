@@ -1,4 +1,4 @@
-"""Per-frame image metrics by the protocol of REFERENCE section 4.
+"""Per-frame image metrics by the protocol of docs/metrics.md.
 
 On [0, 1] floats, per image, then averaged over sequences per time step.
 PSNR = 10 log10(1 / MSE) over (C, H, W). SSIM: 11x11 Gaussian window with

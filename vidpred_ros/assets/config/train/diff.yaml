@@ -1,4 +1,4 @@
-# The paper's diff on the paper preset with the original training defaults (REFERENCE section 2).
+# The paper's diff on the paper preset with the original training defaults (docs/paper.md).
 model: diff
 preset: paper
 iterations: 100000

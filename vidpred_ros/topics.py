@@ -1,0 +1,29 @@
+"""Topic, frame and service names: the one owner of their defaults.
+
+The simulator, the converter's flags, the three nodes and both launch files read
+them here. This module imports nothing heavy, so launch files can use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vidpred_ros.options import option
+
+
+@dataclass(frozen=True)
+class Topics:
+    """Topic and frame names a pushing robot publishes: the one owner of their defaults
+    (simulator, converter, nodes and launch files read them here)."""
+
+    image: str = option("/camera/image_raw", "camera (sensor_msgs/Image or CompressedImage)", flag="camera-topic")
+    camera_info: str = option("/camera/camera_info", "camera intrinsics (sensor_msgs/CameraInfo)")
+    pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)", flag="state-topic")
+    command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)",
+                          flag="action-topic")
+    events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)", flag="event-topic")
+    target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
+    goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
+    predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")
+    camera_frame: str = option("camera_optical_frame", "frame of the camera images")
+    base_frame: str = option("base_link", "frame of the gripper poses")
