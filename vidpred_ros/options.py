@@ -131,12 +131,3 @@ def from_flags(cls: type, args: argparse.Namespace, **fixed: Any) -> Any:
     given = {f.name: getattr(args, f.name) for f, _ in settings(cls) if hasattr(args, f.name)}
     return cls(**{**given, **fixed})
 
-
-def replace(instance: Any, values: dict[str, Any], source: str) -> Any:
-    """A copy with ``values`` (e.g. a YAML mapping) applied; unknown names are refused, naming ``source``."""
-    known = {f.name for f in dataclasses.fields(instance)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise InputError(f"{source}: unknown setting(s) {unknown}; known: {sorted(known)}")
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-    return dataclasses.replace(instance, **values)
