@@ -93,3 +93,13 @@ def test_bench_plan_prints_seconds_per_replanning_step(capsys) -> None:
     assert row["seconds_per_replan"] > 0 and row["predicted_frames_per_s"] > 0
     assert main(["bench-plan", "--plans", "4by2"]) == 2
     assert "plans must look like 4x2,5x3" in capsys.readouterr().err
+
+
+def test_inspect_prints_the_streams_and_a_mapping(capsys) -> None:
+    summary = run_json(capsys, "inspect", str(sample_bag("novel")))
+    roles = {t["topic"]: t.get("role") for t in summary["topics"]}
+    assert roles["/camera/image_raw"] == "camera" and roles["/gripper/pose"] == "state"
+    assert roles["/gripper/commanded_pose"] == "command" and roles["/push/event"] == "events"
+    assert "state: {source: pose, topic: /gripper/pose}" in summary["suggested_mapping"]
+    assert main(["inspect", str(sample_bag("novel"))]) == 0
+    assert "Suggested robot mapping" in capsys.readouterr().out

@@ -93,7 +93,7 @@ def test_every_option_of_a_verb_has_its_flag(verb: str, classes: list) -> None:
 
 def test_bag2shards_without_flags_converts_with_the_library_defaults() -> None:
     args = build_parser("bag2shards").parse_args(["bag2shards", "some_bag", "--out", "x"])
-    assert from_flags(ConversionOptions, args, topics=from_flags(Topics, args)) == ConversionOptions()
+    assert from_flags(ConversionOptions, args) == ConversionOptions()
     assert from_flags(BatchOptions, args) == BatchOptions()
 
 
@@ -128,11 +128,21 @@ def test_launch_files_and_nodes_take_topic_names_from_topics() -> None:
         for call in ast.walk(ast.parse(path.read_text())):
             if isinstance(call, ast.Call) and getattr(call.func, "attr", None) in creators:
                 name = call.args[1]
+                from_mapping = any(word in ast.unparse(name) for word in ("mapping", "camera.topic")) or \
+                    getattr(name, "id", "") == "topic"
                 assert (isinstance(name, ast.Attribute) and getattr(name.value, "id", "") == "TOPICS") or (
-                    isinstance(name, ast.Constant) and name.value.startswith("~/")), f"{path.name}:{call.lineno}"
+                    isinstance(name, ast.Constant) and name.value.startswith("~/")) or from_mapping, \
+                    f"{path.name}:{call.lineno}"
 
 
 def test_the_predictor_service_name_is_the_node_name_and_its_private_service() -> None:
     source = (ROOT / "vidpred_ros" / "ros" / "predictor_node.py").read_text()
     node, service = Topics().predict.strip("/").split("/")
     assert f'super().__init__("{node}"' in source and f'"~/{service}"' in source
+
+
+def test_the_simulator_mapping_uses_the_package_topic_names() -> None:
+    from vidpred_ros.data.robot import RobotMapping
+    sim, topics = RobotMapping.load("sim"), Topics()
+    assert (sim.camera.topic, sim.state.topic, sim.action.topic, sim.events) == (
+        topics.image, topics.pose, topics.command, topics.events)

@@ -115,22 +115,48 @@ class Bag2Shards(Verb):
     def arguments(self, parser):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.data.convert import BatchOptions
-        from vidpred_ros.topics import Topics
         parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
         parser.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
         add_flags(parser, ConversionOptions)
-        add_flags(parser, Topics, skip=("camera_info", "camera_frame", "base_frame"))
         add_flags(parser, BatchOptions)
         parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(self, args):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.data.convert import BatchOptions, convert_all
-        from vidpred_ros.topics import Topics
 
-        options = from_flags(ConversionOptions, args, topics=from_flags(Topics, args))
+        options = from_flags(ConversionOptions, args)
         return _print_conversion(convert_all(args.bags, args.out, options, from_flags(BatchOptions, args),
                                              progress=not args.quiet), args.json)
+
+
+class Inspect(Verb):
+    """topics, types, counts, rates, gaps and stamp offsets of bags, and a suggested robot mapping"""
+
+    name = "inspect"
+
+    def arguments(self, parser):
+        parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 folders or bare .mcap/.db3 files")
+
+    def run(self, args):
+        from vidpred_ros.data.inspect import inspect_bag
+
+        summaries = [inspect_bag(bag) for bag in args.bags]
+        if args.json:
+            _print(summaries if len(summaries) > 1 else summaries[0], True)
+            return
+        for summary in summaries:
+            print(f"{summary.bag}: {summary.messages} messages over {summary.duration_s:.1f} s")
+            print(f"  {'topic':<40} {'type':<34} {'count':>7} {'Hz':>7} {'gap s':>6} {'recv-hdr ms':>11}  role")
+            for t in summary.topics:
+                offset = f"{t.receive_minus_header_ms['median']:.1f}" if t.receive_minus_header_ms else "-"
+                rate = f"{t.rate_hz:.1f}" if t.rate_hz else "-"
+                gap = f"{t.largest_gap_s:.2f}" if t.largest_gap_s is not None else "-"
+                print(f"  {t.topic:<40} {t.type:<34} {t.count:>7} {rate:>7} {gap:>6} {offset:>11}  {t.role or ''}")
+                for extra in (t.frames or ()) + (t.joints or ()):
+                    print(f"  {'':<40} {extra}")
+            print("Suggested robot mapping (save as a .yaml, pass with --robot):")
+            print(summary.suggested_mapping)
 
 
 class ImportTFRecord(Verb):
@@ -257,10 +283,12 @@ class Predict(Verb):
     name = "predict"
 
     def arguments(self, parser):
+        from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.infer.pictures import PredictOptions
         parser.add_argument("--checkpoint", type=Path, required=True)
         parser.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
         parser.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
+        add_flags(parser, ConversionOptions, only=("robot",))
         add_flags(parser, PredictOptions)
         parser.add_argument("--out", type=Path, required=True, help="FILE.gif or FILE.mp4")
 
@@ -275,7 +303,8 @@ class Predict(Verb):
         if (args.data is None) == (args.bag is None):
             raise InputError("give either --data DIR --episode K or --bag BAG")
         if args.bag is not None:
-            episodes, _ = read_episodes(args.bag, ConversionOptions(image_size=model.config.image_size))
+            episodes, _ = read_episodes(args.bag, from_flags(ConversionOptions, args,
+                                                             image_size=model.config.image_size))
             if not options.episode < len(episodes):
                 raise InputError(f"--episode {options.episode} is out of range: {args.bag} has "
                                  f"{len(episodes)} pushes")

@@ -94,3 +94,25 @@ def pose_to_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
     pose = getattr(msg, "pose", msg)
     p, q = pose.position, pose.orientation
     return np.array([p.x, p.y, p.z], dtype=np.float64), np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+
+
+def tf_transforms(msg) -> list[tuple[str, str, int, np.ndarray, np.ndarray]]:
+    """A tf2_msgs/TFMessage as (parent, child, stamp_ns, translation (3,), rotation x, y, z, w (4,)) per transform."""
+    out = []
+    for t in msg.transforms:
+        tr, rot = t.transform.translation, t.transform.rotation
+        out.append((t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/"), stamp_to_ns(t.header.stamp),
+                    np.array([tr.x, tr.y, tr.z], dtype=np.float64), np.array([rot.x, rot.y, rot.z, rot.w], np.float64)))
+    return out
+
+
+def joint_positions(msg, names: tuple[str, ...]) -> np.ndarray:
+    """The positions of the named joints of a sensor_msgs/JointState, in the order of ``names``."""
+    index = {name: i for i, name in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise InputError(f"joint state lacks joint(s) {missing}; it has {list(msg.name)}")
+    positions = np.asarray(msg.position, dtype=np.float64)
+    if positions.size != len(msg.name):
+        raise InputError(f"joint state has {len(msg.name)} names but {positions.size} positions")
+    return positions[[index[n] for n in names]]

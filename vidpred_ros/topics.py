@@ -1,7 +1,8 @@
-"""Topic, frame and service names: the one owner of their defaults.
+"""Topic, frame and service names of the simulated robot and the planning graph: the one owner.
 
-The simulator, the converter's flags, the three nodes and both launch files read
-them here. This module imports nothing heavy, so launch files can use it.
+The simulator records these, the sim robot mapping names them (a test keeps the
+two equal), and the planner and sim_robot nodes use them. This module imports
+nothing heavy, so launch files can use it.
 """
 
 from __future__ import annotations
@@ -16,12 +17,11 @@ class Topics:
     """Topic and frame names a pushing robot publishes: the one owner of their defaults
     (simulator, converter, nodes and launch files read them here)."""
 
-    image: str = option("/camera/image_raw", "camera (sensor_msgs/Image or CompressedImage)", flag="camera-topic")
+    image: str = option("/camera/image_raw", "camera (sensor_msgs/Image)")
     camera_info: str = option("/camera/camera_info", "camera intrinsics (sensor_msgs/CameraInfo)")
-    pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)", flag="state-topic")
-    command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)",
-                          flag="action-topic")
-    events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)", flag="event-topic")
+    pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)")
+    command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)")
+    events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)")
     target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
     goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
     predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")

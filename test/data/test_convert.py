@@ -8,27 +8,25 @@ import numpy as np
 import pytest
 import yaml
 
+from vidpred_ros.assets import CONFIG
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.convert import BatchOptions, convert_all
 from vidpred_ros.data.shards import load_manifest, verify
-from vidpred_ros.data.sync import synchronise
+from vidpred_ros.data.sync import complete_runs, grid, nearest
 from vidpred_ros.errors import InputError
-from vidpred_ros.topics import Topics
 
 OPTIONS = ConversionOptions(image_size=16)
 
 
-def test_synchronise_picks_nearest_within_tolerance_and_splits_at_gaps() -> None:
+def test_images_nearest_within_tolerance_and_runs_split_at_gaps() -> None:
     camera = np.array([0, 33, 67, 100, 133, 167, 200, 233, 267, 300, 600, 633, 667, 700, 733, 767, 800]) * 10**6
-    state = np.arange(0, 801, 20) * 10**6
-    runs, dropped = synchronise({"image": camera, "state": state}, 0, 800 * 10**6, 100 * 10**6, 30 * 10**6,
-                                anchor="image", min_length=2)
-    assert [list(r.grid_ns // 10**6) for r in runs] == [[0, 100, 200, 300], [600, 700, 800]]
+    times = grid(camera, 0, 800 * 10**6, 100 * 10**6, 30 * 10**6)
+    index, error = nearest(camera, times)
+    runs, dropped = complete_runs(error <= 30 * 10**6, min_length=2)
+    assert [list(times[r.begin:r.stop] // 10**6) for r in runs] == [[0, 100, 200, 300], [600, 700, 800]]
     assert dropped == 2  # 400 and 500 ms: no camera frame within 30 ms
-    assert list(camera[runs[0].indices["image"]] // 10**6) == [0, 100, 200, 300]
-    assert runs[0].errors_ns["state"].max() == 0
-    runs, dropped = synchronise({"image": camera, "state": state}, 0, 800 * 10**6, 100 * 10**6, 30 * 10**6,
-                                anchor="image", min_length=4)
+    assert list(camera[index[runs[0].begin:runs[0].stop]] // 10**6) == [0, 100, 200, 300]
+    runs, dropped = complete_runs(error <= 30 * 10**6, min_length=4)
     assert len(runs) == 1 and dropped == 5
 
 
@@ -52,9 +50,14 @@ def test_30hz_camera_resampled_to_10hz_in_every_storage(write_bag, storage, comp
 
 @pytest.mark.parametrize("kwargs", [{"encoding": "bgr8", "pad": 4}, {"encoding": "rgba8"}, {"encoding": "rgb16"},
                                     {"compressed": "png"}])
-def test_encodings_give_the_same_frames(write_bag, kwargs) -> None:
+def test_encodings_give_the_same_frames(write_bag, tmp_path: Path, kwargs) -> None:
     reference, _ = read_episodes(write_bag("ref"), OPTIONS)
-    other, _ = read_episodes(write_bag("other", **kwargs), OPTIONS)
+    options = OPTIONS
+    if "compressed" in kwargs:  # the mapping names the camera's message type
+        mapping = tmp_path / "compressed.yaml"
+        mapping.write_text((CONFIG / "robots" / "sim.yaml").read_text().replace("msg/Image", "msg/CompressedImage"))
+        options = ConversionOptions(image_size=16, robot=str(mapping))
+    other, _ = read_episodes(write_bag("other", **kwargs), options)
     assert np.array_equal(reference[0].images, other[0].images)
 
 
@@ -78,7 +81,8 @@ def test_bare_mcap_file_and_split_bag(write_bag, tmp_path: Path) -> None:
     info["files"] = [dict(first_info["files"][0], path="split_0.db3"), dict(info["files"][0], path="split_1.db3")]
     (split / "metadata.yaml").write_text(yaml.safe_dump(meta))
     episodes, _ = read_episodes(split, OPTIONS)
-    assert len(episodes) == 3  # push 0 from both files (deduplicated by sync), push 1 from the second
+    # Push 0 is in both files: its messages and events merge by stamp into one episode; push 1 follows.
+    assert [e.info.push["push"] for e in episodes] == [0, 1]
 
 
 @pytest.mark.parametrize("segment,expected", [("events", 2), ("gaps", 2), ("window", 4)])
@@ -105,7 +109,7 @@ def test_shards_are_verified_byte_identical_and_resumable(write_bag, tmp_path: P
     assert first.failed == {} and len(first.converted) == 2
     manifest = load_manifest(tmp_path / "s1")
     assert manifest.frames == 63 and len(manifest.episodes) == 3
-    assert manifest.image_size == 16 and manifest.state_dim == manifest.action_dim == 5
+    assert manifest.meta.image_size == 16 and manifest.meta.state_dim == manifest.meta.action_dim == 5
     episode = json.loads((tmp_path / "s1" / "manifest.json").read_text())["episodes"][0]
     assert {"source_bag", "topics", "time_range_ns", "sync_error_ms", "start", "length"} <= set(episode)
     frames = [info for shard in manifest.shards.values() for name, info in shard.files.items()
@@ -138,17 +142,21 @@ def test_bad_bags_are_named_and_keep_going_converts_the_rest(write_bag, tmp_path
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     wrong_type = write_bag("wrongtype", state_type="std_msgs/msg/String")
     no_events = write_bag("noevents", events=False)
+    event_options = ConversionOptions(image_size=16, segment="events")
     empty = tmp_path / "empty"
     from rosbags.rosbag2 import Writer
     with Writer(empty, version=9):
         pass
-    cases = {truncated: "truncated cannot be read", wrong_type: "state topic '/gripper/pose' has type std_msgs/msg/String",
+    cases = {truncated: "truncated cannot be read",
+             wrong_type: "state/action topic '/gripper/pose' has type std_msgs/msg/String",
              no_events: "no push events", empty: "empty is empty", tmp_path / "nothere": "does not exist"}
     for bag, message in cases.items():
         with pytest.raises(InputError, match=message):
-            read_episodes(bag, OPTIONS)
-    with pytest.raises(InputError, match=r"camera topic '/cam' is missing"):
-        read_episodes(good, ConversionOptions(topics=Topics(image="/cam")))
+            read_episodes(bag, event_options)
+    other = tmp_path / "cam.yaml"
+    other.write_text((CONFIG / "robots" / "sim.yaml").read_text().replace("/camera/image_raw", "/cam"))
+    with pytest.raises(InputError, match=r"camera topic '/cam' is missing; .* `vidpred inspect BAG`"):
+        read_episodes(good, ConversionOptions(robot=str(other)))
     out = tmp_path / "shards"
     with pytest.raises(InputError, match="truncated"):
         convert_all([truncated, good], out, OPTIONS, progress=False)

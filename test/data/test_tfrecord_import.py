@@ -69,7 +69,7 @@ def test_bair_format(tmp_path: Path) -> None:
     write_bair(path)
     convert_all([path], tmp_path / "shards", ConversionOptions(image_size=64), kind="bair", progress=False)
     manifest = load_manifest(tmp_path / "shards")
-    assert manifest.state_dim == 3 and manifest.action_dim == 4 and manifest.frames == 5
+    assert manifest.meta.state_dim == 3 and manifest.meta.action_dim == 4 and manifest.frames == 5
     name = manifest.episodes[0].shard
     assert np.array_equal(np.load(tmp_path / "shards" / name / "frames.npy")[3], np.full((64, 64, 3), 30, np.uint8))
 

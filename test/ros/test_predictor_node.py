@@ -94,6 +94,7 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     node, peer = ros_graph
     images = peer.create_publisher(Image, TOPICS.image, qos_profile_sensor_data)
     poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
+    commands = peer.create_publisher(PoseStamped, TOPICS.command, 10)
     mosaics = []
     peer.create_subscription(Image, "/predictor/prediction/mosaic", mosaics.append, 10)
     frames_seen = []
@@ -113,10 +114,11 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert not answer.success and "no context yet" in answer.message
 
     start = node.get_clock().now().nanoseconds
-    for k in range(20):  # 30 Hz camera, 50 Hz poses, stamped with the node's clock
+    for k in range(20):  # a 30 Hz camera, measured and commanded poses, stamped with the node's clock
         t = start + k * 33_333_333
         images.publish(image_msg(t, 10 * k))
         poses.publish(pose_msg(t))
+        commands.publish(pose_msg(t))
         time.sleep(0.033)
 
     request = srv.PredictActions.Request()

@@ -7,6 +7,8 @@ import pytest
 import torch
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from vidpred_ros.data.robot import CameraSpec, RobotMapping, StreamSpec
+from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import pose_to_arrays, stamp_to_ns
 from vidpred_ros.model import ModelConfig, build_model
@@ -17,16 +19,25 @@ MS = 1_000_000
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def buffer_with(camera_hz: float = 30.0, seconds: float = 1.0, commands: bool = True) -> ContextBuffer:
-    buffer = ContextBuffer(context_frames=3, image_size=16, period_ns=100 * MS, tolerance_ns=20 * MS)
+SIM = RobotMapping.load("sim")
+NEXT_STATE = RobotMapping(CameraSpec(SIM.camera.topic), SIM.state, StreamSpec("next_state"))
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def buffer_with(camera_hz: float = 30.0, seconds: float = 1.0, commands: bool = True, mapping=SIM,
+                pose_gap: tuple[float, float] | None = None,
+                camera_gap: tuple[float, float] | None = None) -> ContextBuffer:
+    buffer = ContextBuffer(mapping, context_frames=3, image_size=16, period_ns=100 * MS,
+                           window=Window(20 * MS, 200 * MS))
     for k in range(int(seconds * camera_hz) + 1):
         t = round(k * 1e9 / camera_hz)
-        image = np.full((24, 30, 3), k % 256, dtype=np.uint8)
-        buffer.add_image(t, image)
+        if camera_gap is None or not camera_gap[0] <= t / 1e9 <= camera_gap[1]:
+            buffer.add_image(t, np.full((24, 30, 3), k % 256, dtype=np.uint8))
     for k in range(int(seconds * 50) + 1):
-        buffer.add_state(k * 20 * MS, np.array([k * 0.02, 0, 0, 0, 0]))
+        if pose_gap is None or not pose_gap[0] <= k * 0.02 <= pose_gap[1]:
+            buffer.streams.add_pose(SIM.state.topic, k * 20 * MS, np.array([k * 0.02, 0, 0]), DOWN)
         if commands:
-            buffer.add_command(k * 20 * MS, np.array([k * 0.02 + 1, 0, 0, 0, 0]))
+            buffer.streams.add_pose(SIM.action.topic, k * 20 * MS, np.array([k * 0.02 + 1, 0, 0]), DOWN)
     return buffer
 
 
@@ -39,18 +50,31 @@ def test_30hz_camera_gives_context_frames_100ms_apart() -> None:
     late = buffer_with()
     late.add_image(1033 * MS, np.zeros((24, 30, 3), dtype=np.uint8))  # its pose has not arrived yet
     assert late.context(now_ns=1040 * MS, max_age_ns=500 * MS).stamp_ns == 1000 * MS
-    without = buffer_with(commands=False).context(now_ns=1000 * MS, max_age_ns=500 * MS)
-    np.testing.assert_allclose(without.actions[:, 0], [0.9, 1.0], atol=1e-6)  # fallback: next measured pose
+    derived = buffer_with(commands=False, mapping=NEXT_STATE).context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    np.testing.assert_allclose(derived.actions[:, 0], [0.9, 1.0], atol=1e-6)  # the next measured state
+
+
+def test_short_gaps_are_bridged_and_long_ones_named() -> None:
+    # 75 ms without a pose around 0.9 s: interpolated, exactly (the poses move linearly).
+    context = buffer_with(pose_gap=(0.86, 0.94)).context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    np.testing.assert_allclose(context.states[:, 0], [0.8, 0.9, 1.0], atol=1e-6)
+    # A camera frame missing near a grid time: the newest image that gives a whole context is used.
+    context = buffer_with(camera_gap=(0.88, 0.92)).context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    assert context.stamp_ns < 1000 * MS and context.sync_error_ms <= 20
+    with pytest.raises(InputError, match=r"no state \(/gripper/pose\) at context time\(s\) .*a gap longer than 200"):
+        buffer_with(pose_gap=(0.5, 1.0), seconds=1.0).context(now_ns=1000 * MS, max_age_ns=500 * MS)
 
 
 def test_context_errors_name_the_problem() -> None:
     with pytest.raises(InputError, match="no context yet: received 0 image"):
-        ContextBuffer(2, 16, 100 * MS, 20 * MS).context(0, 10**9)
+        ContextBuffer(SIM, 2, 16, 100 * MS, Window(20 * MS, 200 * MS)).context(0, 10**9)
     with pytest.raises(InputError, match="context is stale: the newest image is 2.00 s old"):
         buffer_with().context(now_ns=3000 * MS, max_age_ns=500 * MS)
     slow = buffer_with(camera_hz=4.0)
     with pytest.raises(InputError, match="no image within 20 ms of context time"):
         slow.context(now_ns=1000 * MS, max_age_ns=500 * MS)
+    with pytest.raises(InputError, match=r"no action \(/gripper/commanded_pose\)"):
+        buffer_with(commands=False).context(now_ns=1000 * MS, max_age_ns=500 * MS)
 
 
 @pytest.fixture

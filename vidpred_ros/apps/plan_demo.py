@@ -30,6 +30,8 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from vidpred_ros import assets
+from vidpred_ros.data.robot import RobotMapping
+from vidpred_ros.data.tracks import Window
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write_text
@@ -44,6 +46,7 @@ from vidpred_ros.sim.scene import OBJECT_SETS, Frame
 from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, first_usable_task
 
 POLICIES = ("cem", "random", "none", "scripted")
+SIM = RobotMapping.load("sim")
 
 
 @dataclass(frozen=True)
@@ -97,8 +100,19 @@ def observe_into(task: PushTask, buffer: ContextBuffer) -> tuple[Frame, int]:
     frame = task.observe()
     stamp = round(frame.time_s * 1e9)
     buffer.add_image(stamp, frame.image)
-    buffer.add_state(stamp, pose_to_vector(frame.tool_position, frame.tool_orientation))
+    buffer.streams.add_pose(SIM.state.topic, stamp, frame.tool_position, frame.tool_orientation)
     return frame, stamp
+
+
+def command_into(task: PushTask, buffer: ContextBuffer, stamp: int, position: np.ndarray) -> None:
+    """The commanded pose, as the simulated robot publishes it: stamped with the frame it starts from."""
+    buffer.streams.add_pose(SIM.action.topic, stamp, np.asarray(position, np.float64), task.command_orientation)
+
+
+def new_buffer(core: PredictorCore, period_ns: int) -> ContextBuffer:
+    config = core.config
+    return ContextBuffer(SIM, config.context_frames, config.image_size, period_ns,
+                         Window(period_ns // 4, core.options.bridge_ns))
 
 
 def scorer(core: PredictorCore, context: Context, goal: Goal) -> ScoreFunction:
@@ -128,7 +142,7 @@ class ClosedLoop:
     def run(self, task: PushTask, policy: str, record: bool = False) -> Trial:
         """``record`` keeps the annotated camera frames (for the GIF)."""
         config, o, planner = self.core.config, self.options, self.options.planner
-        buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns, self.period_ns // 4)
+        buffer = new_buffer(self.core, self.period_ns)
         mpc = VisualMPC(self.moves, planner, task.seed)
         queue: list[np.ndarray] = []
         frames, plan_seconds = [], []
@@ -158,7 +172,7 @@ class ClosedLoop:
                     plan = self.moves.to_actions(commanded, np.tile(move, (planner.execute_steps, 1)))
                 queue = list(plan[:planner.execute_steps])
             action = queue.pop(0)
-            buffer.add_command(stamp, action)  # stamped with the frame it starts from, as in the bags
+            command_into(task, buffer, stamp, action[:3])
             # x, y from the plan; the height exactly as commanded (the plan holds it only in float32)
             task.step(np.array([action[0], action[1], task.command_position[2]]))
         final = task.distance_to_goal()
@@ -232,11 +246,11 @@ def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, Scor
     loop = ClosedLoop(core, PlanDemoOptions())
     task = first_usable_task(PlanDemoOptions().seed)
     try:
-        buffer = ContextBuffer(config.context_frames, config.image_size, loop.period_ns, loop.period_ns // 4)
+        buffer = new_buffer(core, loop.period_ns)
         commanded = pose_to_vector(task.command_position, task.command_orientation)
         for _ in range(config.context_frames):
             _, stamp = observe_into(task, buffer)
-            buffer.add_command(stamp, commanded)
+            command_into(task, buffer, stamp, task.command_position)
             task.step(task.command_position)
         score = scorer(core, buffer.context(stamp, max_age_ns=10**9), task_goal(task, config.image_size))
     finally:

@@ -2,10 +2,13 @@
 
 Any rosbag2 that ``rosbags`` reads works: mcap or sqlite3 storage, compressed
 or not, split into several files, or a bare ``.mcap``/``.db3`` file recorded by
-another tool. Images may be ``sensor_msgs/msg/Image`` in the encodings of
-``vidpred_ros.messages`` or ``sensor_msgs/msg/CompressedImage`` (jpeg, png);
-state and action are ``geometry_msgs/msg/PoseStamped``. Stamps are the
-messages' header stamps.
+another tool. Which topics are the camera, the state and the action is the
+robot mapping's (``data.robot``); images may be ``sensor_msgs/msg/Image`` in the
+encodings of ``vidpred_ros.messages`` or ``sensor_msgs/msg/CompressedImage``.
+Everything is timed by the messages' header stamps, never by the bag's receive
+times (which a re-recording replaces); push events carry their own stamp, and
+events without one are mapped from receive time to header time through the
+camera's offset between the two.
 
 Two passes over the images keep memory small on long bags: the first reads
 only their stamps (straight from the CDR header), the second decodes and
@@ -25,28 +28,31 @@ from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.sync import synchronise
-from vidpred_ros.data.vectors import pose_message_to_vector
+from vidpred_ros.data.robot import EVENT_TYPE, RobotMapping
+from vidpred_ros.data.streams import RobotStreams
+from vidpred_ros.data.sync import bridge_option, complete_runs, error_summary_ms, grid, nearest, tolerance_option
+from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import message_to_rgb, stamp_to_ns
+from vidpred_ros.messages import message_to_rgb
 from vidpred_ros.options import check, option, settings
-from vidpred_ros.topics import Topics
+from vidpred_ros.typed_json import dump
 
-IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-SEGMENTATIONS = ("events", "gaps", "window")
+SEGMENTATIONS = ("auto", "events", "gaps", "window")
+INSPECT_HINT = "run `vidpred inspect BAG` for its topics and a suggested robot mapping"
 
 
 @dataclass(frozen=True)
 class ConversionOptions:
     """How recorded streams become episodes (``vidpred bag2shards`` flags, recorded in each shard)."""
 
-    topics: Topics = Topics()
+    robot: str = option("sim", "robot mapping: a shipped name (sim, tf_arm, joint_arm) or a YAML file")
     image_size: int = option(64, "side of the square model image in pixels", low=1)
     rate_hz: float = option(10.0, "training rate in Hz", above=0.0, flag="rate")
-    tolerance_s: float = option(0.03, "max sync error in seconds", above=0.0, flag="tolerance")
-    segment: str = option("events", "how pushes are found: push events, pauses of the commanded pose, "
-                          "or fixed windows", choices=SEGMENTATIONS)
+    tolerance_s: float = tolerance_option()
+    bridge_s: float = bridge_option()
+    segment: str = option("auto", "how pushes are found: the mapping's push events, pauses of the action stream, "
+                          "or fixed windows; auto: events where the bag has them, else windows",
+                          choices=SEGMENTATIONS)
     gap_s: float = option(0.25, "--segment gaps: seconds between pushes", above=0.0, flag="gap")
     window: int = option(30, "--segment window: frames per episode", low=1)
     min_frames: int = option(10, "drop shorter episodes (the training length)", low=1)
@@ -58,9 +64,17 @@ class ConversionOptions:
     def period_ns(self) -> int:
         return round(1e9 / self.rate_hz)
 
+    @property
+    def sync_window(self) -> Window:
+        return Window(round(self.tolerance_s * 1e9), round(self.bridge_s * 1e9))
+
+    def mapping(self) -> RobotMapping:
+        return RobotMapping.load(self.robot)
+
     def snapshot(self) -> dict[str, Any]:
-        """The settings as a shard records them (topics are recorded per episode)."""
-        return {f.name: getattr(self, f.name) for f, _ in settings(type(self))}
+        """The settings as a shard records them, with the robot mapping itself."""
+        settings_ = {f.name: getattr(self, f.name) for f, _ in settings(type(self))}
+        return {**settings_, "robot": dump(self.mapping())}
 
 
 def header_stamp_ns(raw: bytes | memoryview) -> int:
@@ -70,130 +84,183 @@ def header_stamp_ns(raw: bytes | memoryview) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-def _connection(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str):
+def _connections(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str) -> list:
     matching = [c for c in reader.connections if c.topic == topic]
     if not matching:
         raise InputError(f"bag {bag}: {role} topic {topic!r} is missing; the bag has "
-                         f"{sorted({c.topic for c in reader.connections})}")
+                         f"{sorted({c.topic for c in reader.connections})}; {INSPECT_HINT}")
     msgtype = matching[0].msgtype
     if msgtype not in types:
-        raise InputError(f"bag {bag}: {role} topic {topic!r} has type {msgtype}, expected {' or '.join(types)}")
+        raise InputError(f"bag {bag}: {role} topic {topic!r} has type {msgtype}, expected {' or '.join(types)}; "
+                         f"{INSPECT_HINT}")
     return matching
 
 
-def _segments(bag: Path, options: ConversionOptions, events: list[tuple[int, str]], action_stamps: np.ndarray,
-              image_stamps: np.ndarray) -> list[tuple[int, int, dict[str, Any]]]:
-    """(start_ns, end_ns, info) of each push, by the chosen segmentation."""
-    if options.segment == "events":
+def _messages(reader: AnyReader, connections: list):
+    """The messages of these connections; none for none (rosbags reads every connection when given an empty list)."""
+    return reader.messages(connections=connections) if connections else iter(())
+
+
+def _event_stamps(events: list[tuple[int, str]], image_receive: np.ndarray, image_header: np.ndarray,
+                  tolerance_ns: int) -> list[tuple[int, dict[str, Any]]]:
+    """Each event as (header-time stamp, fields): its own ``stamp_ns``; else its receive time moved by
+    the camera's receive-minus-header offset at that moment (a re-recorded bag shifts receive times),
+    and where it had to be moved, onto the nearest camera stamp within the tolerance, since delivery
+    jitter blurs the offset by milliseconds and a push's markers are sent with its frames."""
+    out = []
+    order = np.argsort(image_receive, kind="stable")
+    receive, offset = image_receive[order], (image_receive - image_header)[order]
+    headers = np.sort(image_header)
+    for received, text in events:
+        try:
+            event = json.loads(text)
+        except json.JSONDecodeError:
+            event = {"event": text.strip()}
+        if not isinstance(event, dict):
+            event = {"event": str(event)}
+        stamp = event.pop("stamp_ns", None)
+        if not isinstance(stamp, int) and receive.size:
+            index, _ = nearest(receive, np.array([received], dtype=np.int64))
+            stamp = int(received - offset[index[0]])
+            closest, distance = nearest(headers, np.array([stamp], dtype=np.int64))
+            if offset[index[0]] != 0 and distance[0] <= tolerance_ns:  # moved: undo the jitter
+                stamp = int(headers[closest[0]])
+        elif not isinstance(stamp, int):
+            stamp = received
+        out.append((stamp, event))
+    return sorted(out, key=lambda item: item[0])
+
+
+def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, events: list[tuple[int, dict]] | None,
+              gap_stamps: np.ndarray, image_stamps: np.ndarray) -> tuple[str, list[tuple[int, int, dict]]]:
+    """The segmentation used and (start_ns, end_ns, push fields) of each push."""
+    segment = options.segment
+    if segment == "auto":
+        segment = "events" if events is not None else "window"
+    if segment == "events":
+        if events is None:
+            raise InputError(f"bag {bag}: no push events (the mapping's events topic {mapping.events!r} has no "
+                             f"messages in the bag); use --segment gaps or window")
         segments, start, meta = [], None, {}
-        for stamp, text in events:
-            try:
-                event = json.loads(text)
-            except json.JSONDecodeError:
-                event = {"event": text.strip()}
-            kind = event.get("event") if isinstance(event, dict) else None
+        for stamp, event in events:
+            kind = event.get("event")
             if kind == "start":
                 start, meta = stamp, {k: v for k, v in event.items() if k != "event"}
             elif kind == "end" and start is not None:
                 segments.append((start, stamp, meta))
                 start = None
-        if not segments and not events:
-            raise InputError(f"bag {bag}: no push events on {options.topics.events!r}; "
-                             f"use --segment gaps or window")
-        return segments
-    if options.segment == "gaps":
-        if action_stamps.size == 0:
-            return []
-        breaks = np.flatnonzero(np.diff(action_stamps) > options.gap_s * 1e9)
+        return segment, segments
+    if segment == "gaps":
+        if gap_stamps.size == 0:
+            return segment, []
+        breaks = np.flatnonzero(np.diff(gap_stamps) > options.gap_s * 1e9)
         starts = np.concatenate([[0], breaks + 1])
-        stops = np.concatenate([breaks, [action_stamps.size - 1]])
-        return [(int(action_stamps[a]), int(action_stamps[b]), {}) for a, b in zip(starts, stops)]
-    if options.segment == "window":
-        return [(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
-    raise InputError(f"segment must be one of {list(SEGMENTATIONS)}, got {options.segment!r}")
+        stops = np.concatenate([breaks, [gap_stamps.size - 1]])
+        return segment, [(int(gap_stamps[a]), int(gap_stamps[b]), {}) for a, b in zip(starts, stops)]
+    return segment, [(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
 
 
 def read_episodes(bag: str | Path,
                   options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], SourceReport]:
-    """Synchronised episodes of a bag, and a report (counts, dropped grid points)."""
+    """Synchronised episodes of a bag, and a report (counts, dropped grid points, the segmentation used)."""
     bag = Path(bag)
     if not bag.exists():
         raise InputError(f"bag {bag} does not exist")
+    mapping = options.mapping()
     try:
-        return _read_episodes(bag, options)
+        return _read_episodes(bag, options, mapping)
     except InputError:
         raise
     except Exception as error:  # rosbags, mcap and sqlite3 raise many types on corrupt files
         raise InputError(f"bag {bag} cannot be read: {type(error).__name__}: {error}") from error
 
 
-def _read_episodes(bag: Path, options: ConversionOptions) -> tuple[list[Episode], SourceReport]:
-    topics = options.topics
+def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping) -> tuple[list[Episode],
+                                                                                         SourceReport]:
     with AnyReader([bag]) as reader:
         if reader.message_count == 0:
             raise InputError(f"bag {bag} is empty")
-        image_connections = _connection(reader, bag, topics.image, IMAGE_TYPES, "camera")
-        state_connections = _connection(reader, bag, topics.pose, (POSE_TYPE,), "state")
-        action_connections = _connection(reader, bag, topics.command, (POSE_TYPE,), "action")
-        event_connections = [c for c in reader.connections if c.topic == topics.events]
+        camera = _connections(reader, bag, mapping.camera.topic, (mapping.camera.type,), "camera")
+        streams = RobotStreams(mapping)
+        stream_connections = []
+        for topic, msgtype in streams.topics().items():
+            if topic == "/tf_static" and not any(c.topic == topic for c in reader.connections):
+                continue  # a chain may be all dynamic
+            stream_connections += _connections(reader, bag, topic, (msgtype,), "state/action")
+        event_connections = [c for c in reader.connections if c.topic == mapping.events]
+        if event_connections and event_connections[0].msgtype != EVENT_TYPE:
+            raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
+                             f"expected {EVENT_TYPE}")
 
-        image_stamps = np.array([header_stamp_ns(raw) for _, _, raw in
-                                 reader.messages(connections=image_connections)], dtype=np.int64)
-        streams: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for role, connections in (("state", state_connections), ("action", action_connections)):
-            stamps, vectors = [], []
-            for connection, _, raw in reader.messages(connections=connections):
-                msg = reader.deserialize(raw, connection.msgtype)
-                stamps.append(stamp_to_ns(msg.header.stamp))
-                vectors.append(pose_message_to_vector(msg))
-            order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
-            streams[role] = (np.array(stamps, dtype=np.int64)[order],
-                             np.array(vectors, dtype=np.float32).reshape(-1, 5)[order])
-        events = [(stamp, reader.deserialize(raw, c.msgtype).data)
-                  for c, stamp, raw in reader.messages(connections=event_connections)]
+        received, headers = [], []
+        for _, timestamp, raw in _messages(reader, camera):
+            received.append(timestamp)
+            headers.append(header_stamp_ns(raw))
+        image_stamps, image_receive = np.array(headers, dtype=np.int64), np.array(received, dtype=np.int64)
         if image_stamps.size == 0:
-            raise InputError(f"bag {bag}: camera topic {topics.image!r} has no messages")
+            raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no messages")
+        for connection, _, raw in _messages(reader, stream_connections):
+            streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
+        for role, spec in (("state", mapping.state), ("action", mapping.action)):
+            if spec.source != "next_state" and streams.count(spec) == 0:
+                raise InputError(f"bag {bag}: the {role} stream {spec.describe()} has no messages; {INSPECT_HINT}")
+        received_events = [(stamp, reader.deserialize(raw, c.msgtype).data)
+                           for c, stamp, raw in _messages(reader, event_connections)]
+        events = _event_stamps(received_events, image_receive, image_stamps, options.sync_window.tolerance_ns) \
+            if received_events else None
 
         image_order = np.argsort(image_stamps, kind="stable")
         sorted_images = image_stamps[image_order]
-        stamps = {"image": sorted_images, "state": streams["state"][0], "action": streams["action"][0]}
-        plans = []  # (run, info) per episode
+        window, period = options.sync_window, options.period_ns
+        gap_spec = mapping.action if mapping.action.source != "next_state" else mapping.state
+        segment, segments = _segments(bag, options, mapping, events, streams.stamps(gap_spec), sorted_images)
+        plans = []  # (grid, image indices, states, actions, errors, push fields) per episode
         dropped = 0
-        for start, end, meta in _segments(bag, options, events, stamps["action"], sorted_images):
-            runs, lost = synchronise(stamps, start, end, options.period_ns, round(options.tolerance_s * 1e9),
-                                     anchor="image", min_length=options.min_frames)
+        for start, end, meta in segments:
+            times = grid(sorted_images, start, end, period, window.tolerance_ns)
+            if times.size == 0:
+                continue
+            image_index, image_error = nearest(sorted_images, times)
+            states, state_ok = streams.states(times, window)
+            actions, action_ok = streams.actions(times, window, period)
+            errors = {"image": image_error}
+            for role, spec in (("state", mapping.state), ("action", mapping.action)):
+                if spec.source != "next_state":
+                    errors[role] = nearest(streams.stamps(spec), times)[1]
+            complete = (image_error <= window.tolerance_ns) & state_ok & action_ok
+            runs, lost = complete_runs(complete, options.min_frames)
             dropped += lost
             for run in runs:
-                pieces = ([run] if options.segment != "window" else
-                          [run.slice(a, a + options.window) for a in
-                           range(0, len(run.grid_ns) - options.window + 1, options.window)])
-                plans.extend((piece, meta) for piece in pieces)
+                pieces = [(run.begin, run.stop)] if segment != "window" else \
+                    [(a, a + options.window) for a in range(run.begin, run.stop - options.window + 1, options.window)]
+                for a, b in pieces:
+                    plans.append((times[a:b], image_index[a:b], states[a:b], actions[a:b],
+                                  {k: v[a:b] for k, v in errors.items()}, meta))
 
         # Second pass: decode only the images the grid picked (by their position in bag order).
         wanted: dict[int, list[tuple[int, int]]] = {}
-        for episode_index, (run, _) in enumerate(plans):
-            for frame, sorted_index in enumerate(run.indices["image"]):
+        for episode_index, plan in enumerate(plans):
+            for frame, sorted_index in enumerate(plan[1]):
                 wanted.setdefault(int(image_order[sorted_index]), []).append((episode_index, frame))
         size = options.image_size
-        images = [np.zeros((len(run.grid_ns), size, size, 3), dtype=np.uint8) for run, _ in plans]
-        for position, (connection, _, raw) in enumerate(reader.messages(connections=image_connections)):
+        images = [np.zeros((len(plan[0]), size, size, 3), dtype=np.uint8) for plan in plans]
+        for position, (connection, _, raw) in enumerate(_messages(reader, camera)):
             if position in wanted:
                 try:
                     rgb = message_to_rgb(reader.deserialize(raw, connection.msgtype), connection.msgtype)
                 except InputError as error:
-                    raise InputError(f"bag {bag}: camera topic {topics.image!r}: {error}") from error
+                    raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r}: {error}") from error
                 small = crop_and_resize(rgb, size)
                 for episode_index, frame in wanted[position]:
                     images[episode_index][frame] = small
 
+    topics = {"image": mapping.camera.topic, "state": mapping.state.describe(), "action": mapping.action.describe()}
     episodes = []
-    for (run, meta), frames in zip(plans, images):
-        info = EpisodeInfo(source_bag=str(bag), segment=options.segment,
-                           topics={"image": topics.image, "state": topics.pose, "action": topics.command},
-                           time_range_ns=(int(run.grid_ns[0]), int(run.grid_ns[-1])),
-                           sync_error_ms=run.error_summary_ms(), push=meta or None)
-        episodes.append(Episode(frames, streams["state"][1][run.indices["state"]],
-                                streams["action"][1][run.indices["action"]], info))
+    for (times, _, states, actions, errors, meta), frames in zip(plans, images):
+        info = EpisodeInfo(source_bag=str(bag), segment=segment, topics=topics,
+                           time_range_ns=(int(times[0]), int(times[-1])), sync_error_ms=error_summary_ms(errors),
+                           push=meta or None)
+        episodes.append(Episode(frames, states.astype(np.float32), actions.astype(np.float32), info))
     report = SourceReport(str(bag), len(episodes), int(sum(len(e.images) for e in episodes)),
-                          int(image_stamps.size), dropped)
+                          int(image_stamps.size), dropped, segment=segment)
     return episodes, report

@@ -21,7 +21,6 @@ from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.format import ConversionReport, Episode, ShardMeta, SourceId, SourceReport
 from vidpred_ros.data.shards import shard_name, shard_records, write_manifest, write_shard
 from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
-from vidpred_ros.data.vectors import VECTOR_DIM
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import check, option
 
@@ -37,18 +36,19 @@ def read_source(kind: str, source: Path, options: ConversionOptions) -> tuple[li
     """Episodes, report, shard metadata and recorded settings of one source; kind is "bag" or a TFRecord format."""
     if kind == "bag":
         episodes, report = read_episodes(source, options)
-        dims = (VECTOR_DIM, VECTOR_DIM)
+        mapping = options.mapping()
+        fields = (mapping.state_fields, mapping.action_fields)
         conversion = {"kind": kind, **options.snapshot()}
     elif kind in FORMATS:
         fmt = FORMATS[kind]
         episodes = read_tfrecord(source, fmt, options.image_size)
         frames = int(sum(len(e.images) for e in episodes))
         report = SourceReport(str(source), len(episodes), frames, frames)
-        dims = (fmt.state_dim, fmt.action_dim)
+        fields = (fmt.state_fields, fmt.action_fields)
         conversion = {"kind": kind}
     else:
         raise InputError(f"unknown source kind {kind!r}; choose bag or one of {sorted(FORMATS)}")
-    return episodes, report, ShardMeta(options.image_size, options.rate_hz, *dims), conversion
+    return episodes, report, ShardMeta(options.image_size, options.rate_hz, *fields), conversion
 
 
 def convert_source(kind: str, source: Path, out: Path, options: ConversionOptions) -> SourceReport:
@@ -56,8 +56,9 @@ def convert_source(kind: str, source: Path, out: Path, options: ConversionOption
     start = time.perf_counter()
     episodes, report, meta, conversion = read_source(kind, source, options)
     if not episodes:
+        how = f"segmentation {report.segment}, " if report.segment else ""
         raise InputError(f"{kind} {source}: no synchronised push of at least {options.min_frames} frames "
-                         f"(dropped {report.dropped_grid_points} grid points)")
+                         f"({how}dropped {report.dropped_grid_points} grid points)")
     write_shard(out, shard_name(source), episodes, source_id(source), meta, conversion)
     return dataclasses.replace(report, seconds=time.perf_counter() - start)
 

@@ -20,8 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from vidpred_ros.data.vectors import VectorField
+
 FORMAT = "vidpred-shards"
-VERSION = 1
+VERSION = 2   # 2: the vector layouts (state_fields, action_fields)
 MANIFEST = "manifest.json"
 SHARD_RECORD = "shard.json"
 ARRAYS = ("frames", "states", "actions", "episodes")
@@ -98,25 +100,26 @@ class ShardMeta:
 
     image_size: int
     frame_rate_hz: float
-    state_dim: int
-    action_dim: int
+    state_fields: tuple[VectorField, ...]
+    action_fields: tuple[VectorField, ...]
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_fields)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_fields)
 
 
 @dataclass(frozen=True)
 class ShardRecord:
     name: str
     source: SourceId
-    image_size: int
-    frame_rate_hz: float
-    state_dim: int
-    action_dim: int
+    meta: ShardMeta
     conversion: dict[str, Any]
     episodes: tuple[EpisodeEntry, ...]
     files: dict[str, FileEntry] = field(default_factory=dict)
-
-    @property
-    def meta(self) -> ShardMeta:
-        return ShardMeta(self.image_size, self.frame_rate_hz, self.state_dim, self.action_dim)
 
 
 @dataclass(frozen=True)
@@ -137,10 +140,7 @@ class Stats:
 class ShardManifest:
     format: str
     version: int
-    image_size: int
-    frame_rate_hz: float
-    state_dim: int
-    action_dim: int
+    meta: ShardMeta
     frames: int
     shards: dict[str, ShardEntry]
     episodes: tuple[EpisodeEntry, ...]
@@ -156,6 +156,7 @@ class SourceReport:
     frames: int
     images_in_bag: int
     dropped_grid_points: int = 0
+    segment: str | None = None     # the segmentation used (bags)
     seconds: float = 0.0
 
 

@@ -66,8 +66,7 @@ def write_shard(out: Path, name: str, episodes: list[Episode], source: SourceId,
     }
     starts = np.cumsum([0] + [len(e.images) for e in episodes[:-1]])
     entries = tuple(EpisodeEntry.of(e.info, start=int(s), length=len(e.images)) for s, e in zip(starts, episodes))
-    record = ShardRecord(name, source, meta.image_size, meta.frame_rate_hz, meta.state_dim, meta.action_dim,
-                         conversion, entries)
+    record = ShardRecord(name, source, meta, conversion, entries)
 
     def fill(staging: Path) -> None:
         files = {}
@@ -97,7 +96,7 @@ def write_manifest(out: Path) -> ShardManifest:
         raise InputError(f"{out}: no finished shard to put in a manifest")
     metas = {record.meta for record in records.values()}
     if len(metas) != 1:
-        raise InputError(f"{out}: shards disagree on image size, rate or vector sizes: "
+        raise InputError(f"{out}: shards disagree on image size, rate or vector layouts: "
                          f"{sorted(map(str, metas))}")
     meta = metas.pop()
     states = np.concatenate([np.load(out / n / "states.npy") for n in records])
@@ -109,8 +108,7 @@ def write_manifest(out: Path) -> ShardManifest:
             episodes.append(EpisodeEntry.of(episode.info, start=episode.start, length=episode.length,
                                             shard=name, id=f"{name}/{index}"))
     manifest = ShardManifest(
-        FORMAT, VERSION, meta.image_size, meta.frame_rate_hz, meta.state_dim, meta.action_dim,
-        frames=int(states.shape[0]), shards=shards, episodes=tuple(episodes),
+        FORMAT, VERSION, meta, frames=int(states.shape[0]), shards=shards, episodes=tuple(episodes),
         stats=Stats(tuple(states.mean(0).tolist()), tuple(states.std(0).tolist()),
                     tuple(actions.mean(0).tolist()), tuple(actions.std(0).tolist())))
     atomic_write_text(out / MANIFEST, _dumps(manifest))

@@ -1,35 +1,31 @@
-"""Time synchronisation of independent streams onto the model's fixed rate.
+"""Time synchronisation onto the model's fixed rate, shared by the converter and the node.
 
-Each stream (images, states, actions) is a sorted array of header stamps. A
-grid at the training rate (10 Hz by default) is laid from the first image of a
-segment (or at the segment's start); each grid point takes, from every stream, the message nearest to it
-if within a tolerance. Grid points where a stream has nothing close enough are
-gaps: the segment is split there, and runs shorter than the minimum are
-dropped. The converter and the node's context buffer both use this.
+A grid at the training rate (10 Hz by default) is laid from an image of the
+camera stream. Images are taken nearest to each grid time within a tolerance
+(an image cannot be interpolated); state and action vectors are sampled at the
+grid times from their streams (``data.streams``: interpolated across short
+gaps). Grid points where any stream has nothing usable are gaps: the converter
+splits there (runs shorter than the minimum are dropped), the node names them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from vidpred_ros.options import option
 
-@dataclass
-class SyncedRun:
-    """Consecutive grid points where every stream had a message within tolerance."""
 
-    grid_ns: np.ndarray                 # (T,) int64
-    indices: dict[str, np.ndarray]      # stream -> (T,) index into that stream
-    errors_ns: dict[str, np.ndarray]    # stream -> (T,) |stamp - grid|
+def tolerance_option() -> Any:
+    return option(0.03, "max distance in seconds of an image (or a pose beyond its stream's ends) from its grid "
+                        "time", above=0.0)
 
-    def slice(self, begin: int, stop: int) -> "SyncedRun":
-        return SyncedRun(self.grid_ns[begin:stop], {n: i[begin:stop] for n, i in self.indices.items()},
-                         {n: e[begin:stop] for n, e in self.errors_ns.items()})
 
-    def error_summary_ms(self) -> dict[str, dict[str, float]]:
-        return {name: {"mean": float(err.mean() / 1e6), "max": float(err.max() / 1e6)}
-                for name, err in self.errors_ns.items()}
+def bridge_option() -> Any:
+    return option(0.2, "longest gap in seconds between two poses (or joint states) bridged by interpolation",
+                  above=0.0)
 
 
 def nearest(stamps: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -43,28 +39,40 @@ def nearest(stamps: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.nda
     return index, np.abs(stamps[index] - targets)
 
 
-def synchronise(streams: dict[str, np.ndarray], start_ns: int, end_ns: int, period_ns: int,
-                tolerance_ns: int, anchor: str, min_length: int) -> tuple[list[SyncedRun], int]:
-    """Runs of complete grid points in [start_ns, end_ns]; also how many grid points were dropped."""
-    anchor_stamps = streams[anchor]
+def grid(anchor_stamps: np.ndarray, start_ns: int, end_ns: int, period_ns: int, tolerance_ns: int) -> np.ndarray:
+    """Grid times over [start_ns, end_ns]: from the segment's start when the anchor stream has a
+    message there, else from its first message inside; empty when it has none."""
     inside = anchor_stamps[(anchor_stamps >= start_ns - tolerance_ns) & (anchor_stamps <= end_ns + tolerance_ns)]
     if inside.size == 0:
-        return [], 0
-    # The grid starts at the segment's start when the anchor stream has a message there, else at its first.
+        return np.zeros(0, dtype=np.int64)
     first = start_ns if abs(int(inside[0]) - start_ns) <= tolerance_ns else int(inside[0])
     last = min(end_ns, int(inside[-1]))
-    grid = np.arange(first, last + tolerance_ns + 1, period_ns, dtype=np.int64)
-    indices, errors = {}, {}
-    complete = np.ones(grid.shape, dtype=bool)
-    for name, stamps in streams.items():
-        indices[name], errors[name] = nearest(stamps, grid)
-        complete &= errors[name] <= tolerance_ns
-    runs, dropped = [], int((~complete).sum())
-    # Split at incomplete grid points into maximal runs of complete ones.
+    return np.arange(first, last + tolerance_ns + 1, period_ns, dtype=np.int64)
+
+
+@dataclass
+class Run:
+    """Consecutive complete grid points: ``begin:stop`` into the grid."""
+
+    begin: int
+    stop: int
+
+    def __len__(self) -> int:
+        return self.stop - self.begin
+
+
+def complete_runs(complete: np.ndarray, min_length: int) -> tuple[list[Run], int]:
+    """Maximal runs of complete grid points of at least ``min_length``; also how many points were dropped."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(np.int8), [0]])))
+    runs, dropped = [], int((~complete).sum())
     for begin, stop in zip(edges[::2], edges[1::2]):
         if stop - begin < min_length:
             dropped += int(stop - begin)
-            continue
-        runs.append(SyncedRun(grid, indices, errors).slice(begin, stop))
+        else:
+            runs.append(Run(int(begin), int(stop)))
     return runs, dropped
+
+
+def error_summary_ms(errors_ns: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Mean and max distance of each stream's nearest message from the grid times, in ms."""
+    return {name: {"mean": float(err.mean() / 1e6), "max": float(err.max() / 1e6)} for name, err in errors_ns.items()}

@@ -27,6 +27,7 @@ from tfrecord.reader import tfrecord_iterator
 
 from vidpred_ros.data.format import Episode, EpisodeInfo
 from vidpred_ros.data.preprocess import crop_and_resize
+from vidpred_ros.data.vectors import POSE_FIELDS, VectorField
 from vidpred_ros.errors import InputError
 
 
@@ -36,16 +37,28 @@ class TFRecordFormat:
     image_key: str
     state_key: str
     action_key: str
-    state_dim: int
-    action_dim: int
+    state_fields: tuple[VectorField, ...]
+    action_fields: tuple[VectorField, ...]
     raw_image_shape: tuple[int, int, int] | None  # None: encoded (JPEG/PNG)
 
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_fields)
 
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_fields)
+
+
+#: BAIR's end-effector position is in metres; its 4-D action (planar and vertical motion, gripper) is
+#: documented only loosely, so its fields are named by index and normalised with the metre floor.
+BAIR_POSITION = tuple(VectorField(name, "m") for name in ("x", "y", "z"))
+BAIR_ACTION = tuple(VectorField(f"action_{i}", "m") for i in range(4))
 FORMATS = {
     "push": TFRecordFormat("push", "move/{i}/image/encoded", "move/{i}/endeffector/vec_pitch_yaw",
-                           "move/{i}/commanded_pose/vec_pitch_yaw", 5, 5, None),
-    "bair": TFRecordFormat("bair", "{i}/image_main/encoded", "{i}/endeffector_pos", "{i}/action", 3, 4,
-                           (64, 64, 3)),
+                           "move/{i}/commanded_pose/vec_pitch_yaw", POSE_FIELDS, POSE_FIELDS, None),
+    "bair": TFRecordFormat("bair", "{i}/image_main/encoded", "{i}/endeffector_pos", "{i}/action", BAIR_POSITION,
+                           BAIR_ACTION, (64, 64, 3)),
 }
 
 

@@ -1,6 +1,6 @@
-"""The 5-D state and action vectors, derived from gripper poses (the paper's "vec_pitch_yaw").
+"""State and action vectors: their layouts, units, and the 5-D pose layout of the paper.
 
-state  = measured gripper pose   -> [x, y, z, pitch, yaw]
+state  = measured gripper pose   -> [x, y, z, pitch, yaw]   (the paper's "vec_pitch_yaw")
 action = commanded gripper pose  -> [x, y, z, pitch, yaw]
 
 Position in metres in the robot's base frame. ``pitch`` is the angle of the
@@ -8,17 +8,46 @@ tool's pointing axis (its z axis) below the horizontal, so a tool pointing
 straight down has pitch = pi/2; ``yaw`` is the heading of the tool's x axis
 about the vertical, in (-pi, pi]. Both stay away from their wrap-around for a
 tool held downwards with its x axis roughly along +x, as the simulator does.
-This module is the one owner of that layout.
+This module is the one owner of that layout, of the units of every vector
+field, and of the normalisation floor per unit. A joint-space robot's vectors
+are its joint positions (``vidpred_ros.data.robot``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from vidpred_ros.errors import InputError
 from vidpred_ros.messages import pose_to_arrays
 
-VECTOR_FIELDS = ("x", "y", "z", "pitch", "yaw")
-VECTOR_DIM = len(VECTOR_FIELDS)
+
+@dataclass(frozen=True)
+class VectorField:
+    name: str
+    unit: str    # "m" or "rad"
+
+
+POSE_FIELDS = (VectorField("x", "m"), VectorField("y", "m"), VectorField("z", "m"), VectorField("pitch", "rad"),
+               VectorField("yaw", "rad"))
+VECTOR_DIM = len(POSE_FIELDS)
+
+#: The smallest standard deviation a dimension is normalised by, per unit. A dimension that barely
+#: moves in the training data (the pitch of a tool held down: std ~3e-4 rad) would otherwise turn a
+#: small offset between measured and commanded values (0.03 rad) into dozens of standard deviations
+#: at the model's input. A centimetre and about a degree are below what a push changes.
+NORMALISATION_FLOOR = {"m": 0.01, "rad": 0.02}
+
+
+def normalisation_scale(std: tuple[float, ...], fields: tuple[VectorField, ...]) -> tuple[float, ...]:
+    """The std a model divides each dimension by: the data's, but never below its unit's floor."""
+    if len(std) != len(fields):
+        raise InputError(f"{len(std)} standard deviations for {len(fields)} vector fields")
+    unknown = sorted({f.unit for f in fields} - set(NORMALISATION_FLOOR))
+    if unknown:
+        raise InputError(f"vector field unit(s) {unknown} are not one of {sorted(NORMALISATION_FLOOR)}")
+    return tuple(max(float(s), NORMALISATION_FLOOR[f.unit]) for s, f in zip(std, fields))
 
 
 def quaternion_to_matrix(quaternion: np.ndarray) -> np.ndarray:

@@ -70,6 +70,10 @@ class ModelConfig:
     state_std: tuple[float, ...] = field(default=())
     action_mean: tuple[float, ...] = field(default=())
     action_std: tuple[float, ...] = field(default=())
+    #: The vector layouts the model was trained on (``data.vectors``); empty where unknown. A node
+    #: refuses a robot mapping whose layout differs.
+    state_names: tuple[str, ...] = field(default=())
+    action_names: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
         _check_choice("kind", self.kind, KINDS)
@@ -94,6 +98,11 @@ class ModelConfig:
                 raise InputError(f"{prefix}_std must be positive, got {std}")
             object.__setattr__(self, f"{prefix}_mean", mean)
             object.__setattr__(self, f"{prefix}_std", std)
+        for prefix, dim in (("state", self.state_dim), ("action", self.action_dim)):
+            names = tuple(str(n) for n in getattr(self, f"{prefix}_names"))
+            if names and len(names) != dim:
+                raise InputError(f"{prefix}_names must have {prefix}_dim={dim} entries, got {list(names)}")
+            object.__setattr__(self, f"{prefix}_names", names)
         if self.drop_last_transform and self.kind not in ("cdna", "stp"):
             raise InputError(f"drop_last_transform ('faithful') applies to cdna and stp, not kind={self.kind!r}")
 

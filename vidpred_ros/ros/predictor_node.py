@@ -5,9 +5,11 @@ core (``vidpred_ros.serve``). Sensor callbacks and the service live in separate
 callback groups under a MultiThreadedExecutor, so images and poses keep
 arriving while a prediction runs.
 
-Topics (defaults from ``vidpred_ros.topics.Topics``, remap them): the camera
-(sensor_msgs/Image, best effort), the measured and commanded gripper poses
-(geometry_msgs/PoseStamped). Parameters: ``vidpred_ros.serve.core.ServeOptions``. Published, reliable:
+Subscriptions follow the robot mapping (parameter ``robot``, ``data.robot``): the
+camera (Image or CompressedImage), and the state and action streams
+(PoseStamped, /tf + /tf_static, or JointState), all best effort except the
+latched /tf_static; remap them as usual. Parameters:
+``vidpred_ros.serve.core.ServeOptions``. Published, reliable:
 ``~/prediction/frames`` (one Image per predicted step of candidate 0),
 ``~/prediction/masks`` (its background mask, mono8) and ``~/prediction/mosaic``
 (the whole predicted sequence side by side, over its background masks).
@@ -16,6 +18,7 @@ Topics (defaults from ``vidpred_ros.topics.Topics``, remap them): the camera
 from __future__ import annotations
 
 import array
+import functools
 import threading
 import time
 
@@ -23,14 +26,16 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Image
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CompressedImage, Image, JointState
+from tf2_msgs.msg import TFMessage
 
 from vidpred_ros import assets
 from vidpred_ros.data.preprocess import crop_and_resize, model_to_camera_pixels
+from vidpred_ros.data.robot import RobotMapping
 from vidpred_ros.data.vectors import next_state_actions, pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb, ns_to_stamp_fields, stamp_to_ns
+from vidpred_ros.messages import image_to_rgb, message_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
@@ -38,9 +43,11 @@ from vidpred_ros.ros.runner import run_node
 from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
 from vidpred_ros.srv import PredictActions
-from vidpred_ros.topics import Topics
 
-TOPICS = Topics()
+#: The message classes a robot mapping may name.
+MESSAGE_TYPES = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage,
+                 "geometry_msgs/msg/PoseStamped": PoseStamped, "sensor_msgs/msg/JointState": JointState,
+                 "tf2_msgs/msg/TFMessage": TFMessage}
 
 
 class PredictorNode(Node):
@@ -50,22 +57,30 @@ class PredictorNode(Node):
         options: ServeOptions = declare_options(self, ServeOptions)
         checkpoint = assets.model_path(options.model)
         model = load_model(checkpoint)
-        self.core = PredictorCore(model, options)
         config = model.config
+        self.mapping = RobotMapping.load(options.robot)
+        self.mapping.check_vectors(config.state_names, config.action_names, config.state_dim, config.action_dim,
+                                   f"model {checkpoint}")
+        self.core = PredictorCore(model, options)
         self.period_ns = round(1e9 / config.frame_rate_hz)
-        self.buffer = ContextBuffer(config.context_frames, config.image_size, self.period_ns,
-                                    round(options.sync_tolerance * 1e9))
+        self.buffer = ContextBuffer(self.mapping, config.context_frames, config.image_size, self.period_ns,
+                                    options.window)
         self.max_age_ns = round(options.context_max_age * 1e9)
         self.frame_id = options.frame_id
         self.lock = threading.Lock()
         warm = self.core.warm_up()
 
         sensors, service = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
-        self.create_subscription(Image, TOPICS.image, self.on_image, qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(PoseStamped, TOPICS.pose, self.on_pose, qos_profile_sensor_data,
+        camera = self.mapping.camera
+        self.create_subscription(MESSAGE_TYPES[camera.type], camera.topic, self.on_image, qos_profile_sensor_data,
                                  callback_group=sensors)
-        self.create_subscription(PoseStamped, TOPICS.command, self.on_command, qos_profile_sensor_data,
-                                 callback_group=sensors)
+        # /tf_static is latched (transient local): a late subscriber still gets the fixed links.
+        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for topic, msgtype in self.buffer.streams.topics().items():
+            self.create_subscription(MESSAGE_TYPES[msgtype], topic, functools.partial(self.on_stream, topic),
+                                     latched if topic == "/tf_static" else qos_profile_sensor_data,
+                                     callback_group=sensors)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.frames_pub = self.create_publisher(Image, "~/prediction/frames", reliable)
         self.masks_pub = self.create_publisher(Image, "~/prediction/masks", reliable)
@@ -73,25 +88,25 @@ class PredictorNode(Node):
         self.create_service(PredictActions, "~/predict", self.on_predict, callback_group=service)
         self.get_logger().info(f"serving {config.name}/{config.preset} from {checkpoint} on {options.device} "
                                f"(warm-up {warm:.2f} s); context {config.context_frames} frames "
-                               f"at {config.frame_rate_hz:g} Hz")
+                               f"at {config.frame_rate_hz:g} Hz; robot {self.mapping.name}: camera {camera.topic}, "
+                               f"state {self.mapping.state.describe()}, action {self.mapping.action.describe()}")
 
     # -- sensors -----------------------------------------------------------------------------
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, msg) -> None:
         try:
-            rgb = image_to_rgb(msg)
+            rgb = message_to_rgb(msg, self.mapping.camera.type)
         except InputError as error:
             self.get_logger().warning(f"image dropped: {error}", throttle_duration_sec=5.0)
             return
         with self.lock:
             self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb)
 
-    def on_pose(self, msg: PoseStamped) -> None:
-        with self.lock:
-            self.buffer.add_state(stamp_to_ns(msg.header.stamp), pose_message_to_vector(msg))
-
-    def on_command(self, msg: PoseStamped) -> None:
-        with self.lock:
-            self.buffer.add_command(stamp_to_ns(msg.header.stamp), pose_message_to_vector(msg))
+    def on_stream(self, topic: str, msg) -> None:
+        try:
+            with self.lock:
+                self.buffer.streams.add(topic, msg)
+        except InputError as error:
+            self.get_logger().warning(f"{topic} message dropped: {error}", throttle_duration_sec=5.0)
 
     # -- service -----------------------------------------------------------------------------
     def _prediction_context(self, request) -> Context:
@@ -101,6 +116,9 @@ class PredictorNode(Node):
                 return self.buffer.context(now, self.max_age_ns)
         config = self.core.config
         k = config.context_frames
+        if self.mapping.state.source == "joints":
+            raise InputError("an explicit context takes poses, but this robot's state is joint positions; "
+                             "leave context_images and context_poses empty to use the live context")
         if len(request.context_images) != k or len(request.context_poses) != k:
             raise InputError(f"explicit context needs {k} context_images and {k} context_poses, got "
                              f"{len(request.context_images)} and {len(request.context_poses)}")

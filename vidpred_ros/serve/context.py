@@ -1,11 +1,13 @@
-"""The live context: the last K frames and states, sampled at the model's training rate.
+"""The live context: the last K frames, states and actions, sampled at the model's training rate.
 
 Camera images are preprocessed on arrival (the converter's crop and resize, so
 the node sees what training saw) and kept for a short history with their header
-stamps, as are measured and commanded poses. A context is taken at the newest
-image and reaches back in steps of the training period (100 ms at 10 Hz), each
-stream's nearest message within the sync tolerance, so a 30 Hz camera still
-gives context frames 100 ms apart.
+stamps; state and action messages go into the robot mapping's streams
+(``data.streams``), the converter's own resampling. A context is a grid of K
+times 100 ms apart (at 10 Hz) ending at an image: images nearest within the
+sync tolerance, states and actions interpolated. It ends at the newest image for
+which everything is there (the newest may have arrived before its pose; a
+dropped camera frame leaves an older one), and names what is missing otherwise.
 """
 
 from __future__ import annotations
@@ -16,80 +18,71 @@ from dataclasses import dataclass
 import numpy as np
 
 from vidpred_ros.data.preprocess import crop_and_resize
+from vidpred_ros.data.robot import RobotMapping
+from vidpred_ros.data.streams import RobotStreams
 from vidpred_ros.data.sync import nearest
-from vidpred_ros.data.vectors import next_state_actions
+from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
+
+#: How many of the newest images are tried as the context's last frame.
+ANCHORS_TRIED = 8
 
 
 @dataclass
 class Context:
     frames: np.ndarray        # (K, S, S, 3) uint8, preprocessed
     states: np.ndarray        # (K, D) float32
-    actions: np.ndarray       # (K-1, A) float32, commanded poses between the context frames
+    actions: np.ndarray       # (K-1, A) float32, the actions between the context frames
     stamp_ns: int             # of the newest context frame
-    sync_error_ms: float      # the worst stream's distance from its grid point
+    sync_error_ms: float      # the worst image's distance from its grid time
     camera_size: tuple[int, int]  # (width, height) of the camera images before preprocessing
 
 
 class ContextBuffer:
-    """Thread-compatible history of preprocessed images and pose vectors (callers hold a lock)."""
+    """Thread-compatible history of preprocessed images and robot streams (callers hold a lock)."""
 
-    def __init__(self, context_frames: int, image_size: int, period_ns: int, tolerance_ns: int,
-                 history_s: float = 3.0, max_rate_hz: float = 100.0):
+    def __init__(self, mapping: RobotMapping, context_frames: int, image_size: int, period_ns: int, window: Window,
+                 history_s: float = 3.0, max_camera_hz: float = 100.0):
         self.context_frames, self.image_size = context_frames, image_size
-        self.period_ns, self.tolerance_ns = period_ns, tolerance_ns
-        length = int(history_s * max_rate_hz)
-        self.images: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
+        self.period_ns, self.window = period_ns, window
+        self.images: deque[tuple[int, np.ndarray]] = deque(maxlen=int(history_s * max_camera_hz))
         self.camera_size = (0, 0)
-        self.states: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
-        self.commands: deque[tuple[int, np.ndarray]] = deque(maxlen=length)
+        self.streams = RobotStreams(mapping, history_ns=round(history_s * 1e9))
 
     def add_image(self, stamp_ns: int, rgb: np.ndarray) -> None:
         self.images.append((stamp_ns, crop_and_resize(rgb, self.image_size)))
         self.camera_size = (int(rgb.shape[1]), int(rgb.shape[0]))
 
-    def add_state(self, stamp_ns: int, vector: np.ndarray) -> None:
-        self.states.append((stamp_ns, np.asarray(vector, dtype=np.float32)))
-
-    def add_command(self, stamp_ns: int, vector: np.ndarray) -> None:
-        self.commands.append((stamp_ns, np.asarray(vector, dtype=np.float32)))
-
     def context(self, now_ns: int, max_age_ns: int) -> Context:
         """The newest complete context; InputError says what is missing or stale."""
-        k = self.context_frames
-        if not self.images or not self.states:
-            raise InputError(f"no context yet: received {len(self.images)} image(s) and {len(self.states)} "
-                             f"pose(s); is the camera publishing and the pose topic remapped?")
-        # The newest image that the pose stream has caught up with (poses may arrive just after it).
-        newest_state = max(stamp for stamp, _ in self.states)
-        covered = [stamp for stamp, _ in self.images if stamp <= newest_state + self.tolerance_ns]
-        newest = max(covered) if covered else max(stamp for stamp, _ in self.images)
-        age = now_ns - newest
-        if age > max_age_ns:
-            raise InputError(f"context is stale: the newest image is {age / 1e9:.2f} s old "
+        state = self.streams.mapping.state
+        if not self.images or self.streams.count(state) == 0:
+            raise InputError(f"no context yet: received {len(self.images)} image(s) and "
+                             f"{self.streams.count(state)} state message(s) ({state.describe()}); "
+                             f"is the camera publishing and the robot mapping right?")
+        ordered = sorted(self.images, key=lambda item: item[0])
+        stamps = np.array([s for s, _ in ordered], dtype=np.int64)
+        fresh = stamps[stamps >= now_ns - max_age_ns][::-1][:ANCHORS_TRIED]
+        if fresh.size == 0:
+            raise InputError(f"context is stale: the newest image is {(now_ns - stamps[-1]) / 1e9:.2f} s old "
                              f"(limit {max_age_ns / 1e9:.2f} s)")
-        grid = newest - self.period_ns * np.arange(k - 1, -1, -1, dtype=np.int64)
-        picks, worst = {}, 0
-        for name, stream in (("image", self.images), ("state", self.states)):
-            stamps = np.array(sorted(s for s, _ in stream), dtype=np.int64)
+        k, tolerance = self.context_frames, self.window.tolerance_ns
+        problem = ""
+        for anchor in fresh:
+            grid = anchor - self.period_ns * np.arange(k - 1, -1, -1, dtype=np.int64)
+            where = lambda mask: ", ".join(f"{(g - anchor) / 1e6:+.0f} ms" for g in grid[mask])  # noqa: E731
             index, error = nearest(stamps, grid)
-            if np.any(error > self.tolerance_ns):
-                missing = [f"{(g - newest) / 1e6:+.0f} ms" for g, e in zip(grid, error) if e > self.tolerance_ns]
-                raise InputError(f"no {name} within {self.tolerance_ns / 1e6:.0f} ms of context time(s) "
-                                 f"{', '.join(missing)} (relative to the newest image)")
-            ordered = sorted(stream, key=lambda item: item[0])
-            picks[name] = [ordered[i][1] for i in index]
-            worst = max(worst, int(error.max()))
-        states = np.stack(picks["state"])
-        actions = self._context_actions(grid, states)
-        return Context(np.stack(picks["image"]), states, actions, int(newest), worst / 1e6, self.camera_size)
-
-    def _context_actions(self, grid: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Commanded poses at the first K-1 grid times; without a command stream, the next measured pose."""
-        if self.commands:
-            stamps = np.array(sorted(s for s, _ in self.commands), dtype=np.int64)
-            index, error = nearest(stamps, grid[:-1])
-            if np.all(error <= self.tolerance_ns):
-                ordered = sorted(self.commands, key=lambda item: item[0])
-                return np.stack([ordered[i][1] for i in index]) if len(index) else states[:0]
-        return next_state_actions(states)
+            states, state_ok = self.streams.states(grid, self.window)
+            actions, action_ok = self.streams.actions(grid[:-1], self.window, self.period_ns)
+            if np.any(error > tolerance):
+                problem = f"no image within {tolerance / 1e6:.0f} ms of context time(s) {where(error > tolerance)}"
+            elif not state_ok.all():
+                problem = (f"no state ({state.describe()}) at context time(s) {where(~state_ok)}: a gap longer than "
+                           f"{self.window.bridge_ns / 1e6:.0f} ms, or no message yet")
+            elif not action_ok.all():
+                problem = (f"no action ({self.streams.mapping.action.describe()}) at context time(s) "
+                           f"{where(np.append(~action_ok, False))}")
+            else:
+                return Context(np.stack([ordered[i][1] for i in index]), states, actions, int(anchor),
+                               float(error.max()) / 1e6, self.camera_size)
+        raise InputError(f"{problem} (relative to the newest usable image; tried the {fresh.size} newest)")

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, to_model_input
+from vidpred_ros.data.sync import bridge_option, tolerance_option
+from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.network import Predictor
 from vidpred_ros.options import check, option
@@ -50,16 +52,27 @@ class ServeOptions:
     """How a model is served: the predictor node's parameters, declared from here."""
 
     model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
+    robot: str = option("sim", "robot mapping (camera, state and action streams): a shipped name or a YAML file; "
+                               "the model must have been trained on the same vector layout")
     device: str = option("cpu", "torch device, e.g. cpu or cuda")
     max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
     chunk_size: int = option(256, "candidates imagined at once (bounds memory; 64 is faster on a 2-core CPU)",
                              low=1)
     context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
-    sync_tolerance: float = option(0.03, "seconds a message may be from its grid time", above=0.0)
+    sync_tolerance: float = tolerance_option()
+    sync_bridge: float = bridge_option()
     frame_id: str = option(Topics().camera_frame, "frame of published predictions")
 
     def __post_init__(self) -> None:
         check(self)
+
+    @property
+    def window(self) -> Window:
+        return Window(round(self.sync_tolerance * 1e9), round(self.sync_bridge * 1e9))
+
+    @property
+    def bridge_ns(self) -> int:
+        return self.window.bridge_ns
 
 
 def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_image: np.ndarray | None,

@@ -10,9 +10,9 @@ Topics (names configurable through ``Topics``):
 | /gripper/commanded_pose | geometry_msgs/msg/PoseStamped, commanded | with every motion image |
 | /push/event | std_msgs/msg/String, JSON | at each still, motion start and end |
 
-Push boundaries: ``{"event": "still" | "start" | "end", "push": i, "motion":
-"push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped with
-the motion's first frame, an "end" with its last. Bags are written with
+Push boundaries: ``{"event": "still" | "start" | "end", "stamp_ns": t, "push": i,
+"motion": "push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped
+with the motion's first frame, an "end" with its last. Bags are written with
 ``rosbags`` (Jazzy typestore, bag version 9) into a temporary folder that is
 renamed into place when complete.
 """
@@ -142,7 +142,10 @@ class BagRecorder:
         self.writer.write(connection, ns, TYPESTORE.serialize_cdr(message, connection.msgtype))
 
     def _event(self, ns: int, event: str, record: PushRecord) -> None:
-        text = json.dumps({"event": event, "push": record.index, "motion": record.motion, "objects": self.objects})
+        # The event carries its own stamp: std_msgs/String has no header, and a re-recorded bag replaces
+        # the receive times that would otherwise time it.
+        text = json.dumps({"event": event, "stamp_ns": ns, "push": record.index, "motion": record.motion,
+                           "objects": self.objects})
         self._write(self.topics.events, ns, TYPESTORE.types["std_msgs/msg/String"](data=text))
 
     def _frame(self, frame: Frame, ns: int, commanded: bool) -> None:

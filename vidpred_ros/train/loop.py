@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from vidpred_ros import typed_json
 from vidpred_ros.data.dataset import ShardDataset
+from vidpred_ros.data.vectors import normalisation_scale
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
@@ -92,14 +93,16 @@ def sequence_loss(model_out, frames: torch.Tensor, states: torch.Tensor, context
 
 def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
     """The model a run trains, with the data's image size, vector sizes and normalisation."""
-    manifest, stats = dataset.manifest, dataset.stats
-    # A constant component (e.g. pitch in the simulator) has std 0: leave it unscaled.
-    fix = [s if s > 1e-6 else 1.0 for s in stats.state_std], [s if s > 1e-6 else 1.0 for s in stats.action_std]
-    return ModelConfig.for_name(config.model, config.preset, image_size=manifest.image_size,
-                                state_dim=manifest.state_dim, action_dim=manifest.action_dim,
-                                context_frames=config.context_frames, frame_rate_hz=manifest.frame_rate_hz,
-                                state_mean=stats.state_mean, state_std=tuple(fix[0]),
-                                action_mean=stats.action_mean, action_std=tuple(fix[1]))
+    meta, stats = dataset.manifest.meta, dataset.stats
+    return ModelConfig.for_name(config.model, config.preset, image_size=meta.image_size,
+                                state_dim=meta.state_dim, action_dim=meta.action_dim,
+                                context_frames=config.context_frames, frame_rate_hz=meta.frame_rate_hz,
+                                state_mean=stats.state_mean,
+                                state_std=normalisation_scale(stats.state_std, meta.state_fields),
+                                action_mean=stats.action_mean,
+                                action_std=normalisation_scale(stats.action_std, meta.action_fields),
+                                state_names=tuple(f.name for f in meta.state_fields),
+                                action_names=tuple(f.name for f in meta.action_fields))
 
 
 def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:

@@ -1,0 +1,105 @@
+"""The predictor node serving a TF-based arm for real under rclpy (skipped where ROS 2 is absent).
+
+A peer publishes what such a robot's drivers do: /tf_static (latched), /tf at 100 Hz, a 30 Hz
+CompressedImage camera, no command stream; the node, given the tf_arm layout, builds its context
+from the composed chain and answers ~/predict.
+"""
+
+import io
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+rclpy = pytest.importorskip("rclpy")
+srv = pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+
+from geometry_msgs.msg import TransformStamped  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import CompressedImage  # noqa: E402
+from tf2_msgs.msg import TFMessage  # noqa: E402
+
+from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
+from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
+from vidpred_ros.ros.conversions import set_header  # noqa: E402
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+CAMERA = "/arm/camera/compressed"
+
+
+def transform(stamp: int, parent: str, child: str, x: float) -> TransformStamped:
+    t = TransformStamped()
+    set_header(t, stamp, parent)
+    t.child_frame_id = child
+    t.transform.translation.x = x
+    t.transform.rotation.x, t.transform.rotation.w = 1.0, 0.0  # pointing down
+    return t
+
+
+def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
+    checkpoint = tmp_path / "model.safetensors"
+    save_checkpoint(checkpoint, build_model(ModelConfig.for_name("cdna", "small", state_names=("x", "y", "z", "pitch", "yaw"),
+                                                                 action_names=("x", "y", "z", "pitch", "yaw"))))
+    mapping = tmp_path / "arm.yaml"
+    mapping.write_text(f"camera: {{topic: {CAMERA}, type: sensor_msgs/msg/CompressedImage}}\n"
+                       "state: {source: tf, parent: base_link, child: tool0}\naction: {source: next_state}\n")
+    os.environ["ROS_DOMAIN_ID"] = str(60 + os.getpid() % 50)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    from vidpred_ros.ros.predictor_node import PredictorNode
+    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
+                                                               Parameter("robot", value=str(mapping))])
+    peer = rclpy.create_node("arm_driver", context=context)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        static = peer.create_publisher(TFMessage, "/tf_static", latched)
+        dynamic = peer.create_publisher(TFMessage, "/tf", 100)
+        camera = peer.create_publisher(CompressedImage, CAMERA, qos_profile_sensor_data)
+        buffer = io.BytesIO()
+        Image.fromarray(np.full((48, 64, 3), 120, np.uint8)).save(buffer, format="JPEG")
+        jpeg = buffer.getvalue()
+        static.publish(TFMessage(transforms=[transform(0, "base_link", "shoulder", 0.1)]))
+        start = peer.get_clock().now().nanoseconds
+        for k in range(60):  # 0.6 s: /tf at 100 Hz, the camera every third tick
+            now = start + k * 10_000_000
+            dynamic.publish(TFMessage(transforms=[transform(now, "shoulder", "tool0", 0.3 + 0.001 * k)]))
+            if k % 3 == 0:
+                image = CompressedImage(format="jpeg", data=jpeg)
+                set_header(image, now, "camera")
+                camera.publish(image)
+            time.sleep(0.01)
+        client = peer.create_client(srv.PredictActions, "/predictor/predict")
+        assert client.wait_for_service(timeout_sec=20.0)
+        request = srv.PredictActions.Request()
+        request.actions, request.num_candidates, request.horizon = [0.4, 0.0, 0.1, 1.57, 0.0] * 2, 2, 1
+        future = client.call_async(request)
+        deadline = time.time() + 60
+        while not future.done() and time.time() < deadline:
+            time.sleep(0.02)
+        answer = future.result()
+        assert answer.success, answer.message
+        assert len(answer.states) == 2 * 5 and answer.sync_error_ms <= 30.0
+        # A mapping of another layout than the model's is refused at start-up, naming both.
+        joints = tmp_path / "joints.yaml"
+        joints.write_text(f"camera: {{topic: {CAMERA}, type: sensor_msgs/msg/CompressedImage}}\n"
+                          "state: {source: joints, topic: /joint_states, joints: [a, b]}\naction: {source: next_state}\n")
+        from vidpred_ros.errors import InputError
+        with pytest.raises(InputError, match=r"takes states \['x', 'y', 'z', 'pitch', 'yaw'\].*gives states \['a', 'b'\]"):
+            PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
+                                                                Parameter("robot", value=str(joints))])
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+        rclpy.shutdown(context=context)

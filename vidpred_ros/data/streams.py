@@ -1,0 +1,140 @@
+"""The state and action streams of a robot mapping, kept with their stamps and sampled at grid times.
+
+Shared by the converter (fed every message of a bag) and the predictor node
+(fed live messages, with a bounded history), so both turn the same messages
+into the same vectors at the same times: poses interpolated (linear position,
+slerp orientation), transform chains composed, joints picked by name, and the
+"next state" action derived the same way (``data.vectors.next_state_actions``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from vidpred_ros.data.robot import TF_TOPICS, TF_TYPE, RobotMapping, StreamSpec
+from vidpred_ros.data.tracks import PoseTrack, TransformTree, VectorTrack, Window
+from vidpred_ros.data.vectors import next_state_actions, pose_to_vector
+from vidpred_ros.errors import InputError
+from vidpred_ros.messages import joint_positions, pose_to_arrays, stamp_to_ns, tf_transforms
+
+
+class _Samples:
+    """Stamped rows of one stream; the oldest are dropped beyond ``history_ns`` (None keeps all)."""
+
+    def __init__(self, history_ns: int | None):
+        self.history_ns = history_ns
+        self.rows: deque[tuple[int, np.ndarray]] = deque()
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
+
+    def add(self, stamp_ns: int, row: np.ndarray) -> None:
+        self.rows.append((stamp_ns, row))
+        if self.history_ns is not None:
+            while self.rows and self.rows[0][0] < stamp_ns - self.history_ns:
+                self.rows.popleft()
+        self._arrays = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._arrays is None:
+            stamps = np.array([s for s, _ in self.rows], dtype=np.int64)
+            values = np.stack([r for _, r in self.rows]) if self.rows else np.zeros((0, 0))
+            self._arrays = stamps, values
+        return self._arrays
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+class RobotStreams:
+    """Feed it messages by topic (``add``); sample state and action vectors at grid times."""
+
+    def __init__(self, mapping: RobotMapping, history_ns: int | None = None):
+        self.mapping, self.history_ns = mapping, history_ns
+        self.samples: dict[str, _Samples] = {}
+        self.tf_dynamic: dict[tuple[str, str], _Samples] = {}
+        self.tree = TransformTree()
+
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type of every state and action stream the mapping reads."""
+        out = {}
+        for spec in (self.mapping.state, self.mapping.action):
+            if spec.source == "tf":
+                out.update({topic: TF_TYPE for topic in TF_TOPICS})
+            elif spec.topic:
+                out[spec.topic] = spec.message_type
+        return out
+
+    def add(self, topic: str, msg) -> None:
+        """One deserialised message (rosbags' or rclpy's class) of a topic in ``topics()``."""
+        if topic in TF_TOPICS:
+            for parent, child, stamp, position, quaternion in tf_transforms(msg):
+                if topic == "/tf_static":
+                    self.tree.set_static(parent, child, position, quaternion)
+                else:
+                    self.tf_dynamic.setdefault((parent, child), _Samples(self.history_ns)).add(
+                        stamp, np.concatenate([position, quaternion]))
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        source = next((spec.source for spec in (self.mapping.state, self.mapping.action) if spec.topic == topic), None)
+        if source == "pose":
+            self.add_pose(topic, stamp, *pose_to_arrays(msg))
+        elif source == "joints":
+            try:
+                self.add_values(topic, stamp, joint_positions(msg, self.mapping.state.joints))
+            except InputError as error:
+                raise InputError(f"{topic}: {error}") from None
+
+    def add_pose(self, topic: str, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> None:
+        """A pose of a pose stream, e.g. from a simulator that has no messages."""
+        self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, np.concatenate([position, quaternion]))
+
+    def add_values(self, topic: str, stamp_ns: int, values: np.ndarray) -> None:
+        """Joint positions of a joint stream, in the mapping's order."""
+        self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, np.asarray(values, np.float64))
+
+    def count(self, spec: StreamSpec) -> int:
+        if spec.source == "tf":
+            return sum(len(s) for s in self.tf_dynamic.values()) + len(self.tree.static)
+        return len(self.samples.get(spec.topic, ()))
+
+    def stamps(self, spec: StreamSpec) -> np.ndarray:
+        """Sorted stamps of a stream (a transform chain: of its dynamic edges, merged)."""
+        if spec.source == "tf":
+            parts = [self.tf_dynamic[e].arrays()[0] for e in self._chain(spec) if e in self.tf_dynamic]
+            return np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+        samples = self.samples.get(spec.topic)
+        return np.sort(samples.arrays()[0]) if samples else np.zeros(0, dtype=np.int64)
+
+    def _chain(self, spec: StreamSpec) -> list[tuple[str, str]]:
+        for edge, samples in self.tf_dynamic.items():
+            stamps, rows = samples.arrays()
+            self.tree.set_dynamic(*edge, PoseTrack(stamps, rows[:, :3], rows[:, 3:], f"/tf {edge[0]} -> {edge[1]}"))
+        return self.tree.chain(spec.parent, spec.child)
+
+    def _sample(self, spec: StreamSpec, grid: np.ndarray, window: Window) -> tuple[np.ndarray, np.ndarray]:
+        if spec.source == "tf":
+            self._chain(spec)
+            position, quaternion, valid = self.tree.sample(spec.parent, spec.child, grid, window)
+            return pose_to_vector(position, quaternion), valid
+        samples = self.samples.get(spec.topic)
+        if samples is None:
+            return np.zeros((len(grid), len(self.mapping.state_fields)), np.float32), np.zeros(len(grid), bool)
+        stamps, rows = samples.arrays()
+        if spec.source == "pose":
+            position, quaternion, valid = PoseTrack(stamps, rows[:, :3], rows[:, 3:], spec.topic).sample(grid, window)
+            return pose_to_vector(position, quaternion), valid
+        values, valid = VectorTrack(stamps, rows, spec.topic).sample(grid, window)
+        return values.astype(np.float32), valid
+
+    def states(self, grid: np.ndarray, window: Window) -> tuple[np.ndarray, np.ndarray]:
+        """(T, D) float32 state vectors at the grid times, and which are valid."""
+        return self._sample(self.mapping.state, grid, window)
+
+    def actions(self, grid: np.ndarray, window: Window, period_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """(T, A) float32 action vectors at the grid times: the commanded stream, or the next state."""
+        if self.mapping.action.source == "next_state":
+            grid = np.asarray(grid, dtype=np.int64)
+            states, valid = self.states(np.append(grid, grid[-1] + period_ns) if grid.size else grid, window)
+            return next_state_actions(states), valid[1:] & valid[:-1]
+        return self._sample(self.mapping.action, grid, window)
