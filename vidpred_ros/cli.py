@@ -329,17 +329,20 @@ class Claims(Verb):
                             help="shards of seen and novel test pushes")
         parser.add_argument("--out", type=Path, default=Path("runs/claims"), help="one run folder per model")
         add_flags(parser, ClaimsOptions)
+        parser.add_argument("--plot", type=Path, default=None, help="write the PSNR and motion curves to this PNG")
         parser.add_argument("--quiet", action="store_true")
         parser.add_argument("overrides", nargs="*", metavar="key=value", help="override training settings")
 
     def run(self, args):
-        from vidpred_ros.train.claims import ClaimsOptions, claims_table, run_claims
+        from vidpred_ros.train.claims import ClaimsOptions, claims_table, plot_claims, run_claims
         from vidpred_ros.train.config import TrainConfig
 
         options = from_flags(ClaimsOptions, args)
         base = TrainConfig.load(options.config, list(args.overrides))
         summary = run_claims(args.train, args.test, args.out, base, models=options.models,
                              horizon=options.horizon, progress=not args.quiet)
+        if args.plot:
+            plot_claims(summary, args.plot)
         if args.json:
             _print(summary, True)
         else:

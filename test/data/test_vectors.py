@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from vidpred_ros.data.vectors import pose_to_vector, quaternion_to_matrix
+from vidpred_ros.errors import InputError
 
 
 def test_quaternion_matrix_is_a_rotation() -> None:
@@ -21,3 +22,23 @@ def test_pose_to_vector(quaternion, pitch, yaw) -> None:
     vector = pose_to_vector(np.array([1.0, 2.0, 3.0]), np.array(quaternion, dtype=float))
     assert vector.dtype == np.float32 and vector.shape == (5,)
     np.testing.assert_allclose(vector, [1, 2, 3, pitch, yaw], atol=1e-6)
+
+
+def test_counterfactuals_start_at_the_last_commanded_pose() -> None:
+    from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
+
+    # Context of 2 frames: the measured state lags the command by 2 cm and 0.03 rad of pitch.
+    states = np.array([[0.48, 0.0, 0.1, 1.54, 0.0], [0.49, 0.0, 0.1, 1.54, 0.0], [0.50, 0, 0.1, 1.54, 0]])
+    actions = np.array([[0.51, 0.0, 0.1, 1.57, 0.0], [0.52, 0.0, 0.1, 1.57, 0.0], [0.53, 0.0, 0.1, 1.57, 0.0]])
+    origin = counterfactual_origin(states, actions, context_frames=2)
+    np.testing.assert_array_equal(origin, actions[0])          # the command that led to the last context frame
+    recorded = actions[1:]
+    np.testing.assert_array_equal(counterfactual("zero", recorded, origin), [actions[0], actions[0]])
+    np.testing.assert_allclose(counterfactual("scale:1.5", recorded, origin)[:, 0], [0.525, 0.54])
+    np.testing.assert_allclose(counterfactual("scale:1.5", recorded, origin)[:, 3], 1.57)  # pitch held: no jump
+    assert counterfactual("recorded", recorded, origin) is recorded
+    batch = counterfactual("zero", np.stack([recorded] * 4), np.stack([origin] * 4))
+    assert batch.shape == (4, 2, 5)
+    np.testing.assert_array_equal(counterfactual_origin(states, actions, context_frames=1), states[0])
+    with pytest.raises(InputError, match="unknown action set 'reverse'"):
+        counterfactual("reverse", recorded, origin)

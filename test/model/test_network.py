@@ -29,10 +29,15 @@ def test_paper_parameter_counts_match_reference(name: str, expected: float) -> N
 
 
 def test_paper_preset_cost_and_small_preset_at_most_a_sixteenth() -> None:
+    original = model_info(build_model(ModelConfig.for_name("cdna-deconv", "paper")))  # the 2016 layers
+    assert original["macs_per_frame"] == pytest.approx(1.75e9, rel=0.02)
+    assert original["macs_by_layer"]["lstm7.gates"] == pytest.approx(0.42e9, rel=0.01)
+    assert original["convlstm_share"] > 0.94
+    # Resize-convolutions work at the output resolution: 4x the three upsampling layers' cost.
     paper = model_info(build_model(ModelConfig.for_name("cdna", "paper")))
-    assert paper["macs_per_frame"] == pytest.approx(1.75e9, rel=0.02)
-    assert paper["macs_by_layer"]["lstm7.gates"] == pytest.approx(0.42e9, rel=0.01)
-    assert paper["convlstm_share"] > 0.94
+    upsampling = sum(original["macs_by_layer"][f"enc{i}"] for i in (4, 5, 6))
+    assert paper["macs_per_frame"] == original["macs_per_frame"] + 3 * upsampling
+    assert paper["macs_per_frame"] == pytest.approx(1.97e9, rel=0.01)
     for name in ("cdna", "dna", "stp", "raw", "diff"):
         big = macs_per_frame(build_model(ModelConfig.for_name(name, "paper")))["total"]
         small = macs_per_frame(build_model(ModelConfig.for_name(name, "small")))["total"]

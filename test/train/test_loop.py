@@ -121,9 +121,32 @@ def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
 def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards: Path) -> None:
     from vidpred_ros.cli import main
     args = ["claims", "--train", str(tiny_shards), "--test", str(tiny_shards), "--out", str(tmp_path / "claims"),
-            "--models", "cdna,raw", "--horizon", "6", "--quiet"] + [f"{k}={v}" for k, v in BASE.items()
-                                                                   if k not in ("model",)] + ["iterations=2"]
+            "--models", "cdna,raw,cdna-noaction", "--horizon", "10", "--plot", str(tmp_path / "claims.png"),
+            "--quiet"] + [f"{k}={v}" for k, v in BASE.items() if k not in ("model",)] + ["iterations=2"]
     assert main(args) == 0
     table = capsys.readouterr().out
-    assert [line.split()[0] for line in table.splitlines()[2:]] == ["cdna", "raw", "copy"]
+    rows, claims = table.split("\n\n")
+    assert [line.split()[0] for line in rows.splitlines()[2:]] == ["cdna", "raw", "cdna-noaction", "copy"]
+    assert "cdna beats copy-last-frame at every step (seen)" in claims and "cdna without actions" in claims
+    assert "beats raw (seen): mean PSNR gap" in claims and "background mask on static pixels" in claims
+    assert (tmp_path / "claims.png").stat().st_size > 10_000
     assert main(args) == 0  # finished runs are not trained again
+
+
+def test_fidelity_of_a_model_that_copies_through_its_background_mask(tiny_shards: Path) -> None:
+    """All mask weight on the background: static pixels fully copied, no motion under any action set."""
+    from vidpred_ros.data.dataset import ShardDataset
+    from vidpred_ros.model import ModelConfig, build_model
+    from vidpred_ros.train.evaluate import ACTION_SETS, fidelity
+
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16)).eval()
+    with torch.no_grad():
+        model.mask_logits.weight.zero_()
+        model.mask_logits.bias.copy_(torch.tensor([30.0] + [0.0] * (model.num_masks - 1)))
+    data = ShardDataset(tiny_shards, 8, "all", stride=10**9)
+    result = fidelity(model, data, context=2, batch_size=4, device=torch.device("cpu"))
+    for kind in ACTION_SETS:
+        assert max(result.motion_energy[kind]) < 1e-6
+    assert result.background_static > 0.999 and result.copy_static > 0.999
+    assert result.mask_nyquist < 1e-6
+    assert len(result.action_psnr["zero"]) == 6

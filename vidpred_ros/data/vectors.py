@@ -85,3 +85,33 @@ def next_state_actions(states: np.ndarray) -> np.ndarray:
     (K - 1, D) actions. The one owner of this rule, for the converter and the node.
     """
     return np.asarray(states)[1:]
+
+
+def counterfactual_origin(states: np.ndarray, actions: np.ndarray, context_frames: int) -> np.ndarray:
+    """Where counterfactual actions start: the last commanded pose of the context (the action that led
+    to its last frame); with a single context frame, its state. (..., T, D) arrays, one origin each.
+
+    Not the last measured state: actions are absolute commanded poses, and a controller's command
+    differs from where the tool is (a tool held down: 0.03 rad of pitch, 1-2 cm of lag), so holding
+    the measured pose would command a motion.
+    """
+    if context_frames >= 2:
+        return np.asarray(actions)[..., context_frames - 2, :]
+    return np.asarray(states)[..., 0, :]
+
+
+def counterfactual(kind: str, recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """One action set (..., T, A) of absolute commanded poses: "recorded", "zero" (hold ``origin``, the
+    last commanded pose) or "scale:F" (F times each recorded step's offset from ``origin``, (..., A))."""
+    recorded, origin = np.asarray(recorded), np.asarray(origin)[..., None, :]
+    if kind == "recorded":
+        return recorded
+    if kind == "zero":
+        return np.broadcast_to(origin, recorded.shape).copy()
+    if kind.startswith("scale:"):
+        try:
+            factor = float(kind.split(":", 1)[1])
+        except ValueError:
+            raise InputError(f"action set {kind!r}: the factor must be a number, e.g. scale:1.5") from None
+        return origin + factor * (recorded - origin)
+    raise InputError(f"unknown action set {kind!r}; use recorded, zero or scale:F")

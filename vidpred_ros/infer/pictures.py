@@ -3,8 +3,9 @@
 Ground truth, then the prediction under each action set, then the background
 mask (what the model copies from the previous frame) and the strongest
 transformed-image mask, side by side. Action sets are relative to the last
-context state, because the actions are absolute commanded poses: ``zero``
-holds still there, ``scale:1.5`` moves 1.5 times as far as recorded.
+commanded pose of the context, because the actions are absolute commanded
+poses (``data.vectors.counterfactual``): ``zero`` holds it, ``scale:1.5`` moves
+1.5 times as far as recorded.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import torch
 
 from vidpred_ros.data.preprocess import to_model_input
+from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write
 from vidpred_ros.infer.viz import tile_rows, to_uint8, write_gif
@@ -43,21 +45,6 @@ class Picture:
     prediction: Prediction
 
 
-def counterfactual(kind: str, recorded: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """One action set (T, A): "recorded", "zero" (hold still at origin) or "scale:F"."""
-    if kind == "recorded":
-        return recorded
-    if kind == "zero":
-        return np.broadcast_to(origin, recorded.shape).copy()
-    if kind.startswith("scale:"):
-        try:
-            factor = float(kind.split(":", 1)[1])
-        except ValueError:
-            raise InputError(f"action set {kind!r}: the factor must be a number, e.g. scale:1.5") from None
-        return origin + factor * (recorded - origin)
-    raise InputError(f"unknown action set {kind!r}; use recorded, zero or scale:F")
-
-
 def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
                       action_sets: tuple[str, ...], horizon: int) -> Picture:
     """The picture's rows and their labels, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
@@ -66,7 +53,8 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
         raise InputError(f"the episode has {len(images)} frames, fewer than context {k} + horizon {horizon}")
     frames = to_model_input(images[:k + horizon])
     recorded = actions[k - 1:k - 1 + horizon]
-    candidates = np.stack([counterfactual(kind, recorded, states[k - 1]) for kind in action_sets])
+    origin = counterfactual_origin(states, actions, k)
+    candidates = np.stack([counterfactual(kind, recorded, origin) for kind in action_sets])
     prediction = model.rollout(torch.from_numpy(frames[:k]), torch.from_numpy(states[:k].astype(np.float32)),
                                torch.from_numpy(actions[:k - 1].astype(np.float32)),
                                torch.from_numpy(candidates.astype(np.float32)))

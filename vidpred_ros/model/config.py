@@ -36,7 +36,16 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "faithful": {"drop_last_transform": True},
     "gen": {"generate_pixels": True},
     "nogen": {"generate_pixels": False},
+    "deconv": {"upsample": "transposed", "background_init": None},
 }
+
+#: How the decoder doubles its resolution: "resize" (nearest-neighbour x2, then a 3x3 convolution) or
+#: "transposed" (the 2016 code's 3x3 stride-2 transposed convolutions, whose output pixels get 1, 2, 2
+#: or 4 taps by parity and print a checkerboard into the 1x1 mask heads).
+UPSAMPLING = ("resize", "transposed")
+
+#: Fields that checkpoints written before they existed lack, with the value that describes those models.
+ADDED_FIELDS = {"upsample": "transposed", "background_init": None}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -65,6 +74,11 @@ class ModelConfig:
     #: The 2016 code zipped 11 candidate images with 10 masks and silently
     #: dropped the last transform ("faithful"); False uses all ("fixed").
     drop_last_transform: bool = False
+    upsample: str = "resize"
+    #: The background mask's initial weight (the mask head's bias); None: a zero bias, the 2016 code's
+    #: uniform start. Copying a static pixel through the background or through an identity kernel gives
+    #: the same image, so training hardly moves the split between the two from where it starts.
+    background_init: float | None = 0.9
     frame_rate_hz: float = 10.0
     state_mean: tuple[float, ...] = field(default=())
     state_std: tuple[float, ...] = field(default=())
@@ -103,6 +117,9 @@ class ModelConfig:
             if names and len(names) != dim:
                 raise InputError(f"{prefix}_names must have {prefix}_dim={dim} entries, got {list(names)}")
             object.__setattr__(self, f"{prefix}_names", names)
+        _check_choice("upsample", self.upsample, UPSAMPLING)
+        if self.background_init is not None and not 0.0 < self.background_init < 1.0:
+            raise InputError(f"background_init must be in (0, 1) or None, got {self.background_init!r}")
         if self.drop_last_transform and self.kind not in ("cdna", "stp"):
             raise InputError(f"drop_last_transform ('faithful') applies to cdna and stp, not kind={self.kind!r}")
 
@@ -136,6 +153,8 @@ class ModelConfig:
             parts.append("gen")
         if self.kind in ("cdna", "stp") and not self.generate_pixels:
             parts.append("nogen")
+        if self.upsample == "transposed":
+            parts.append("deconv")
         return "-".join(parts)
 
     @property
@@ -154,6 +173,7 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise InputError(f"unknown model config field(s) {unknown}")
+        data = {**ADDED_FIELDS, **data}
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**values)
 

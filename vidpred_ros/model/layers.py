@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 #: tf.contrib.layers.layer_norm's epsilon in the original code.
@@ -49,6 +50,21 @@ class ConvLSTMCell(nn.Module):
         return hidden, (hidden, cell)
 
 
-def upsample(channels: int, bias: bool = True) -> nn.ConvTranspose2d:
-    """3x3 stride-2 transposed conv that doubles H and W ("SAME"), keeping the channel count."""
-    return nn.ConvTranspose2d(channels, channels, 3, stride=2, padding=1, output_padding=1, bias=bias)
+class ResizeConv(nn.Module):
+    """Nearest-neighbour x2, then a 3x3 convolution: every output pixel gets the same nine taps, so no
+    parity pattern is built in (unlike a stride-2 transposed convolution)."""
+
+    def __init__(self, channels: int, bias: bool = True):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, channels, 3, padding=1, bias=bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(F.interpolate(x, scale_factor=2, mode="nearest"))
+
+
+def upsample(channels: int, mode: str, bias: bool = True) -> nn.Module:
+    """A layer that doubles H and W keeping the channel count: ``resize`` or the 2016 code's
+    ``transposed`` 3x3 stride-2 convolution ("SAME")."""
+    if mode == "transposed":
+        return nn.ConvTranspose2d(channels, channels, 3, stride=2, padding=1, output_padding=1, bias=bias)
+    return ResizeConv(channels, bias)

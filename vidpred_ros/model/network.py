@@ -228,15 +228,15 @@ class VideoPredictor(Predictor):
         robot_channels = config.state_dim + config.action_dim if config.use_state else 0
         self.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
         self.lstm5, self.norm5 = ConvLSTMCell(s[3], s[4]), layer_norm(s[4])
-        self.enc4 = upsample(s[4])
+        self.enc4 = upsample(s[4], config.upsample)
         self.lstm6, self.norm6 = ConvLSTMCell(s[4], s[5]), layer_norm(s[5])
         c6 = s[5] + (s[1] if config.skips else 0)
-        self.enc5 = upsample(c6)
+        self.enc5 = upsample(c6, config.upsample)
         self.lstm7, self.norm7 = ConvLSTMCell(c6, s[6]), layer_norm(s[6])
         c7 = s[6] + (s[0] if config.skips else 0)
         # The 2016 release left a ReLU on enc6, enc7 and the mask logits, so the
         # generated image could never be dark; here they are linear.
-        self.enc6 = upsample(c7, bias=False)
+        self.enc6 = upsample(c7, config.upsample, bias=False)
         self.enc6_norm = layer_norm(c7)
 
         generated = config.image_channels if (config.generate_pixels or not config.is_advection) else 0
@@ -260,6 +260,11 @@ class VideoPredictor(Predictor):
         else:
             self.num_masks = 0
         init_xavier(self)
+        if config.is_advection and config.background_init is not None:
+            # Start with the background mask at background_init, the other masks sharing the rest.
+            with torch.no_grad():
+                odds = config.background_init * (self.num_masks - 1) / (1.0 - config.background_init)
+                self.mask_logits.bias[0] = math.log(odds)
         if config.kind == "stp":
             # Start every transformer exactly at the identity map.
             nn.init.zeros_(self.stp_affine.weight)

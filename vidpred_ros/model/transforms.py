@@ -22,27 +22,36 @@ def normalize_kernels(logits: torch.Tensor, dim: int | tuple[int, ...]) -> torch
     return positive / positive.sum(dim=dim, keepdim=True)
 
 
+def shifted_copies(image: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, C, H, W) -> (B, size*size, C, H, W): the zero-padded image shifted by every offset of a
+    size x size window, row-major; copy (i, j) holds I(y + i - r, x + j - r) with r = size // 2."""
+    height, width = image.shape[-2:]
+    r = size // 2
+    padded = F.pad(image, (r, r, r, r))
+    return torch.stack([padded[..., i:i + height, j:j + width] for i in range(size) for j in range(size)], dim=1)
+
+
 def cdna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     """Convolve each sample's image with its own K kernels, same kernel on every colour.
 
     image: (B, C, H, W); kernels: (B, K, k, k) normalised. Returns (B, K, C, H, W).
     Zero padding, as in the original; no per-sample loop. Two equal formulations:
     without gradients (planning) one grouped convolution, samples as groups, is
-    fastest; with gradients a batched matrix product over unfolded patches is,
-    because a grouped convolution's backward pass is ~10x slower on CPU.
+    fastest; with gradients a batched matrix product over the shifted copies of
+    the image is, because a grouped convolution's backward pass is ~10x slower on
+    CPU (and the shifted copies, laid out offset-major, need no transposing copy,
+    unlike ``F.unfold``: 2.3x faster forward and backward).
     """
     batch, channels, height, width = image.shape
     num, size = kernels.shape[1], kernels.shape[-1]
-    # Flipping turns PyTorch's cross-correlation (and unfold's I(x + k)) into the paper's convolution.
+    # Flipping turns PyTorch's cross-correlation (and the shifted copies' I(x + k)) into the paper's convolution.
     flipped = kernels.flip(-1, -2).to(image.dtype)
     if not torch.is_grad_enabled():
         stacked = image.transpose(0, 1)  # (C, B, H, W): colours become the conv batch
         out = F.conv2d(stacked, flipped.reshape(batch * num, 1, size, size), padding=size // 2, groups=batch)
         return out.reshape(channels, batch, num, height, width).permute(1, 2, 0, 3, 4)
-    patches = F.unfold(image, size, padding=size // 2)  # (B, C*k*k, H*W)
-    patches = patches.view(batch, channels, size * size, height * width).transpose(1, 2)
-    out = torch.bmm(flipped.reshape(batch, num, size * size),
-                    patches.reshape(batch, size * size, channels * height * width))
+    copies = shifted_copies(image, size).reshape(batch, size * size, channels * height * width)
+    out = torch.bmm(flipped.reshape(batch, num, size * size), copies)
     return out.view(batch, num, channels, height, width)
 
 
@@ -53,13 +62,11 @@ def dna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     k*k axis laid out row-major over offsets (-r..r, -r..r). Zero padding.
     Returns (B, C, H, W).
     """
-    batch, channels, height, width = image.shape
     size = int(round(kernels.shape[1] ** 0.5))
-    patches = F.unfold(image, size, padding=size // 2)  # (B, C*k*k, H*W): I(x+i-r, y+j-r)
-    patches = patches.view(batch, channels, size * size, height, width)
-    # unfold samples I(x + k); the paper weights I(x - k): reverse the offsets.
-    weights = kernels.flip(1).unsqueeze(1).to(patches.dtype)
-    return (patches * weights).sum(dim=2)
+    copies = shifted_copies(image, size)  # (B, k*k, C, H, W): I(x + i - r, y + j - r)
+    # The copies hold I(x + k); the paper weights I(x - k): reverse the offsets.
+    weights = kernels.flip(1).unsqueeze(2).to(copies.dtype)
+    return (copies * weights).sum(dim=1)
 
 
 def stp_transform(image: torch.Tensor, affines: torch.Tensor) -> torch.Tensor:

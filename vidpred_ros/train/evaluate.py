@@ -16,14 +16,22 @@ import torch
 
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.data.shards import load_manifest
+from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 from vidpred_ros.options import check, option
-from vidpred_ros.train.metrics import psnr, ssim
+from vidpred_ros.train.metrics import nyquist_share, psnr, ssim
 
 ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
+#: The paper's counterfactual action sets: recorded, none, and more of the same motion.
+ACTION_SETS = ("recorded", "zero", "scale:1.5")
+#: A pixel is static where no channel of the ground truth moved more than this from the last context
+#: frame, changing where one moved more than ``CHANGING``.
+STATIC, CHANGING = 0.02, 0.1
+#: A transform copies in place where at least this much of its weight stays on the pixel itself.
+IDENTITY = 0.8
 
 
 @dataclass(frozen=True)
@@ -35,11 +43,25 @@ class StepMetrics:
 
 
 @dataclass(frozen=True)
+class Fidelity:
+    """How a model uses its actions and masks, per predicted step (docs/metrics.md)."""
+
+    motion_energy: dict[str, tuple[float, ...]]    # action set -> mean |prediction - last context frame|
+    action_psnr: dict[str, tuple[float, ...]]      # action set -> PSNR against the recorded future
+    # Pooled over every predicted step's static (or changing) pixels; None without masks or such pixels.
+    background_static: float | None                # mean background mask on static pixels
+    background_changing: float | None              # ... on changing pixels
+    copy_static: float | None                      # background + near-identity transforms, on static pixels
+    mask_nyquist: float | None                     # share of the masks' non-DC energy at the Nyquist row/column
+
+
+@dataclass(frozen=True)
 class GroupResult:
     data: str
     sequences: int
     model: StepMetrics
     copy: StepMetrics
+    fidelity: Fidelity | None = None
 
 
 @dataclass(frozen=True)
@@ -69,6 +91,67 @@ def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batc
     return StepMetrics(tuple(torch.cat(psnrs).mean(0).tolist()), tuple(torch.cat(ssims).mean(0).tolist()))
 
 
+def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
+    """(B, T, H, W) the mask weight of transforms that keep at least IDENTITY of a pixel in place."""
+    config = model.config
+    first = 1 + model.generated_channels      # the first transformed image's mask
+    transformed = masks[:, :, first:]
+    if config.kind == "dna":                  # (B, T, k*k, H, W): the centre of each pixel's kernel
+        centre = transforms[:, :, transforms.shape[2] // 2]
+        return transformed[:, :, 0] * (centre >= IDENTITY)
+    if config.kind == "cdna":                 # (B, T, K, k, k)
+        k = config.kernel_size
+        flags = transforms[:, :, :, k // 2, k // 2] >= IDENTITY
+    else:                                     # stp (B, T, K, 2, 3): within a tenth of a pixel of the identity
+        identity = torch.tensor([[1.0, 0, 0], [0, 1.0, 0]], device=transforms.device)
+        flags = (transforms - identity).abs().amax(dim=(-2, -1)) < 0.2 / config.image_size
+    flags = flags[:, :, :transformed.shape[2]].to(masks.dtype)
+    return (transformed * flags[..., None, None]).sum(dim=2)
+
+
+@torch.no_grad()
+def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
+             device: torch.device) -> Fidelity:
+    """Counterfactual motion and PSNR, and where the masks copy, over the dataset's windows."""
+    energy = {kind: [] for kind in ACTION_SETS}
+    action_psnr = {kind: [] for kind in ACTION_SETS}
+    static, changing, copy, nyquist = [], [], [], []
+    for start in range(0, len(dataset), batch_size):
+        batch = dataset.batch(np.arange(start, min(len(dataset), start + batch_size)))
+        frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
+        last = frames[:, context - 1:context]
+        origin = counterfactual_origin(states.cpu().numpy(), actions.cpu().numpy(), context)
+        for kind in ACTION_SETS:
+            varied = actions.clone()
+            future = counterfactual(kind, actions[:, context - 1:].cpu().numpy(), origin)
+            varied[:, context - 1:] = torch.from_numpy(np.ascontiguousarray(future, np.float32)).to(device)
+            out = model(frames, states, varied, return_masks=kind == "recorded", return_transforms=kind == "recorded")
+            predicted = out.frames[:, context - 1:].float().clamp(0, 1)
+            energy[kind].append((predicted - last).abs().mean(dim=(2, 3, 4)).cpu())
+            action_psnr[kind].append(psnr(predicted, frames[:, context:]).cpu())
+            if kind == "recorded" and out.masks is not None:
+                masks, transforms = out.masks[:, context - 1:].float(), out.transforms[:, context - 1:].float()
+                moved = (frames[:, context:] - last).abs().amax(dim=2)
+                still, moving = (moved < STATIC).float(), (moved > CHANGING).float()
+                background = masks[:, :, 0]
+                in_place = background + _identity_weight(model, masks, transforms)
+                static.append(torch.stack([(background * still).sum(), still.sum()]).cpu())
+                changing.append(torch.stack([(background * moving).sum(), moving.sum()]).cpu())
+                copy.append(torch.stack([(in_place * still).sum(), still.sum()]).cpu())
+                nyquist.append(nyquist_share(masks).flatten().cpu())
+
+    def per_step(values: list[torch.Tensor]) -> tuple[float, ...]:
+        return tuple(torch.cat(values).mean(0).tolist())
+
+    def ratio(parts: list[torch.Tensor]) -> float | None:
+        total = torch.stack(parts).sum(0) if parts else None
+        return None if total is None or total[1] == 0 else float(total[0] / total[1])
+
+    return Fidelity({k: per_step(v) for k, v in energy.items()}, {k: per_step(v) for k, v in action_psnr.items()},
+                    ratio(static), ratio(changing), ratio(copy),
+                    float(torch.cat(nyquist).mean()) if nyquist else None)
+
+
 @dataclass(frozen=True)
 class EvalOptions:
     horizon: int = option(18, "predicted steps (the paper tests to 18)", low=1)
@@ -95,10 +178,11 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
             if len(dataset) == 0:
                 continue
             key = group if group not in groups else f"{group}:{root.name}"
+            dev = torch.device(device)
             groups[key] = GroupResult(
-                str(root), len(dataset),
-                per_step_metrics(model, dataset, config.context_frames, batch_size, torch.device(device)),
-                per_step_metrics(baseline, dataset, config.context_frames, batch_size, torch.device(device)))
+                str(root), len(dataset), per_step_metrics(model, dataset, config.context_frames, batch_size, dev),
+                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev),
+                fidelity(model, dataset, config.context_frames, batch_size, dev) if config.kind != "copy" else None)
     if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
                          f"horizon {horizon}) in {[str(d) for d in data]}")

@@ -42,3 +42,17 @@ def ssim(predicted: torch.Tensor, target: torch.Tensor, window: int = 11, sigma:
     value = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x ** 2 + mu_y ** 2 + c1) * (sxx + syy + c2))
     per_channel = value.mean(dim=(-3, -2, -1)).reshape(*shape[:-2])
     return per_channel.mean(dim=-1)
+
+
+def nyquist_share(images: torch.Tensor) -> torch.Tensor:
+    """(..., H, W) -> (...) the share of each image's non-DC spectral energy at the Nyquist row or column.
+
+    A checkerboard (values alternating by pixel parity) puts all its energy there; natural images
+    and smooth masks very little (ground-truth frames of our data: under 0.1 %).
+    """
+    spectrum = torch.fft.fft2(images.float()).abs().square()
+    height, width = images.shape[-2:]
+    total = spectrum.sum(dim=(-2, -1)) - spectrum[..., 0, 0]
+    nyquist = spectrum[..., height // 2, :].sum(-1) + spectrum[..., :, width // 2].sum(-1) \
+        - spectrum[..., height // 2, width // 2]
+    return nyquist / total.clamp_min(1e-20)
