@@ -54,6 +54,14 @@ def atomic_directory(path: Path, fill: Callable[[Path], None]) -> None:
         raise
 
 
+def remove_staging(folder: Path) -> list[Path]:
+    """Remove the staging and stale folders and temporary files that killed writers left in ``folder``."""
+    left = [p for p in Path(folder).glob(".*") if p.name.endswith((".partial", ".stale")) or ".tmp" in p.name]
+    for path in left:
+        shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+    return left
+
+
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as handle:

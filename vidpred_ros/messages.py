@@ -41,6 +41,8 @@ def image_to_rgb(msg) -> np.ndarray:
         raise InputError(f"image encoding {encoding!r} is not supported; supported: {sorted(ENCODINGS)}")
     channels, depth, order = ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        raise InputError(f"image is {width}x{height}: an image needs pixels")
     row_bytes = width * channels * depth
     data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data.tobytes(),
                          dtype=np.uint8)

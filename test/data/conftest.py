@@ -69,7 +69,8 @@ def write_bag(tmp_path: Path) -> Callable[..., Path]:
     def write(name: str = "bag", pushes: int = 2, push_s: float = 2.0, camera_hz: float = 30.0,
               storage: str = "mcap", compress: bool = False, encoding: str = "rgb8", pad: int = 0,
               compressed: str | None = None, camera_gap: tuple[float, float] | None = None,
-              events: bool = True, state_type: str = "geometry_msgs/msg/PoseStamped") -> Path:
+              events: bool = True, state_type: str = "geometry_msgs/msg/PoseStamped", bad_poses: bool = False,
+              empty_images: bool = False) -> Path:
         path = tmp_path / name
         writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
         if compress:
@@ -97,7 +98,17 @@ def write_bag(tmp_path: Path) -> Callable[..., Path]:
                     ns = START + round((t0 + k / 50) * 1e9)
                     msg = pose_msg(ns, t0 + k / 50) if state_type.endswith("PoseStamped") else \
                         T["std_msgs/msg/String"](data="x")
+                    if bad_poses and push == 0 and k in (10, 11, 12):  # NaN, inf, a zero quaternion
+                        msg.pose.position.x = [float("nan"), float("inf"), 0.5][k - 10]
+                        if k == 12:
+                            msg.pose.orientation.x = 0.0
                     messages.append((ns, state, msg))
+                if empty_images and push == 0:
+                    for k in (3, 4):
+                        ns = START + round((t0 + k / 10 + 0.05) * 1e9)
+                        empty = T["sensor_msgs/msg/Image"](header=header(ns), height=0, width=0, encoding="rgb8",
+                                                           is_bigendian=0, step=0, data=np.zeros(0, np.uint8))
+                        messages.append((ns, cam, empty))
                 for k in range(int(push_s * 10) + 1):
                     ns = START + round((t0 + k / 10) * 1e9)
                     messages.append((ns, action, pose_msg(ns, t0 + k / 10 + 0.1)))

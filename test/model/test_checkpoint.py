@@ -46,5 +46,34 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
         load_model(wrong)
     bad_config = tmp_path / "badconfig.safetensors"
     save_file({"w": torch.zeros(1)}, str(bad_config), metadata={CONFIG_KEY: json.dumps({"kind": "vae"})})
-    with pytest.raises(InputError, match="badconfig.safetensors: unknown kind 'vae'"):
+    with pytest.raises(InputError, match="badconfig.safetensors: model config: unknown kind 'vae'"):
         load_model(bad_config)
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"lstm_sizes": "abc"}, r"model config.lstm_sizes must be a list, got 'abc'"),
+    ({"lstm_sizes": [4096] * 7}, "lstm_sizes must be at most 1024, got 4096"),
+    ({"lstm_sizes": [1024] * 7}, r"tensor \S+ has shape \(.*\), the config needs"),
+    ({"image_size": 32768}, "image_size must be at most 512, got 32768"),
+    ({"frame_rate_hz": 0}, r"frame_rate_hz must be in \(0, 1000\], got 0.0"),
+    ({"use_state": "yes"}, "model config.use_state must be true or false"),
+])
+def test_checkpoint_headers_are_checked_before_anything_is_allocated(tmp_path: Path, change: dict,
+                                                                      message: str) -> None:
+    """A 1.3 MB file claiming a huge model is refused in milliseconds, without building that model."""
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16))
+    header = json.loads(model.config.to_json())
+    path = tmp_path / "lying.safetensors"
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(path),
+              metadata={CONFIG_KEY: json.dumps({**header, **change})})
+    with pytest.raises(InputError, match=message):
+        load_model(path)
+
+
+def test_non_finite_weights_are_refused(tmp_path: Path) -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16))
+    with torch.no_grad():
+        model.enc3.weight[0, 0] = float("nan")
+    save_checkpoint(tmp_path / "nan.safetensors", model)
+    with pytest.raises(InputError, match="tensor enc3.weight holds non-finite values"):
+        load_model(tmp_path / "nan.safetensors")

@@ -6,6 +6,7 @@ node started by `ros2 launch vidpred_ros predictor.launch.py` answers
 `ros2 service call` and stops cleanly on SIGINT to its process group.
 """
 
+import json
 import os
 import shutil
 import signal
@@ -65,9 +66,9 @@ def ros_graph(checkpoint):
 def image_msg(t_ns: int, value: int) -> Image:
     msg = Image()
     msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 10**9, t_ns % 10**9
-    msg.height, msg.width, msg.encoding, msg.step = 48, 60, "bgr8", 60 * 3 + 4
-    rows = np.zeros((48, 60 * 3 + 4), dtype=np.uint8)
-    rows[:, :180] = value
+    msg.height, msg.width, msg.encoding, msg.step = 64, 80, "bgr8", 80 * 3 + 4
+    rows = np.zeros((64, 80 * 3 + 4), dtype=np.uint8)
+    rows[:, :240] = value
     msg.data = rows.tobytes()
     return msg
 
@@ -197,3 +198,44 @@ def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
         output, _ = launch.communicate(timeout=30)
     assert "Traceback" not in output
     assert launch.returncode == 0, output[-2000:]
+
+
+@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+def test_bad_parameters_exit_2_with_a_fatal_line_and_set_parameters_is_refused(checkpoint: Path) -> None:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    for argument, message in (("device:=cuda9", "device 'cuda9'"), ("chunk_size:=-5", "parameter chunk_size: Invalid parameter value (-5)"),
+                              ("robot:=forklift", "no shipped robots config 'forklift'")):
+        result = subprocess.run([ROS2, "run", "vidpred_ros", "predictor", "--ros-args", "-p", argument], env=env,
+                                capture_output=True, text=True, timeout=120)
+        output = result.stdout + result.stderr
+        assert result.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
+        assert "Traceback" not in output
+
+
+def test_parameters_cannot_be_changed_at_run_time(ros_graph) -> None:
+    node, _ = ros_graph
+    result = node.set_parameters([Parameter("max_candidate_steps", value=5)])[0]
+    assert not result.successful and "read-only" in result.reason
+    assert node.get_parameter("max_candidate_steps").value == 20000
+
+
+@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(tmp_path: Path, checkpoint: Path) -> None:
+    """A 30 Hz camera and poses while back-to-back requests run: no stale context, then a quiet Ctrl-C."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(200 + os.getpid() % 30),
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    node = subprocess.Popen([ROS2, "run", "vidpred_ros", "predictor", "--ros-args", "-p", f"model:={checkpoint}",
+                             "-p", "chunk_size:=64"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    try:
+        bench = subprocess.run([ROS2, "run", "vidpred_ros", "bench_service", "--candidates", "50", "--horizon", "10",
+                                "--soak", "15"], env=env, capture_output=True, text=True, timeout=240)
+        assert bench.returncode == 0, bench.stderr[-2000:]
+        result = json.loads(bench.stdout[bench.stdout.index("{"):])["results"][0]
+        assert result["calls"] >= 3 and result["failures"] == 0, result
+        assert result["context_age_s_max"] < 0.2, result
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        output, _ = node.communicate(timeout=30)
+    assert node.returncode == 0 and "never retrieved" not in output and "Traceback" not in output, output[-2000:]

@@ -67,7 +67,7 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
         dynamic = peer.create_publisher(TFMessage, "/tf", 100)
         camera = peer.create_publisher(CompressedImage, CAMERA, qos_profile_sensor_data)
         buffer = io.BytesIO()
-        Image.fromarray(np.full((48, 64, 3), 120, np.uint8)).save(buffer, format="JPEG")
+        Image.fromarray(np.full((64, 80, 3), 120, np.uint8)).save(buffer, format="JPEG")
         jpeg = buffer.getvalue()
         static.publish(TFMessage(transforms=[transform(0, "base_link", "shoulder", 0.1)]))
         start = peer.get_clock().now().nanoseconds

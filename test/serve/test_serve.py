@@ -104,8 +104,9 @@ def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> Non
 
 @pytest.mark.parametrize("request_,message", [
     (PredictRequest(np.zeros(10, np.float32), 2, 2), "actions has 10 values; num_candidates x horizon x action_dim"),
-    (PredictRequest(np.zeros(0, np.float32), 0, 2), "must be positive"),
-    (PredictRequest(np.zeros(101 * 5, np.float32), 101, 1), "exceeds the limit max_candidate_steps=100"),
+    (PredictRequest(np.zeros(0, np.float32), 0, 2), r"num_candidates must be in \[1, 100\], got 0"),
+    (PredictRequest(np.zeros(101 * 5, np.float32), 101, 1), r"num_candidates must be in \[1, 100\], got 101"),
+    (PredictRequest(np.zeros(51 * 2 * 5, np.float32), 51, 2), "exceeds the limit max_candidate_steps=100"),
     (PredictRequest(np.array([0, 0, np.nan, 0, 0], np.float32), 1, 1), r"actions\[2\] is nan"),
 ])
 def test_bad_requests_are_named(core: PredictorCore, request_, message) -> None:

@@ -84,6 +84,16 @@ def header_stamp_ns(raw: bytes | memoryview) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def image_size(raw: bytes | memoryview) -> tuple[int, int]:
+    """(width, height) of a serialised sensor_msgs/Image, read from the CDR bytes after its header."""
+    little = bytes(raw[1:2]) == b"\x01"
+    order = "<" if little else ">"
+    length = struct.unpack(order + "I", bytes(raw[12:16]))[0]  # frame_id, with its NUL
+    start = 4 + (16 + length - 4 + 3) // 4 * 4
+    height, width = struct.unpack(order + "II", bytes(raw[start:start + 8]))
+    return width, height
+
+
 def _connections(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str) -> list:
     matching = [c for c in reader.connections if c.topic == topic]
     if not matching:
@@ -192,11 +202,17 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
             raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
                              f"expected {EVENT_TYPE}")
 
-        received, headers = [], []
-        for _, timestamp, raw in _messages(reader, camera):
+        received, headers, positions = [], [], []
+        raw_images = mapping.camera.type == "sensor_msgs/msg/Image"
+        for position, (_, timestamp, raw) in enumerate(_messages(reader, camera)):
+            if raw_images and 0 in image_size(raw):  # an image without pixels: left out, counted
+                streams.dropped[mapping.camera.topic] = streams.dropped.get(mapping.camera.topic, 0) + 1
+                continue
             received.append(timestamp)
             headers.append(header_stamp_ns(raw))
+            positions.append(position)
         image_stamps, image_receive = np.array(headers, dtype=np.int64), np.array(received, dtype=np.int64)
+        bag_positions = np.array(positions, dtype=np.int64)
         if image_stamps.size == 0:
             raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no messages")
         for connection, _, raw in _messages(reader, stream_connections):
@@ -241,7 +257,7 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
         wanted: dict[int, list[tuple[int, int]]] = {}
         for episode_index, plan in enumerate(plans):
             for frame, sorted_index in enumerate(plan[1]):
-                wanted.setdefault(int(image_order[sorted_index]), []).append((episode_index, frame))
+                wanted.setdefault(int(bag_positions[image_order[sorted_index]]), []).append((episode_index, frame))
         size = options.image_size
         images = [np.zeros((len(plan[0]), size, size, 3), dtype=np.uint8) for plan in plans]
         for position, (connection, _, raw) in enumerate(_messages(reader, camera)):
@@ -262,5 +278,5 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
                            push=meta or None)
         episodes.append(Episode(frames, states.astype(np.float32), actions.astype(np.float32), info))
     report = SourceReport(str(bag), len(episodes), int(sum(len(e.images) for e in episodes)),
-                          int(image_stamps.size), dropped, segment=segment)
+                          int(image_stamps.size), dropped, segment=segment, dropped_messages=dict(streams.dropped))
     return episodes, report

@@ -8,9 +8,13 @@ The manifest is written last.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import multiprocessing
+import signal
+import sys
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,13 +26,29 @@ from vidpred_ros.data.format import ConversionReport, Episode, ShardMeta, Source
 from vidpred_ros.data.shards import shard_name, shard_records, write_manifest, write_shard
 from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
 from vidpred_ros.errors import InputError
+from vidpred_ros.fileio import remove_staging
 from vidpred_ros.options import check, option
 
 
 def source_id(source: Path) -> SourceId:
-    """What identifies a source for resuming: its path as given and its total size in bytes."""
+    """What identifies a source for resuming: its path as given, its size and a CRC-32 of its files.
+
+    CRC-32 rather than a cryptographic hash: it reads at ~1.6 GB/s on one core (sha256: ~0.6), and it
+    guards against accidental change, not an adversary.
+    """
     files = [source] if source.is_file() else sorted(p for p in source.rglob("*") if p.is_file())
-    return SourceId(str(source), sum(p.stat().st_size for p in files))
+    crc = 0
+    for path in files:
+        with open(path, "rb") as handle:
+            while block := handle.read(1 << 22):
+                crc = zlib.crc32(block, crc)
+    return SourceId(str(source), sum(p.stat().st_size for p in files), crc)
+
+
+def _die_with_parent() -> None:
+    """Pool initializer: a worker is killed when its parent dies (Linux), even by SIGKILL."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def read_source(kind: str, source: Path, options: ConversionOptions) -> tuple[list[Episode], SourceReport,
@@ -89,6 +109,7 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     if not sources:
         raise InputError("no input file or bag given")
     out.mkdir(parents=True, exist_ok=True)
+    remove_staging(out)  # what a killed run left
     finished = shard_records(out)
     todo, skipped = [], []
     for bag in sources:
@@ -100,7 +121,9 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     start = time.perf_counter()
     reports, failures = [], {}
     jobs = [(kind, bag, out, options) for bag in todo]
-    pool = multiprocessing.get_context("spawn").Pool(workers) if workers > 1 and len(jobs) > 1 else None
+    pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_die_with_parent) \
+        if workers > 1 and len(jobs) > 1 else None
+    manifest = None
     try:
         results = pool.imap_unordered(_convert_job, jobs) if pool else map(_convert_job, jobs)
         for bag, report, error in tqdm(results, total=len(jobs), unit="source", desc=f"convert {kind}",
@@ -114,8 +137,9 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     finally:
         if pool is not None:
             pool.terminate()
+        # The manifest always lists every finished shard, also when a later source failed.
+        manifest = write_manifest(out) if shard_records(out) else None
     seconds = time.perf_counter() - start
-    manifest = write_manifest(out) if shard_records(out) else None
     frames = sum(r.frames for r in reports)
     inputs = sum(r.images_in_bag for r in reports)
     return ConversionReport(str(out), tuple(sorted(r.bag for r in reports)), tuple(skipped), failures, frames,

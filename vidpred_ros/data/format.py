@@ -88,10 +88,12 @@ class FileEntry:
 
 @dataclass(frozen=True)
 class SourceId:
-    """What identifies a source for resuming: its path as given and its size in bytes."""
+    """What identifies a source for resuming: its path as given, its size and a CRC-32 of its bytes
+    (a change anywhere, even one that keeps the size, converts the source again)."""
 
     path: str
     bytes: int
+    crc32: int
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,7 @@ class SourceReport:
     images_in_bag: int
     dropped_grid_points: int = 0
     segment: str | None = None     # the segmentation used (bags)
+    dropped_messages: dict[str, int] | None = None   # by topic: not finite, not a rotation, no pixels
     seconds: float = 0.0
 
 

@@ -23,6 +23,9 @@ def crop_and_resize(image: np.ndarray, size: int) -> np.ndarray:
     """(H, W, 3) uint8 RGB -> (size, size, 3) uint8: what shards store, losslessly after this step."""
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise InputError(f"image must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}")
+    if min(image.shape[:2]) < size:
+        raise InputError(f"a {image.shape[1]}x{image.shape[0]} image is smaller than the model's {size}x{size}: "
+                         f"it would be upsampled, not what the model was trained on")
     square = Image.fromarray(np.ascontiguousarray(center_crop_square(image)))
     if square.size[0] != size:
         square = square.resize((size, size), resample=Image.Resampling.BOX)

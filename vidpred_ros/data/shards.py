@@ -18,6 +18,7 @@ import numpy as np
 
 from vidpred_ros import typed_json
 from vidpred_ros.data.format import (
+    ARRAYS,
     FORMAT,
     MANIFEST,
     SHARD_RECORD,
@@ -43,7 +44,8 @@ def shard_name(source: str | Path) -> str:
 
 
 def _dumps(data: Any) -> str:
-    return json.dumps(typed_json.dump(data), indent=1, sort_keys=True) + "\n"
+    # allow_nan=False: a NaN or infinity is refused, never written as bare (invalid) JSON.
+    return json.dumps(typed_json.dump(data), indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
 def _read_json(path: Path) -> Any:
@@ -64,6 +66,9 @@ def write_shard(out: Path, name: str, episodes: list[Episode], source: SourceId,
         "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
         "episodes": np.concatenate([np.full(len(e.images), i, dtype=np.int32) for i, e in enumerate(episodes)]),
     }
+    for key in ("states", "actions"):
+        if not np.all(np.isfinite(arrays[key])):
+            raise InputError(f"{source.path}: non-finite {key}; nothing written")
     starts = np.cumsum([0] + [len(e.images) for e in episodes[:-1]])
     entries = tuple(EpisodeEntry.of(e.info, start=int(s), length=len(e.images)) for s, e in zip(starts, episodes))
     record = ShardRecord(name, source, meta, conversion, entries)
@@ -123,14 +128,45 @@ def load_manifest(out: Path) -> ShardManifest:
     if not isinstance(raw, dict) or raw.get("format") != FORMAT or raw.get("version") != VERSION:
         found = (raw.get("format"), raw.get("version")) if isinstance(raw, dict) else type(raw).__name__
         raise InputError(f"{path}: {found!r} is not {FORMAT!r} version {VERSION}")
-    return typed_json.load(ShardManifest, raw, str(path))
+    manifest = typed_json.load(ShardManifest, raw, str(path))
+    broken = [p for p in structure_problems(Path(out), manifest) if "does not list (a stale" not in p]
+    if broken:
+        raise InputError(f"{path}: {broken[0]}" + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""))
+    return manifest
+
+
+def structure_problems(out: Path, manifest: ShardManifest) -> list[str]:
+    """What the manifest's own structure gets wrong, and shards on disk it does not know."""
+    problems = []
+    for name, shard in manifest.shards.items():
+        listed = {relative.split("/", 1)[1] for relative in shard.files}
+        missing = sorted(f"{key}.npy" for key in ARRAYS if f"{key}.npy" not in listed)
+        if missing:
+            problems.append(f"{out / name}: the manifest lists no {', '.join(missing)}")
+        rows = {shard.files[f"{name}/{key}.npy"].shape[0] for key in ARRAYS if f"{name}/{key}.npy" in shard.files}
+        if len(rows) > 1:
+            problems.append(f"{out / name}: the manifest gives its arrays different lengths {sorted(rows)}")
+    for index, episode in enumerate(manifest.episodes):
+        shard = manifest.shards.get(episode.shard)
+        if shard is None:
+            problems.append(f"{out / MANIFEST}: episodes[{index}] names shard {episode.shard!r}, which it does not list")
+            continue
+        rows = shard.files.get(f"{episode.shard}/frames.npy")
+        length = rows.shape[0] if rows else 0
+        if episode.start < 0 or episode.length < 1 or episode.start + episode.length > length:
+            problems.append(f"{out / MANIFEST}: episodes[{index}] spans rows [{episode.start}, "
+                            f"{episode.start + episode.length}) of {episode.shard}, which has {length}")
+    on_disk = {p.parent.name for p in Path(out).glob(f"*/{SHARD_RECORD}") if not p.parent.name.startswith(".")}
+    for name in sorted(on_disk - set(manifest.shards)):
+        problems.append(f"{out / name}: a finished shard the manifest does not list (a stale manifest?)")
+    return problems
 
 
 def verify(out: Path) -> list[str]:
-    """Every problem found: missing files, hash, shape or dtype mismatches. Empty when all is well."""
+    """Every problem found: structure, missing files, hash, shape or dtype mismatches. Empty when all is well."""
     out = Path(out)
     manifest = load_manifest(out)
-    problems = []
+    problems = structure_problems(out, manifest)
     for shard in manifest.shards.values():
         for relative, expected in shard.files.items():
             path = out / relative

@@ -54,6 +54,15 @@ class RobotStreams:
         self.samples: dict[str, _Samples] = {}
         self.tf_dynamic: dict[tuple[str, str], _Samples] = {}
         self.tree = TransformTree()
+        #: Messages left out, by topic: non-finite values or orientations that are not rotations.
+        self.dropped: dict[str, int] = {}
+
+    def _usable(self, topic: str, row: np.ndarray, pose: bool) -> bool:
+        """Finite values and, for a pose, a quaternion of non-zero length; else counted as dropped."""
+        ok = bool(np.all(np.isfinite(row))) and (not pose or np.linalg.norm(row[3:7]) > 1e-6)
+        if not ok:
+            self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        return ok
 
     def topics(self) -> dict[str, str]:
         """Topic -> message type of every state and action stream the mapping reads."""
@@ -69,6 +78,8 @@ class RobotStreams:
         """One deserialised message (rosbags' or rclpy's class) of a topic in ``topics()``."""
         if topic in TF_TOPICS:
             for parent, child, stamp, position, quaternion in tf_transforms(msg):
+                if not self._usable(topic, np.concatenate([position, quaternion]), pose=True):
+                    continue
                 if topic == "/tf_static":
                     self.tree.set_static(parent, child, position, quaternion)
                 else:
@@ -87,11 +98,15 @@ class RobotStreams:
 
     def add_pose(self, topic: str, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> None:
         """A pose of a pose stream, e.g. from a simulator that has no messages."""
-        self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, np.concatenate([position, quaternion]))
+        row = np.concatenate([position, quaternion]).astype(np.float64)
+        if self._usable(topic, row, pose=True):
+            self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, row)
 
     def add_values(self, topic: str, stamp_ns: int, values: np.ndarray) -> None:
         """Joint positions of a joint stream, in the mapping's order."""
-        self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, np.asarray(values, np.float64))
+        row = np.asarray(values, np.float64)
+        if self._usable(topic, row, pose=False):
+            self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, row)
 
     def count(self, spec: StreamSpec) -> int:
         if spec.source == "tf":

@@ -41,7 +41,12 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predictor:
-    """Rebuild the model a checkpoint describes and load its weights, in eval mode."""
+    """Rebuild the model a checkpoint describes and load its weights, in eval mode.
+
+    Nothing is allocated before the header is checked: the config against its schema and bounds, and
+    the shapes the file declares against those the config needs (computed on PyTorch's meta device,
+    which allocates no memory). Weights that are not all finite are refused.
+    """
     metadata = read_metadata(path)
     if CONFIG_KEY not in metadata:
         raise InputError(f"checkpoint {path} has no '{CONFIG_KEY}' entry in its header")
@@ -49,17 +54,21 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predicto
         config = ModelConfig.from_json(metadata[CONFIG_KEY])
     except InputError as error:
         raise InputError(f"checkpoint {path}: {error}") from error
-    model = build_model(config)
-    tensors = load_file(str(path))
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
+    with torch.device("meta"):
+        expected = {name: tuple(t.shape) for name, t in build_model(config).state_dict().items()}
+    with safe_open(str(path), framework="pt") as handle:
+        declared = {name: tuple(handle.get_slice(name).get_shape()) for name in handle.keys()}
+    missing, unexpected = sorted(set(expected) - set(declared)), sorted(set(declared) - set(expected))
     if missing or unexpected:
         raise InputError(f"checkpoint {path} does not match its config: missing {missing[:5]}, "
                          f"unexpected {unexpected[:5]}")
+    for name, shape in declared.items():
+        if shape != expected[name]:
+            raise InputError(f"checkpoint {path}: tensor {name} has shape {shape}, the config needs {expected[name]}")
+    tensors = load_file(str(path))
     for name, tensor in tensors.items():
-        if tensor.shape != expected[name].shape:
-            raise InputError(f"checkpoint {path}: tensor {name} has shape {tuple(tensor.shape)}, "
-                             f"the config needs {tuple(expected[name].shape)}")
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            raise InputError(f"checkpoint {path}: tensor {name} holds non-finite values (NaN or inf)")
+    model = build_model(config)
     model.load_state_dict(tensors)
     return model.to(device).eval()

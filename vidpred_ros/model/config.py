@@ -12,6 +12,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+from vidpred_ros import typed_json
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import check, option
 
@@ -43,6 +44,12 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
 #: "transposed" (the 2016 code's 3x3 stride-2 transposed convolutions, whose output pixels get 1, 2, 2
 #: or 4 taps by parity and print a checkerboard into the 1x1 mask heads).
 UPSAMPLING = ("resize", "transposed")
+
+#: Upper bounds of the integer settings: a checkpoint header or config asking for more is refused before
+#: anything is allocated (an image of 32768 pixels a side would ask for hundreds of GB).
+LIMITS = {"image_size": 512, "image_channels": 4, "state_dim": 256, "action_dim": 256, "num_transforms": 64,
+          "kernel_size": 15, "stp_hidden": 4096, "context_frames": 32}
+MAX_WIDTH = 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None}
@@ -91,17 +98,24 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         _check_choice("kind", self.kind, KINDS)
-        for name in ("image_size", "image_channels", "state_dim", "action_dim",
-                     "num_transforms", "kernel_size", "stp_hidden"):
-            _check_positive_int(name, getattr(self, name))
-        _check_positive_int("context_frames", self.context_frames)
+        for name, high in LIMITS.items():
+            _check_positive_int(name, getattr(self, name), high)
         if self.image_size % 8:
             raise InputError(f"image_size must be a multiple of 8 (three stride-2 stages), got {self.image_size}")
         if self.kernel_size % 2 == 0:
             raise InputError(f"kernel_size must be odd, got {self.kernel_size}")
-        if len(self.lstm_sizes) != 7 or any(int(s) <= 0 for s in self.lstm_sizes):
-            raise InputError(f"lstm_sizes must be 7 positive widths, got {self.lstm_sizes!r}")
-        object.__setattr__(self, "lstm_sizes", tuple(int(s) for s in self.lstm_sizes))
+        sizes = self.lstm_sizes
+        if not isinstance(sizes, (tuple, list)) or len(sizes) != 7:
+            raise InputError(f"lstm_sizes must be 7 positive widths, got {sizes!r:.60}")
+        for width in sizes:
+            _check_positive_int("lstm_sizes", width, MAX_WIDTH)
+        object.__setattr__(self, "lstm_sizes", tuple(int(s) for s in sizes))
+        if isinstance(self.frame_rate_hz, bool) or not isinstance(self.frame_rate_hz, (int, float)) or \
+                not 0 < self.frame_rate_hz <= 1000:
+            raise InputError(f"frame_rate_hz must be in (0, 1000], got {self.frame_rate_hz!r}")
+        for name in ("use_state", "skips", "generate_pixels", "drop_last_transform"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r:.40}")
         for prefix, dim in (("state", self.state_dim), ("action", self.action_dim)):
             mean = tuple(float(v) for v in getattr(self, f"{prefix}_mean") or (0.0,) * dim)
             std = tuple(float(v) for v in getattr(self, f"{prefix}_std") or (1.0,) * dim)
@@ -173,9 +187,7 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise InputError(f"unknown model config field(s) {unknown}")
-        data = {**ADDED_FIELDS, **data}
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(**values)
+        return typed_json.load(cls, {**ADDED_FIELDS, **data}, "model config")
 
     @classmethod
     def from_json(cls, text: str) -> "ModelConfig":
@@ -208,6 +220,8 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
         raise InputError(f"unknown {name} {value!r}; choose from {list(choices)}")
 
 
-def _check_positive_int(name: str, value: Any) -> None:
+def _check_positive_int(name: str, value: Any, high: int | None = None) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise InputError(f"{name} must be a positive integer, got {value!r}")
+        raise InputError(f"{name} must be a positive integer, got {value!r:.60}")
+    if high is not None and value > high:
+        raise InputError(f"{name} must be at most {high}, got {value}")

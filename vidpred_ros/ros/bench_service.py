@@ -24,20 +24,50 @@ from sensor_msgs.msg import Image
 
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.srv import PredictActions
+from vidpred_ros.topics import Topics
+
+TOPICS = Topics()
+
+
+def soak(client, node, count: int, horizon: int, seconds: float) -> dict:
+    """Back-to-back calls for ``seconds``: every one must find a context no older than one call's lead time."""
+    request = PredictActions.Request()
+    request.actions = np.zeros(count * horizon * 5, dtype=np.float32).tolist()
+    request.num_candidates, request.horizon = count, horizon
+    calls, failures, lags, durations = 0, [], [], []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        sent = node.get_clock().now().nanoseconds
+        start = time.perf_counter()
+        answer = client.call(request)
+        durations.append(time.perf_counter() - start)
+        calls += 1
+        if not answer.success:
+            failures.append(answer.message)
+            continue
+        stamp = answer.context_stamp.sec * 10**9 + answer.context_stamp.nanosec
+        lags.append((sent - stamp) / 1e9)  # how old the context was when the request went out
+    return {"soak_s": seconds, "candidates": count, "horizon": horizon, "calls": calls, "failures": len(failures),
+            "first_failures": failures[:3], "call_s_median": statistics.median(durations),
+            "context_age_s_max": max(lags) if lags else None,
+            "context_age_s_median": statistics.median(lags) if lags else None}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--service", default="/predictor/predict")
+    parser.add_argument("--service", default=TOPICS.predict)
     parser.add_argument("--candidates", default="1,10,100")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--return-frames", action="store_true")
+    parser.add_argument("--soak", type=float, default=0.0,
+                        help="instead: call back to back for this many seconds with the largest --candidates")
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
     rclpy.init()
     node = rclpy.create_node("predictor_bench")
-    images = node.create_publisher(Image, "image", qos_profile_sensor_data)
-    poses = node.create_publisher(PoseStamped, "pose", 10)
+    images = node.create_publisher(Image, TOPICS.image, qos_profile_sensor_data)
+    poses = node.create_publisher(PoseStamped, TOPICS.pose, qos_profile_sensor_data)
+    commands = node.create_publisher(PoseStamped, TOPICS.command, qos_profile_sensor_data)
     client = node.create_client(PredictActions, args.service)
     executor = MultiThreadedExecutor(num_threads=2)
     executor.add_node(node)
@@ -45,26 +75,31 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
 
     # Built once; only the stamps change (a 640x512 image is 1 MB to fill and copy).
-    image = image_message(np.full((512, 640, 3), 128, dtype=np.uint8), 0, "camera")
-    pose = pose_message(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), 0, "base_link")
+    image = image_message(np.full((512, 640, 3), 128, dtype=np.uint8), 0, TOPICS.camera_frame)
+    pose = pose_message(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), 0, TOPICS.base_frame)
 
     def publish_sensors() -> None:
+        """A 30 Hz camera with the measured and commanded poses, as the simulated robot publishes them."""
         while not stop.is_set():
             stamp = node.get_clock().now().nanoseconds
-            set_header(image, stamp, "camera")
-            set_header(pose, stamp, "base_link")
+            set_header(image, stamp, TOPICS.camera_frame)
+            set_header(pose, stamp, TOPICS.base_frame)
             images.publish(image)
             poses.publish(pose)
+            commands.publish(pose)
             time.sleep(1 / 30)
 
     threading.Thread(target=publish_sensors, daemon=True).start()
-    if not client.wait_for_service(timeout_sec=30.0):
+    if not client.wait_for_service(timeout_sec=90.0):
         print(f"no service {args.service}", file=sys.stderr)
         return 1
     time.sleep(1.0)
     results = []
     try:
-        for count in (int(c) for c in args.candidates.split(",")):
+        counts = [int(c) for c in args.candidates.split(",")]
+        if args.soak:
+            results.append(soak(client, node, max(counts), args.horizon, args.soak))
+        for count in [] if args.soak else counts:
             request = PredictActions.Request()
             request.actions = np.zeros(count * args.horizon * 5, dtype=np.float32).tolist()
             request.num_candidates, request.horizon = count, args.horizon

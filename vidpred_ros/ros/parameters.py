@@ -12,7 +12,8 @@ from dataclasses import MISSING
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterUninitializedException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -67,7 +68,10 @@ def declare_options(node: Node, cls: type, read_only: bool = True, skip: tuple[s
                 raise InputError(f"parameter {f.name} must be set ({meta['help']})")
         else:
             default = list(f.default) if is_array else f.default
-            value = node.declare_parameter(f.name, default, descriptor(meta, scalar, read_only)).value
+            try:
+                value = node.declare_parameter(f.name, default, descriptor(meta, scalar, read_only)).value
+            except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+                raise InputError(f"parameter {f.name}: {error}") from None
         values[f.name] = tuple(value) if is_array else value
     try:
         return cls(**values)

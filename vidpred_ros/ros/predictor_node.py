@@ -31,16 +31,16 @@ from sensor_msgs.msg import CompressedImage, Image, JointState
 from tf2_msgs.msg import TFMessage
 
 from vidpred_ros import assets
-from vidpred_ros.data.preprocess import crop_and_resize, model_to_camera_pixels
+from vidpred_ros.data.preprocess import model_to_camera_pixels
 from vidpred_ros.data.robot import RobotMapping
-from vidpred_ros.data.vectors import next_state_actions, pose_message_to_vector
+from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import image_to_rgb, message_to_rgb, ns_to_stamp_fields, stamp_to_ns
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
-from vidpred_ros.serve.context import Context, ContextBuffer
+from vidpred_ros.serve.context import Context, ContextBuffer, explicit_context
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
 from vidpred_ros.srv import PredictActions
 
@@ -95,11 +95,10 @@ class PredictorNode(Node):
     def on_image(self, msg) -> None:
         try:
             rgb = message_to_rgb(msg, self.mapping.camera.type)
+            with self.lock:
+                self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb)
         except InputError as error:
             self.get_logger().warning(f"image dropped: {error}", throttle_duration_sec=5.0)
-            return
-        with self.lock:
-            self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb)
 
     def on_stream(self, topic: str, msg) -> None:
         try:
@@ -122,17 +121,15 @@ class PredictorNode(Node):
         if len(request.context_images) != k or len(request.context_poses) != k:
             raise InputError(f"explicit context needs {k} context_images and {k} context_poses, got "
                              f"{len(request.context_images)} and {len(request.context_poses)}")
-        frames = np.stack([crop_and_resize(image_to_rgb(m), config.image_size) for m in request.context_images])
-        states = np.stack([pose_message_to_vector(m) for m in request.context_poses])
-        actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) \
-            else next_state_actions(states).reshape(-1)
-        if actions.size != (k - 1) * config.action_dim:
+        actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) else None
+        if actions is not None and actions.size != (k - 1) * config.action_dim:
             raise InputError(f"context_actions has {actions.size} values, expected (K-1) x A = "
                              f"{k - 1} x {config.action_dim}")
-        stamp = stamp_to_ns(request.context_images[-1].header.stamp)
-        newest = request.context_images[-1]
-        return Context(frames, states, actions.reshape(k - 1, config.action_dim).copy(), stamp, 0.0,
-                       (int(newest.width), int(newest.height)))
+        return explicit_context([image_to_rgb(m) for m in request.context_images],
+                                [stamp_to_ns(m.header.stamp) for m in request.context_images],
+                                np.stack([pose_message_to_vector(m) for m in request.context_poses]), actions,
+                                config.image_size, self.period_ns, self.buffer.window.tolerance_ns,
+                                self.get_clock().now().nanoseconds, self.max_age_ns)
 
     def on_predict(self, request, response):
         start = time.perf_counter()
@@ -146,13 +143,15 @@ class PredictorNode(Node):
             result = self.core.predict(context, PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks,
-                goal=goal, return_step_costs=request.return_step_costs))
+                goal=goal, return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8))
             response.num_candidates, response.horizon = request.num_candidates, request.horizon
             response.image_size, response.state_dim = config.image_size, config.state_dim
             response.num_masks = int(getattr(self.core.model, "num_masks", 0))
             if request.return_frames:
                 response.frames = result.frames.tobytes()
-            if result.masks is not None:
+            if result.masks is not None and request.masks_uint8:
+                response.masks_uint8 = result.masks.tobytes()
+            elif result.masks is not None:
                 response.masks = array.array("f", result.masks.tobytes())
             response.states = array.array("f", result.states.tobytes())
             if result.costs is not None:
@@ -182,7 +181,9 @@ class PredictorNode(Node):
         frames = result.frames[0]  # candidate 0: (T, S, S, 3)
         masks = None
         if result.masks is not None:
-            masks = (np.clip(result.masks[0, :, 0], 0, 1) * 255 + 0.5).astype(np.uint8)
+            background = result.masks[0, :, 0]
+            masks = background if background.dtype == np.uint8 else (np.clip(background, 0, 1) * 255 + 0.5).astype(
+                np.uint8)
         for t, frame in enumerate(frames):
             stamp = stamp_ns + (t + 1) * self.period_ns
             self.frames_pub.publish(image_message(frame, stamp, self.frame_id))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -20,6 +21,21 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from vidpred_ros.errors import InputError
+
+
+def drain(executor, timeout_s: float = 10.0) -> None:
+    """Wait for the callbacks a MultiThreadedExecutor still runs, before the node they use is destroyed.
+
+    Jazzy's ``Executor.shutdown`` does not wait for them (it tests its shutdown flag after setting it),
+    so a sensor callback still running when the node went raised "cannot use Destroyable because
+    destruction was requested", printed at exit as an exception that was never retrieved.
+    """
+    deadline = time.monotonic() + timeout_s
+    for task in list(getattr(executor, "_futures", [])):
+        while not task.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if task.done():
+            task.exception()  # fetched: a callback's own error is logged by the node, not at exit
 
 
 def run_node(create: Callable[[], Node], name: str, num_threads: int = 1,
@@ -59,6 +75,7 @@ def run_node(create: Callable[[], Node], name: str, num_threads: int = 1,
         if spinner is not None:
             spinner.join()
         if executor is not None:
+            drain(executor)
             executor.shutdown()
         if node is not None:
             node.destroy_node()

@@ -22,6 +22,7 @@ from vidpred_ros.data.robot import RobotMapping
 from vidpred_ros.data.streams import RobotStreams
 from vidpred_ros.data.sync import nearest
 from vidpred_ros.data.tracks import Window
+from vidpred_ros.data.vectors import next_state_actions
 from vidpred_ros.errors import InputError
 
 #: How many of the newest images are tried as the context's last frame.
@@ -86,3 +87,32 @@ class ContextBuffer:
                 return Context(np.stack([ordered[i][1] for i in index]), states, actions, int(anchor),
                                float(error.max()) / 1e6, self.camera_size)
         raise InputError(f"{problem} (relative to the newest usable image; tried the {fresh.size} newest)")
+
+
+def explicit_context(images: list[np.ndarray], stamps_ns: list[int], states: np.ndarray, actions: np.ndarray | None,
+                     image_size: int, period_ns: int, tolerance_ns: int, now_ns: int, max_age_ns: int) -> Context:
+    """A context a request brings itself: K camera images (oldest first) with their stamps, K states and
+    K-1 actions (None: the next measured state). Refused, naming the problem, unless the images share
+    one size at least the model's, the stamps step at the training rate, and the newest is fresh."""
+    k = len(images)
+    states = np.asarray(states, dtype=np.float32)
+    if len(stamps_ns) != k or len(states) != k:
+        raise InputError(f"an explicit context needs as many stamps and states as images, got {k} images, "
+                         f"{len(stamps_ns)} stamps and {len(states)} states")
+    sizes = {image.shape[:2] for image in images}
+    if len(sizes) != 1:
+        raise InputError(f"the context images differ in size: {sorted(f'{w}x{h}' for h, w in sizes)}")
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    steps = np.diff(stamps)
+    if np.any(np.abs(steps - period_ns) > tolerance_ns):
+        raise InputError(f"the context images must be {period_ns / 1e6:.0f} ms apart (the training rate), within "
+                         f"{tolerance_ns / 1e6:.0f} ms; they are {(steps / 1e6).round(1).tolist()} ms apart")
+    age = now_ns - int(stamps[-1])
+    if age > max_age_ns or age < -tolerance_ns:
+        when = f"{age / 1e9:.2f} s old" if age > 0 else f"{-age / 1e9:.2f} s in the future"
+        raise InputError(f"the newest context image is {when} (limit {max_age_ns / 1e9:.2f} s old): a context "
+                         f"must be current")
+    frames = np.stack([crop_and_resize(image, image_size) for image in images])
+    actions = next_state_actions(states) if actions is None else np.asarray(actions, np.float32).reshape(k - 1, -1)
+    height, width = next(iter(sizes))
+    return Context(frames, states, actions, int(stamps[-1]), 0.0, (int(width), int(height)))

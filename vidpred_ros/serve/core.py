@@ -34,12 +34,13 @@ class PredictRequest:
     return_masks: bool = False
     goal: Goal | None = None          # score the candidates against it
     return_step_costs: bool = False
+    masks_uint8: bool = False         # masks as 0-255 (a quarter of the bytes of float32)
 
 
 @dataclass
 class PredictResult:
     frames: np.ndarray | None         # (N, T, S, S, 3) uint8
-    masks: np.ndarray | None          # (N, T, M, S, S) float32
+    masks: np.ndarray | None          # (N, T, M, S, S) float32, or uint8 0-255 when asked
     states: np.ndarray                # (N, T, D) float32
     model_seconds: float
     costs: np.ndarray | None = None            # (N,) float32, when a goal was given
@@ -62,6 +63,13 @@ class ServeOptions:
     sync_tolerance: float = tolerance_option()
     sync_bridge: float = bridge_option()
     frame_id: str = option(Topics().camera_frame, "frame of published predictions")
+    max_designated_pixels: int = option(64, "most designated pixels a goal may have", low=1)
+    max_response_bytes: int = option(256 * 2**20, "largest answer (frames, masks, states, costs) in bytes",
+                                     low=1024)
+    max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps and their transformed copies; "
+                                        "chunks shrink to fit", low=2**20)
+    torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
+                                   "core to the sensor callbacks)", low=0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -75,15 +83,49 @@ class ServeOptions:
         return self.window.bridge_ns
 
 
+def numbers(name: str, values, ndim: int | None = None) -> np.ndarray:
+    """``values`` as a float64 array, or InputError naming ``name`` (strings, objects and ragged lists refused)."""
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"{name} is not an array of numbers: {error}") from None
+    if array.dtype == bool or not (np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)):
+        raise InputError(f"{name} must hold numbers, got {array.dtype} values")
+    if ndim is not None and array.ndim != ndim:
+        raise InputError(f"{name} must have {ndim} dimension(s), got shape {array.shape}")
+    array = array.astype(np.float64)
+    if not np.all(np.isfinite(array)):
+        bad = int(np.flatnonzero(~np.isfinite(array.reshape(-1)))[0])
+        raise InputError(f"{name}[{bad}] is {array.reshape(-1)[bad]}: every value must be finite")
+    return array
+
+
+def integer(name: str, value, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name} must be an integer, got {type(value).__name__} {value!r:.40}")
+    if not low <= int(value) <= high:
+        raise InputError(f"{name} must be in [{low}, {high}], got {value}")
+    return int(value)
+
+
+def flag(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name} must be true or false, got {type(value).__name__} {value!r:.40}")
+    return bool(value)
+
+
 def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_image: np.ndarray | None,
                 step_weights: np.ndarray, camera_size: tuple[int, int], image_size: int,
                 clip: bool = False) -> Goal | None:
     """A goal in camera terms (flat (u, v) pairs, a camera-sized RGB goal image) in the model's; None if empty.
 
-    The model sees the camera's centre crop; ``clip`` moves designated pixels
-    beside it onto its border (plan-demo's ground truth can fall just outside),
-    otherwise the goal's validation refuses them.
+    Pixels must lie in the camera image. The model sees the camera's centre crop;
+    ``clip`` moves designated pixels beside it onto its border (plan-demo's
+    ground truth can fall just outside), otherwise the goal's validation refuses them.
     """
+    designated_pixels, goal_pixels = numbers("designated_pixels", designated_pixels, 1), \
+        numbers("goal_pixels", goal_pixels, 1)
+    step_weights = numbers("step_weights", step_weights, 1)
     for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
         if len(values) % 2:
             raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
@@ -93,25 +135,54 @@ def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_ima
             raise InputError("step_weights were given without a goal (designated_pixels or goal_image)")
         return None
     width, height = camera_size
+    if width <= 0 or height <= 0:
+        raise InputError(f"the camera image is {width}x{height}: no goal can be placed in it")
 
-    def to_model(values: np.ndarray) -> np.ndarray | None:
-        pairs = np.asarray(values, dtype=np.float64).reshape(-1, 2)
+    def to_model(name: str, values: np.ndarray) -> np.ndarray | None:
+        pairs = values.reshape(-1, 2)
+        outside = (pairs < -0.5) | (pairs > np.array([width, height]) - 0.5)
+        if outside.any():
+            row = int(np.flatnonzero(outside.any(axis=1))[0])
+            raise InputError(f"{name}[{row}] = {pairs[row].tolist()} lies outside the {width}x{height} camera image")
         return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
 
-    designated = to_model(designated_pixels) if pixels else None
+    designated = to_model("designated_pixels", designated_pixels) if pixels else None
     if clip and designated is not None:
         designated = np.clip(designated, 0, image_size - 1)
+    if goal_image is not None and tuple(goal_image.shape[:2]) != (height, width):
+        raise InputError(f"goal_image is {goal_image.shape[1]}x{goal_image.shape[0]}, the camera's images are "
+                         f"{width}x{height}")
     return Goal(designated_pixels=designated,
-                goal_pixels=to_model(goal_pixels) if pixels else None,
+                goal_pixels=to_model("goal_pixels", goal_pixels) if pixels else None,
                 goal_image=None if goal_image is None else crop_and_resize(goal_image, image_size),
-                step_weights=np.asarray(step_weights, dtype=np.float32) if len(step_weights) else None)
+                step_weights=step_weights.astype(np.float32) if len(step_weights) else None)
+
+
+def torch_device(name: str) -> torch.device:
+    """The device, or InputError if this machine does not have it (e.g. cuda without a GPU)."""
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError) as error:
+        raise InputError(f"device {name!r} is not a torch device: {error}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"device {name!r}: CUDA is not available on this machine (torch {torch.__version__}, "
+                         f"{'a CPU-only build' if torch.version.cuda is None else 'no GPU found'})")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise InputError(f"device {name!r}: this machine has {torch.cuda.device_count()} GPU(s)")
+    if device.type not in ("cpu", "cuda"):
+        raise InputError(f"device {name!r}: only cpu and cuda are supported")
+    return device
 
 
 class PredictorCore:
+    """Validates requests and contexts, then runs chunked scored rollouts within bounded memory."""
+
     def __init__(self, model: Predictor, options: ServeOptions = ServeOptions()):
         self.options = options
-        self.model = model.to(options.device).eval()
-        self.device = torch.device(options.device)
+        self.device = torch_device(options.device)
+        if options.torch_threads:
+            torch.set_num_threads(options.torch_threads)
+        self.model = model.to(self.device).eval()
 
     @property
     def config(self):
@@ -127,39 +198,82 @@ class PredictorCore:
         self.predict(context, PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1))
         return time.perf_counter() - start
 
+    def response_bytes(self, request: PredictRequest, n: int, t: int) -> int:
+        c = self.config
+        masks = getattr(self.model, "num_masks", 0)
+        size = n * t * c.state_dim * 4
+        size += n * t * c.image_size ** 2 * 3 if request.return_frames else 0
+        size += n * t * masks * c.image_size ** 2 * (1 if request.masks_uint8 else 4) if request.return_masks else 0
+        if request.goal is not None:
+            designated = 0 if request.goal.designated_pixels is None else len(request.goal.designated_pixels)
+            size += n * 4 + (n * t * 4 if request.return_step_costs else 0) + n * t * designated * 8
+        return size
+
     def validate(self, request: PredictRequest) -> np.ndarray:
         """The candidates as (N, T, A) float32, or InputError naming the field and value."""
-        n, t, a = request.num_candidates, request.horizon, self.config.action_dim
-        if n <= 0 or t <= 0:
-            raise InputError(f"num_candidates and horizon must be positive, got {n} and {t}")
-        if n * t > self.options.max_candidate_steps:
+        if not isinstance(request, PredictRequest):
+            raise InputError(f"a request must be a PredictRequest, got {type(request).__name__}")
+        limit, a = self.options.max_candidate_steps, self.config.action_dim
+        n = integer("num_candidates", request.num_candidates, 1, limit)
+        t = integer("horizon", request.horizon, 1, limit)
+        for name in ("return_frames", "return_masks", "return_step_costs", "masks_uint8"):
+            flag(name, getattr(request, name))
+        if n * t > limit:
             raise InputError(f"num_candidates x horizon = {n} x {t} = {n * t} exceeds the limit "
-                             f"max_candidate_steps={self.options.max_candidate_steps}")
-        actions = np.asarray(request.actions, dtype=np.float32).reshape(-1)
+                             f"max_candidate_steps={limit}")
+        actions = numbers("actions", request.actions).reshape(-1)
         if actions.size != n * t * a:
             raise InputError(f"actions has {actions.size} values; num_candidates x horizon x action_dim = "
                              f"{n} x {t} x {a} = {n * t * a}")
-        if not np.all(np.isfinite(actions)):
-            bad = int(np.flatnonzero(~np.isfinite(actions))[0])
-            raise InputError(f"actions[{bad}] is {actions[bad]}: every action must be finite")
-        return actions.reshape(n, t, a)
+        goal = request.goal
+        if goal is not None:
+            if not isinstance(goal, Goal):
+                raise InputError(f"goal must be a Goal, got {type(goal).__name__}")
+            goal.validate(self.config.image_size, t, self.options.max_designated_pixels)
+        size = self.response_bytes(request, n, t)
+        if size > self.options.max_response_bytes:
+            raise InputError(f"the answer would be {size / 2**20:.1f} MiB (frames, masks, states), over "
+                             f"max_response_bytes={self.options.max_response_bytes / 2**20:.1f} MiB; ask for fewer "
+                             f"candidates or steps, no frames, or masks_uint8")
+        return actions.astype(np.float32).reshape(n, t, a)
+
+    def check_context(self, context: Context) -> None:
+        c = self.config
+        k, s = c.context_frames, c.image_size
+        if not isinstance(context, Context):
+            raise InputError(f"a context must be a Context, got {type(context).__name__}")
+        frames = context.frames
+        if not isinstance(frames, np.ndarray) or frames.shape != (k, s, s, 3) or frames.dtype != np.uint8:
+            raise InputError(f"context frames must be ({k}, {s}, {s}, 3) uint8, got "
+                             f"{getattr(frames, 'shape', None)} {getattr(frames, 'dtype', type(frames).__name__)}")
+        for name, value, shape in (("states", context.states, (k, c.state_dim)),
+                                   ("actions", context.actions, (k - 1, c.action_dim))):
+            array = numbers(f"context {name}", value)
+            if array.shape != shape:
+                raise InputError(f"context {name} have shape {array.shape}, the model needs {shape}")
+
+    def chunk_size(self, designated: int) -> int:
+        """Candidates per chunk: the option, fewer where the pixel maps would exceed max_work_bytes."""
+        c = self.config
+        if not designated:
+            return self.options.chunk_size
+        copies = 2 + getattr(self.model, "num_transformed", 1)
+        per_candidate = copies * designated * c.image_size ** 2 * 4
+        return max(1, min(self.options.chunk_size, self.options.max_work_bytes // per_candidate))
 
     def predict(self, context: Context, request: PredictRequest) -> PredictResult:
         actions = self.validate(request)
+        self.check_context(context)
         c, goal = self.config, request.goal
-        if context.actions.shape != (c.context_frames - 1, c.action_dim):
-            raise InputError(f"context actions have shape {context.actions.shape}, the model needs "
-                             f"({c.context_frames - 1}, {c.action_dim})")
-        if goal is not None:
-            goal.validate(c.image_size, request.horizon)
         device, model = self.device, self.model
         start = time.perf_counter()
         encoded = model.encode_context(torch.from_numpy(to_model_input(context.frames)).to(device),
-                                       torch.from_numpy(context.states).to(device),
-                                       torch.from_numpy(context.actions).to(device))
+                                       torch.from_numpy(np.asarray(context.states, np.float32)).to(device),
+                                       torch.from_numpy(np.asarray(context.actions, np.float32)).to(device))
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
-        for chunk in torch.from_numpy(actions).to(device).split(self.options.chunk_size):
+        chunk_size = self.chunk_size(0 if maps is None else len(maps))
+        for chunk in torch.from_numpy(actions).to(device).split(chunk_size):
             prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
                                        pixel_maps=maps)
             parts["states"].append(prediction.states.float().cpu().numpy())
@@ -167,7 +281,9 @@ class PredictorCore:
                 frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
                 parts["frames"].append(frames.cpu().numpy())
             if request.return_masks and prediction.masks is not None:
-                parts["masks"].append(prediction.masks.float().cpu().numpy())
+                masks = prediction.masks.float()
+                masks = (masks.clamp(0, 1) * 255 + 0.5).to(torch.uint8) if request.masks_uint8 else masks
+                parts["masks"].append(masks.cpu().numpy())
             if goal is not None:
                 scored = score(prediction, goal)
                 parts["costs"].append(scored.costs.float().cpu().numpy())

@@ -40,8 +40,8 @@ class Goal:
     def uses_pixels(self) -> bool:
         return self.designated_pixels is not None
 
-    def validate(self, image_size: int, horizon: int) -> None:
-        """InputError naming the field and value for anything a cost cannot use."""
+    def validate(self, image_size: int, horizon: int, max_pixels: int = 64) -> None:
+        """InputError naming the field and value for anything a cost cannot use (any Python type)."""
         pixels = self.designated_pixels is not None or self.goal_pixels is not None
         if pixels == (self.goal_image is not None):
             raise InputError("a goal is either designated_pixels with goal_pixels, or a goal_image "
@@ -49,29 +49,41 @@ class Goal:
         if pixels:
             for name in ("designated_pixels", "goal_pixels"):
                 value = getattr(self, name)
-                if value is None or value.ndim != 2 or value.shape[1] != 2 or len(value) == 0:
+                if not isinstance(value, np.ndarray) or value.ndim != 2 or value.shape[1:] != (2,) or \
+                        len(value) == 0 or not np.issubdtype(value.dtype, np.number):
                     raise InputError(f"{name} must be (D, 2) pixel coordinates (u, v) with D >= 1, "
-                                     f"got {None if value is None else value.shape}")
+                                     f"got {getattr(value, 'shape', type(value).__name__)}")
                 if not np.all(np.isfinite(value)):
-                    raise InputError(f"{name} contains non-finite values: {value.tolist()}")
+                    raise InputError(f"{name} contains non-finite values: {value.tolist()[:4]}")
             if self.designated_pixels.shape != self.goal_pixels.shape:
                 raise InputError(f"designated_pixels {self.designated_pixels.shape} and goal_pixels "
                                  f"{self.goal_pixels.shape} must pair up")
+            if len(self.designated_pixels) > max_pixels:
+                raise InputError(f"{len(self.designated_pixels)} designated pixels exceed the limit "
+                                 f"max_designated_pixels={max_pixels}")
             outside = (self.designated_pixels < 0) | (self.designated_pixels > image_size - 1)
             if outside.any():
                 row = int(np.flatnonzero(outside.any(axis=1))[0])
                 raise InputError(f"designated_pixels[{row}] = {self.designated_pixels[row].tolist()} (model pixels) "
                                  f"lies outside the model's {image_size}x{image_size} image (the camera's centre crop)")
+            far = np.abs(self.goal_pixels - (image_size - 1) / 2) > 2 * image_size
+            if far.any():
+                row = int(np.flatnonzero(far.any(axis=1))[0])
+                raise InputError(f"goal_pixels[{row}] = {self.goal_pixels[row].tolist()} (model pixels) is far outside "
+                                 f"the model's {image_size}x{image_size} image")
         else:
             shape = (image_size, image_size, 3)
-            if self.goal_image.shape != shape or self.goal_image.dtype != np.uint8:
+            image = self.goal_image
+            if not isinstance(image, np.ndarray) or image.shape != shape or image.dtype != np.uint8:
                 raise InputError(f"goal_image must be {shape} uint8 after preprocessing, got "
-                                 f"{self.goal_image.shape} {self.goal_image.dtype}")
+                                 f"{getattr(image, 'shape', type(image).__name__)} {getattr(image, 'dtype', '')}")
         if self.step_weights is not None:
             weights = self.step_weights
-            if weights.shape != (horizon,) or not np.all(np.isfinite(weights)) or (weights < 0).any():
+            if not isinstance(weights, np.ndarray) or weights.shape != (horizon,) or \
+                    not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)) or \
+                    (weights < 0).any():
                 raise InputError(f"step_weights must be {horizon} finite non-negative values (one per step), "
-                                 f"got {weights.tolist()}")
+                                 f"got {np.asarray(weights).tolist()[:8] if isinstance(weights, np.ndarray) else weights!r:.40}")
 
     def weights(self, horizon: int) -> np.ndarray:
         if self.step_weights is not None:

@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import rgb_to_image_fields
+from vidpred_ros.fileio import atomic_write
 from vidpred_ros.options import check, option
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
@@ -83,6 +84,41 @@ def simulate_scene(job: SceneJob) -> list[PushRecord]:
         return records
     finally:
         scene.close()
+
+
+def add_crcs(path: Path, compress: bool) -> None:
+    """Rewrite an mcap file with chunk and data-section CRCs, record for record.
+
+    rosbags writes CRC 0 (no check), so a flipped bit would convert into different
+    data with no error; readers, rosbags' included, check CRCs that are there. The
+    ``mcap`` library writes them; schemas, channels, messages (with their times and
+    sequence numbers) and metadata records (rosbag2's own included) are copied.
+    """
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    def write(tmp: Path) -> None:
+        with open(path, "rb") as source, open(tmp, "wb") as target:
+            writer = McapWriter(target, compression=CompressionType.ZSTD if compress else CompressionType.NONE,
+                                enable_crcs=True, enable_data_crcs=True)
+            writer.start(profile="ros2", library="vidpred_ros")
+            schemas, channels = {}, {}
+            for record in StreamReader(source, skip_magic=False).records:
+                if isinstance(record, Schema) and record.id not in schemas:
+                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel) and record.id not in channels:
+                    channels[record.id] = writer.register_channel(record.topic, record.message_encoding,
+                                                                  schemas.get(record.schema_id, 0), record.metadata)
+                elif isinstance(record, Message):
+                    writer.add_message(channels[record.channel_id], record.log_time, record.data,
+                                       record.publish_time, record.sequence)
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, record.metadata)
+            writer.finish()
+
+    atomic_write(path, write)
 
 
 def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int) -> list[SceneJob]:
@@ -244,6 +280,9 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
             finally:
                 if pool is not None:
                     pool.terminate()
+        if o.storage == "mcap":
+            for mcap in tmp.glob("*.mcap"):
+                add_crcs(mcap, o.compress)
         tmp.rename(out)
         staging.rmdir()
     except BaseException:

@@ -29,7 +29,7 @@ from vidpred_ros import typed_json
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.data.vectors import normalisation_scale
 from vidpred_ros.errors import InputError
-from vidpred_ros.fileio import atomic_directory, atomic_write_text
+from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_staging
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
@@ -150,12 +150,25 @@ def save_training_checkpoint(run: RunFolder, model: Predictor, optimizer: torch.
     return folder
 
 
-def load_training_checkpoint(run: RunFolder, model: Predictor,
-                             optimizer: torch.optim.Optimizer) -> tuple[int, Validation | None]:
-    """Restore the latest checkpoint into model and optimizer; its step and last validation."""
-    folder = run.latest()
-    if folder is None:
+def load_training_checkpoint(run: RunFolder, model: Predictor, optimizer: torch.optim.Optimizer,
+                             warn=print) -> tuple[int, Validation | None]:
+    """Restore the newest readable checkpoint into model and optimizer; its step and last validation.
+
+    A checkpoint that cannot be read (a corrupt file, a half-copied folder) is passed over, saying
+    so, for the previous one: the trainer keeps two.
+    """
+    folders = run.candidates()
+    if not folders:
         raise InputError(f"--resume: {run.root} has no checkpoint to resume from")
+    for folder in folders:
+        try:
+            return _restore(folder, model, optimizer)
+        except (InputError, KeyError, ValueError, RuntimeError, OSError) as error:
+            warn(f"--resume: {folder} cannot be restored ({type(error).__name__}: {error}); trying an older one")
+    raise InputError(f"--resume: no checkpoint of {run.root} can be restored (tried {[f.name for f in folders]})")
+
+
+def _restore(folder: Path, model: Predictor, optimizer: torch.optim.Optimizer) -> tuple[int, Validation | None]:
     saved = load_model(folder / MODEL_FILE)
     if saved.config != model.config:
         raise InputError(f"--resume: {folder} holds model {saved.config.name} with another config than this run")
@@ -209,6 +222,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         raise InputError(f"model {config.model!r} has no parameters to train")
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
+    if rank == 0 and run.checkpoints.is_dir():
+        remove_staging(run.checkpoints)  # what a killed run left
     trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" and config.bf16
                 else nullcontext())

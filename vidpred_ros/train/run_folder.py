@@ -36,6 +36,12 @@ class RunFolder:
         pointer = self.checkpoints / LAST
         return self.checkpoints / pointer.read_text().strip() if pointer.is_file() else None
 
+    def candidates(self) -> list[Path]:
+        """Checkpoint folders to resume from, best first: the one ``last`` names, then older steps."""
+        latest = self.latest()
+        steps = sorted((p for p in self.checkpoints.glob("step-*") if p.is_dir()), reverse=True)
+        return ([latest] if latest is not None and latest.is_dir() else []) + [p for p in steps if p != latest]
+
     def finished(self, iterations: int) -> bool:
         return self.latest() == self.step_folder(iterations)
 

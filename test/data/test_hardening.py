@@ -1,0 +1,116 @@
+"""Conversion and shards against bad input: nothing non-finite stored, manifests validated against
+their schema and the arrays' bounds, stale manifests and staging folders, content-keyed resume,
+workers that die with their parent."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vidpred_ros.data.bags import ConversionOptions, read_episodes
+from vidpred_ros.data.convert import BatchOptions, convert_all
+from vidpred_ros.data.dataset import ShardDataset
+from vidpred_ros.data.shards import load_manifest, verify
+from vidpred_ros.errors import InputError
+
+OPTIONS = ConversionOptions(image_size=16)
+
+
+def test_non_finite_poses_zero_quaternions_and_empty_images_are_dropped_and_counted(write_bag, tmp_path) -> None:
+    bag = write_bag(bad_poses=True, empty_images=True)
+    episodes, report = read_episodes(bag, OPTIONS)
+    assert report.dropped_messages == {"/gripper/pose": 3, "/camera/image_raw": 2}
+    assert all(np.isfinite(e.states).all() and np.isfinite(e.actions).all() for e in episodes)
+    convert_all([bag], tmp_path / "shards", OPTIONS, progress=False)
+    json.loads((tmp_path / "shards" / "manifest.json").read_text(),
+               parse_constant=lambda c: pytest.fail(f"the manifest holds {c}"))
+
+
+@pytest.fixture
+def shards(write_bag, tmp_path: Path) -> Path:
+    out = tmp_path / "shards"
+    convert_all([write_bag("a"), write_bag("b", pushes=1)], out, OPTIONS, progress=False)
+    return out
+
+
+def test_manifests_of_the_wrong_shape_are_refused_naming_the_field(shards: Path) -> None:
+    manifest = json.loads((shards / "manifest.json").read_text())
+    (shards / "manifest.json").write_text("[1]")
+    with pytest.raises(InputError, match="manifest.json: 'list' is not 'vidpred-shards' version 2"):
+        verify(shards)
+    manifest["episodes"][1]["start"] = -50
+    (shards / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=r"episodes\[1\] spans rows \[-50, -29\) of a-"):
+        ShardDataset(shards, 10)
+    manifest["episodes"][1]["start"] = "x"
+    (shards / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=r"manifest.json.episodes\[1\].start must be an integer, got 'x'"):
+        load_manifest(shards)
+
+
+def test_verify_checks_every_array_and_every_shard_on_disk(shards: Path, write_bag) -> None:
+    manifest = json.loads((shards / "manifest.json").read_text())
+    name = next(iter(manifest["shards"]))
+    del manifest["shards"][name]["files"][f"{name}/states.npy"]
+    (shards / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="the manifest lists no states.npy"):
+        verify(shards)
+
+
+def test_a_failing_later_bag_leaves_a_manifest_of_every_finished_shard(write_bag, tmp_path: Path) -> None:
+    good, broken = write_bag("good"), write_bag("broken")
+    mcap = broken / "broken.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    out = tmp_path / "shards"
+    with pytest.raises(InputError, match="broken"):
+        convert_all([good, broken], out, OPTIONS, progress=False)
+    assert verify(out) == [] and len(load_manifest(out).episodes) == 2  # good's shard is listed
+
+
+def test_staging_left_by_a_killed_run_is_removed(shards: Path, tmp_path: Path) -> None:
+    (shards / ".a-1234.xyz.partial").mkdir()
+    (shards / ".manifest.json.abc.tmp.json").write_text("{")
+    convert_all([tmp_path / "a"], shards, OPTIONS, progress=False)
+    assert [p.name for p in shards.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_source_changed_in_place_is_converted_again(shards: Path, write_bag, tmp_path: Path) -> None:
+    bag = tmp_path / "a"
+    again = convert_all([bag], shards, OPTIONS, progress=False)
+    assert again.skipped == (str(bag),)
+    mcap = bag / "a.mcap"
+    data = bytearray(mcap.read_bytes())
+    data[len(data) // 2:len(data) // 2 + 4096] = bytes(4096)  # same size, 4 KB zeroed
+    mcap.write_bytes(bytes(data))
+    result = convert_all([bag], shards, OPTIONS, BatchOptions(keep_going=True), progress=False)
+    assert result.skipped == () and str(bag) in set(result.converted) | set(result.failed)
+
+
+def test_workers_die_with_a_killed_parent(write_bag, tmp_path: Path) -> None:
+    bags = [str(write_bag(f"w{i}", pushes=4, push_s=4.0)) for i in range(4)]
+    script = ("import sys; from vidpred_ros.cli import main; "
+              f"main(['bag2shards', *{bags!r}, '--out', {str(tmp_path / 'out')!r}, '--workers', '2', '--quiet'])")
+    parent = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 60
+    children: list[int] = []
+    while time.time() < deadline and not children:
+        time.sleep(0.2)
+        out = subprocess.run(["pgrep", "-P", str(parent.pid)], capture_output=True, text=True).stdout.split()
+        children = [int(pid) for pid in out]
+    assert children, "no worker started"
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(Path(f"/proc/{pid}").exists() and
+                                         "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
+                                         for pid in children):
+        time.sleep(0.2)
+    alive = [pid for pid in children if Path(f"/proc/{pid}").exists()
+             and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"]
+    assert alive == []

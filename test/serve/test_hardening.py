@@ -1,0 +1,149 @@
+"""The serving core against bad and hostile input: bounded memory and answers, every refusal named,
+and a fuzz test of a thousand bad requests interleaved with valid ones."""
+
+import resource
+
+import numpy as np
+import pytest
+import torch
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.serve.context import Context, explicit_context
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal, torch_device
+from vidpred_ros.serve.costs import Goal
+
+MS = 1_000_000
+
+
+@pytest.fixture(scope="module")
+def core() -> PredictorCore:
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    return PredictorCore(model, ServeOptions(max_candidate_steps=200, chunk_size=8, max_designated_pixels=8,
+                                             max_response_bytes=400_000))
+
+
+def context() -> Context:
+    rng = np.random.default_rng(0)
+    return Context(rng.integers(0, 255, (2, 16, 16, 3), dtype=np.uint8), rng.normal(size=(2, 5)).astype(np.float32),
+                   rng.normal(size=(1, 5)).astype(np.float32), 0, 0.0, (20, 16))
+
+
+def test_designated_pixels_and_answers_are_bounded(core: PredictorCore) -> None:
+    many = np.tile([[5.0, 5.0]], (9, 1))
+    with pytest.raises(InputError, match="9 designated pixels exceed the limit max_designated_pixels=8"):
+        core.predict(context(), PredictRequest(np.zeros(5), 1, 1, goal=Goal(many, many)))
+    # 200 candidate steps of frames and float32 masks (12 x 16 x 16) are 2.6 MB: over 400 kB.
+    with pytest.raises(InputError, match=r"the answer would be 2\.\d MiB .* masks_uint8"):
+        core.predict(context(), PredictRequest(np.zeros(200 * 5), 200, 1, return_masks=True))
+    small = core.predict(context(), PredictRequest(np.zeros(20 * 5), 20, 1, return_masks=True, masks_uint8=True))
+    exact = core.predict(context(), PredictRequest(np.zeros(20 * 5), 20, 1, return_masks=True))
+    assert small.masks.dtype == np.uint8 and small.masks.nbytes * 4 == exact.masks.nbytes
+    np.testing.assert_allclose(small.masks / 255.0, exact.masks, atol=0.5 / 255 + 1e-6)
+
+
+def test_pixel_map_chunks_shrink_to_the_work_budget() -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    core = PredictorCore(model, ServeOptions(chunk_size=256, max_work_bytes=2**20))
+    # 12 maps (10 transforms, the image, the result) of 16x16 float32 per designated pixel and candidate.
+    assert core.chunk_size(0) == 256 and core.chunk_size(8) == 2**20 // (12 * 8 * 16 * 16 * 4)
+
+
+def test_goals_outside_the_camera_image_are_refused() -> None:
+    empty = np.zeros(0)
+    with pytest.raises(InputError, match=r"goal_pixels\[0\] = \[5000.0, -300.0\] lies outside the 64x48 camera"):
+        camera_goal(np.array([10.0, 10.0]), np.array([5000.0, -300.0]), None, empty, (64, 48), 16)
+    with pytest.raises(InputError, match="goal_image is 2x1, the camera's images are 64x48"):
+        camera_goal(empty, empty, np.zeros((1, 2, 3), np.uint8), empty, (64, 48), 16)
+    with pytest.raises(InputError, match="the camera image is 0x0"):
+        camera_goal(np.array([1.0, 1.0]), np.array([2.0, 2.0]), None, empty, (0, 0), 16)
+    with pytest.raises(InputError, match="designated_pixels must hold numbers"):
+        camera_goal(np.array(["a", "b"]), np.array([2.0, 2.0]), None, empty, (64, 48), 16)
+
+
+def test_explicit_contexts_must_be_one_size_at_the_rate_and_current() -> None:
+    images = [np.zeros((48, 64, 3), np.uint8), np.zeros((48, 64, 3), np.uint8)]
+    states = np.zeros((2, 5))
+    now = 2_000_000 * 10**9
+    good = explicit_context(images, [now - 100 * MS, now], states, None, 16, 100 * MS, 30 * MS, now, 10**9)
+    assert good.frames.shape == (2, 16, 16, 3) and good.camera_size == (64, 48)
+    with pytest.raises(InputError, match=r"the context images differ in size: \['32x24', '64x48'\]"):
+        explicit_context([images[0], np.zeros((24, 32, 3), np.uint8)], [now - 100 * MS, now], states, None, 16,
+                         100 * MS, 30 * MS, now, 10**9)
+    with pytest.raises(InputError, match="smaller than the model's 16x16"):
+        explicit_context([np.zeros((2, 1, 3), np.uint8)] * 2, [now - 100 * MS, now], states, None, 16, 100 * MS,
+                         30 * MS, now, 10**9)
+    with pytest.raises(InputError, match="must be 100 ms apart"):
+        explicit_context(images, [now - 300 * MS, now], states, None, 16, 100 * MS, 30 * MS, now, 10**9)
+    with pytest.raises(InputError, match="the newest context image is 1999999.90 s old"):  # a context stamped 1970
+        explicit_context(images, [0, 100 * MS], states, None, 16, 100 * MS, 30 * MS, now, 10**9)
+
+
+def test_unavailable_devices_are_named() -> None:
+    with pytest.raises(InputError, match="is not a torch device"):
+        torch_device("gpu0")
+    if not torch.cuda.is_available():
+        with pytest.raises(InputError, match="CUDA is not available on this machine"):
+            torch_device("cuda")
+
+
+BAD_VALUES = [None, "3", 3.5, -1, 0, True, 10**12, [1, 2], {"a": 1}, b"x", np.nan, float("inf"), object()]
+
+
+def bad_request(rng: np.random.Generator) -> PredictRequest:
+    """A request with one or more fields of the wrong type, size or value."""
+    n, t = int(rng.integers(1, 5)), int(rng.integers(1, 4))
+    request = PredictRequest(rng.normal(size=n * t * 5).astype(np.float32), n, t, return_frames=False)
+    pick = lambda values: values[int(rng.integers(len(values)))]  # noqa: E731
+    for _ in range(int(rng.integers(1, 3))):
+        field = pick(["actions", "num_candidates", "horizon", "return_frames", "return_masks", "goal",
+                      "return_step_costs", "masks_uint8", "goal_pixels", "goal_weights", "goal_image", "size"])
+        if field == "actions":
+            request.actions = pick([None, "abc", [[1, 2], [3]], np.array(["1.0"] * (n * t * 5)),
+                                    np.full(n * t * 5, np.nan), np.zeros(n * t * 5 + 1), {"x": 1}, 5.0,
+                                    np.full(n * t * 5, np.inf, np.float32)])
+        elif field in ("num_candidates", "horizon"):
+            setattr(request, field, pick(BAD_VALUES))
+        elif field in ("return_frames", "return_masks", "return_step_costs", "masks_uint8"):
+            setattr(request, field, pick([None, "yes", 1, 0, [True], np.array([True, False])]))
+        elif field == "goal":
+            request.goal = pick(["goal", 3, {"designated_pixels": [1, 2]}, [np.zeros((1, 2))]])
+        elif field == "goal_pixels":
+            request.goal = Goal(pick([np.zeros((1, 3)), np.full((1, 2), np.nan), np.zeros((0, 2)), "px",
+                                      np.array([[-5.0, 3.0]]), np.array([["a", "b"]])]), np.zeros((1, 2)))
+        elif field == "goal_weights":
+            request.goal = Goal(np.ones((1, 2)), np.ones((1, 2)), step_weights=pick(
+                [np.ones(t + 1), np.array([-1.0] * t), "w", np.full(t, np.nan), [1.0] * t]))
+        elif field == "goal_image":
+            request.goal = Goal(goal_image=pick([np.zeros((16, 16, 3)), np.zeros((8, 8, 3), np.uint8), "img", None]))
+        else:  # too large: answer or pixel count
+            request.num_candidates, request.horizon = 200, 1
+            request.actions = np.zeros(200 * 5, np.float32)
+            request.return_frames = request.return_masks = True
+    return request
+
+
+def test_a_thousand_bad_requests_get_clean_refusals_and_valid_ones_stay_identical(core: PredictorCore) -> None:
+    rng = np.random.default_rng(0)
+    ctx = context()
+    valid = PredictRequest(rng.normal(size=4 * 3 * 5).astype(np.float32), 4, 3, return_masks=True,
+                           goal=Goal(np.array([[5.0, 6.0]]), np.array([[9.0, 9.0]])), return_step_costs=True)
+    reference = core.predict(ctx, valid)
+    refused = accepted = 0
+    peak = []
+    for index in range(1200):
+        if index % 10 == 0:
+            again = core.predict(ctx, valid)
+            for name in ("frames", "masks", "states", "costs", "step_costs", "pixel_positions"):
+                np.testing.assert_array_equal(getattr(again, name), getattr(reference, name), err_msg=name)
+            peak.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            continue
+        try:
+            core.predict(ctx, bad_request(rng))
+            accepted += 1  # a "bad" change that happens to be valid (e.g. return_frames 0 -> a bool) is fine
+        except InputError as error:
+            assert str(error) and "\n" not in str(error)
+            refused += 1
+    assert refused > 900 and refused + accepted == 1080
+    assert peak[-1] - peak[5] < 200_000  # kB: no growth once warm
