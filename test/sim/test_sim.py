@@ -8,6 +8,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from vidpred_ros.assets import sample_bag
+from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.sim.camera import CameraSetup
@@ -130,6 +131,19 @@ def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storag
     vector = pose_to_vector([pose.position.x, pose.position.y, pose.position.z],
                             [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
     assert vector[3] == pytest.approx(np.pi / 2, abs=0.1) and abs(vector[4]) < 0.2  # tool points down
+    if storage == "mcap":  # chunks carry CRCs, so a flipped bit is an error, not different data
+        from mcap.records import Chunk
+        from mcap.stream_reader import StreamReader
+
+        path = bag / "pushes.mcap"
+        with open(path, "rb") as handle:
+            chunks = [r for r in StreamReader(handle, emit_chunks=True).records if isinstance(r, Chunk)]
+        assert chunks and all(c.uncompressed_crc != 0 for c in chunks)
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        path.write_bytes(bytes(data))
+        with pytest.raises(InputError, match="cannot be read: .*([Cc]hecksum|CRC|corrupt)"):
+            read_episodes(bag, ConversionOptions(image_size=16))
 
 
 def test_bag_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:

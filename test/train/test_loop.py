@@ -150,3 +150,15 @@ def test_fidelity_of_a_model_that_copies_through_its_background_mask(tiny_shards
     assert result.background_static > 0.999 and result.copy_static > 0.999
     assert result.mask_nyquist < 1e-6
     assert len(result.action_psnr["zero"]) == 6
+
+
+def test_resume_passes_over_a_corrupt_checkpoint_and_cleans_staging(tmp_path: Path, tiny_shards: Path, capsys) -> None:
+    train(config(tmp_path, tiny_shards), progress=False)
+    checkpoints = tmp_path / "run" / "checkpoints"
+    newest = checkpoints / "step-00000004" / "trainer.safetensors"
+    newest.write_bytes(newest.read_bytes()[:100])  # a half-copied file
+    (checkpoints / ".step-00000006.abc.partial").mkdir()  # what a killed run left
+    resumed = train(config(tmp_path, tiny_shards, iterations=6), resume=True, progress=False)
+    assert resumed.steps == 6 and resumed.trained_steps == 4  # from step 2, the last good one
+    assert "step-00000004 cannot be restored" in capsys.readouterr().out
+    assert not list(checkpoints.glob(".*"))
