@@ -39,7 +39,7 @@ class TrainConfig:
     image_every: int = 2000            # predicted sequences to TensorBoard
     seed: int = 0
     device: str = "auto"               # auto: cuda if available, else cpu
-    bf16: bool = True                  # bf16 autocast on CUDA (ignored on CPU)
+    bf16: bool = True                  # bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)
     in_memory: bool = True             # hold the shards on the device
     threads: int = 0                   # torch CPU threads; 0 leaves PyTorch's default
 
