@@ -18,7 +18,7 @@ def run_json(capsys, *argv: str) -> dict:
 def test_info_reports_parameters_and_flops(capsys) -> None:
     info = run_json(capsys, "info", "--model", "cdna", "--preset", "paper")
     assert 8.2e6 < info["parameters"] < 8.4e6
-    assert info["gflop_per_frame"] == pytest.approx(3.94, rel=0.02)  # with resize-convolutions (docs/paper.md)
+    assert info["gflop_per_frame"] == pytest.approx(3.63, rel=0.02)  # with resize-convolutions (docs/paper.md)
     copy = run_json(capsys, "info", "--model", "copy", "--preset", "small")
     assert copy["parameters"] == 0 and copy["macs_per_frame"] == 0
 

@@ -33,11 +33,11 @@ def test_paper_preset_cost_and_small_preset_at_most_a_sixteenth() -> None:
     assert original["macs_per_frame"] == pytest.approx(1.75e9, rel=0.02)
     assert original["macs_by_layer"]["lstm7.gates"] == pytest.approx(0.42e9, rel=0.01)
     assert original["convlstm_share"] > 0.94
-    # Resize-convolutions work at the output resolution: 4x the three upsampling layers' cost.
+    # Resize-convolutions, computed as 4x4 stride-2 transposed convolutions: 16/9 of the 2016 layers' cost.
     paper = model_info(build_model(ModelConfig.for_name("cdna", "paper")))
     upsampling = sum(original["macs_by_layer"][f"enc{i}"] for i in (4, 5, 6))
-    assert paper["macs_per_frame"] == original["macs_per_frame"] + 3 * upsampling
-    assert paper["macs_per_frame"] == pytest.approx(1.97e9, rel=0.01)
+    assert paper["macs_per_frame"] == original["macs_per_frame"] + upsampling * 7 // 9
+    assert paper["macs_per_frame"] == pytest.approx(1.82e9, rel=0.01)
     for name in ("cdna", "dna", "stp", "raw", "diff"):
         big = macs_per_frame(build_model(ModelConfig.for_name(name, "paper")))["total"]
         small = macs_per_frame(build_model(ModelConfig.for_name(name, "small")))["total"]
@@ -259,3 +259,14 @@ def test_cuda_matches_cpu() -> None:
     cpu = model(frames, states, actions).frames
     gpu = model.cuda()(frames.cuda(), states.cuda(), actions.cuda()).frames.cpu()
     torch.testing.assert_close(gpu, cpu, rtol=1e-3, atol=1e-4)
+
+
+def test_resize_convolution_is_nearest_upsampling_then_a_3x3_convolution() -> None:
+    from vidpred_ros.model.layers import ResizeConv
+
+    layer = ResizeConv(6)
+    x = torch.randn(2, 6, 5, 7)
+    reference = layer.conv(torch.nn.functional.interpolate(x, scale_factor=2, mode="nearest"))
+    torch.testing.assert_close(layer(x), reference, rtol=0, atol=1e-5)
+    layer(x).square().sum().backward()  # the 3x3 kernel is what trains
+    assert layer.conv.weight.grad is not None and layer.conv.weight.grad.abs().sum() > 0

@@ -19,6 +19,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from vidpred_ros import assets
 from vidpred_ros.data.dataset import ShardDataset
@@ -62,6 +63,141 @@ def dense_reference(batch: int, channels_in: int, channels_out: int, size: int, 
             "conv_shape": [batch, channels_in, size, size, channels_out]}
 
 
+class _PlainLSTM(nn.Module):
+    def __init__(self, inputs: int, channels: int):
+        super().__init__()
+        self.gates = nn.Conv2d(inputs + channels, 4 * channels, 5, padding=2)
+
+    def forward(self, x, state):
+        channels = self.gates.out_channels // 4
+        h, c = state if state is not None else (x.new_zeros(x.shape[0], channels, *x.shape[2:]),) * 2
+        i, j, f, o = torch.split(self.gates(torch.cat([x, h], 1)), channels, 1)
+        c = c * torch.sigmoid(f + 1.0) + torch.sigmoid(i) * torch.tanh(j)
+        h = torch.tanh(c) * torch.sigmoid(o)
+        return h, (h, c)
+
+
+class _PlainResize(nn.Module):
+    def __init__(self, channels: int, bias: bool):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, channels, 3, padding=1, bias=bias)
+
+    def forward(self, x):
+        return self.conv(nn.functional.interpolate(x, scale_factor=2, mode="nearest"))
+
+
+class PlainPredictor(nn.Module):
+    """The same network written the straightforward way: standard modules, one loop over every step of
+    every candidate's whole sequence (context included), no sharing. ``vidpred bench --baseline`` times
+    it beside the model; parameter names match, so it loads the model's weights. CDNA, DNA and STP."""
+
+    def __init__(self, config):
+        super().__init__()
+        if not config.is_advection or config.drop_last_transform:
+            raise InputError(f"the baseline covers cdna, dna and stp (not {config.name})")
+        self.config = config
+        s, up = config.lstm_sizes, config.upsample
+        norm = lambda c: nn.GroupNorm(1, c, eps=1e-12)  # noqa: E731
+        deconv = lambda c, bias=True: nn.ConvTranspose2d(c, c, 3, 2, 1, output_padding=1, bias=bias) \
+            if up == "transposed" else _PlainResize(c, bias)  # noqa: E731
+        self.enc0, self.enc0_norm = nn.Conv2d(3, s[0], 5, 2, 2, bias=False), norm(s[0])
+        self.lstm1, self.norm1 = _PlainLSTM(s[0], s[0]), norm(s[0])
+        self.lstm2, self.norm2 = _PlainLSTM(s[0], s[1]), norm(s[1])
+        self.enc1 = nn.Conv2d(s[1], s[1], 3, 2, 1)
+        self.lstm3, self.norm3 = _PlainLSTM(s[1], s[2]), norm(s[2])
+        self.lstm4, self.norm4 = _PlainLSTM(s[2], s[3]), norm(s[3])
+        self.enc2 = nn.Conv2d(s[3], s[3], 3, 2, 1)
+        robot = config.state_dim + config.action_dim if config.use_state else 0
+        self.enc3 = nn.Conv2d(s[3] + robot, s[3], 1)
+        self.lstm5, self.norm5 = _PlainLSTM(s[3], s[4]), norm(s[4])
+        self.enc4 = deconv(s[4])
+        self.lstm6, self.norm6 = _PlainLSTM(s[4], s[5]), norm(s[5])
+        c6 = s[5] + (s[1] if config.skips else 0)
+        self.enc5 = deconv(c6)
+        self.lstm7, self.norm7 = _PlainLSTM(c6, s[6]), norm(s[6])
+        c7 = s[6] + (s[0] if config.skips else 0)
+        self.enc6, self.enc6_norm = deconv(c7, False), norm(c7)
+        generated = 3 if config.generate_pixels else 0
+        kernels = 25 if config.kind == "dna" else 0
+        self.enc7 = nn.Conv2d(c7, generated + kernels, 1) if generated + kernels else None
+        self.state_pred = nn.Linear(config.state_dim + config.action_dim, config.state_dim)
+        flat = s[4] * (config.image_size // 8) ** 2
+        transformed = 1 if config.kind == "dna" else config.num_transforms
+        if config.kind == "cdna":
+            self.cdna_kernels = nn.Linear(flat, config.num_transforms * 25)
+        if config.kind == "stp":
+            self.stp_hidden = nn.Linear(flat, config.stp_hidden)
+            self.stp_affine = nn.Linear(config.stp_hidden, config.num_transforms * 6)
+        self.mask_logits = nn.Conv2d(c7, 1 + (1 if generated else 0) + transformed, 1)
+        for name in ("state_mean", "state_std", "action_mean", "action_std"):
+            self.register_buffer(name, torch.tensor(getattr(config, name)), persistent=False)
+
+    @staticmethod
+    def _kernels(logits, dim):
+        positive = torch.relu(logits - 1e-12) + 1e-12
+        return positive / positive.sum(dim=dim, keepdim=True)
+
+    def step(self, image, state, action, lstm):
+        c = self.config
+        x = torch.relu(self.enc0_norm(self.enc0(image)))
+        h1, lstm[0] = self.lstm1(x, lstm[0])
+        h2, lstm[1] = self.lstm2(self.norm1(h1), lstm[1])
+        e1 = torch.relu(self.enc1(self.norm2(h2)))
+        h3, lstm[2] = self.lstm3(e1, lstm[2])
+        h4, lstm[3] = self.lstm4(self.norm3(h3), lstm[3])
+        e2 = torch.relu(self.enc2(self.norm4(h4)))
+        robot = torch.cat([action, state], 1)
+        if c.use_state:
+            e2 = torch.cat([e2, robot[:, :, None, None].repeat(1, 1, *e2.shape[2:])], 1)
+        h5, lstm[4] = self.lstm5(torch.relu(self.enc3(e2)), lstm[4])
+        h5 = self.norm5(h5)
+        h6, lstm[5] = self.lstm6(torch.relu(self.enc4(h5)), lstm[5])
+        h6 = self.norm6(h6)
+        h6 = torch.cat([h6, e1], 1) if c.skips else h6
+        h7, lstm[6] = self.lstm7(torch.relu(self.enc5(h6)), lstm[6])
+        h7 = self.norm7(h7)
+        h7 = torch.cat([h7, x], 1) if c.skips else h7
+        e6 = self.enc6_norm(self.enc6(h7))
+        e7 = self.enc7(e6) if self.enc7 is not None else None
+        gen = 3 if c.generate_pixels else 0
+        n, _, height, width = image.shape
+        if c.kind == "dna":  # the paper's eq. 1: weight (k, l) takes I(x - k, y - l)
+            kernel = self._kernels(e7[:, gen:], 1)
+            patches = nn.functional.unfold(image, 5, padding=2).view(n, 3, 25, height, width)
+            warped = [(patches * kernel.flip(1)[:, None]).sum(2)]
+        elif c.kind == "cdna":
+            kernels = self._kernels(self.cdna_kernels(h5.flatten(1)).view(n, -1, 5, 5), (2, 3))
+            patches = nn.functional.unfold(image, 5, padding=2).view(n, 3, 25, height * width)
+            out = torch.einsum("bkp,bcpx->bkcx", kernels.flip(-1, -2).reshape(n, -1, 25), patches)
+            warped = list(out.view(n, -1, 3, height, width).unbind(1))
+        else:
+            theta = self.stp_affine(torch.relu(self.stp_hidden(h5.flatten(1)))).view(-1, 2, 3)
+            count = theta.shape[0] // n
+            grid = nn.functional.affine_grid(theta, [n * count, 3, height, width], align_corners=True)
+            out = nn.functional.grid_sample(image.repeat_interleave(count, 0), grid, padding_mode="border",
+                                            align_corners=True)
+            warped = list(out.view(n, count, 3, height, width).unbind(1))
+        images = [image] + ([torch.sigmoid(e7[:, :gen])] if gen else []) + warped
+        masks = torch.softmax(self.mask_logits(e6), 1)
+        prediction = sum(m[:, None] * im for m, im in zip(masks.unbind(1), images))
+        return prediction, self.state_pred(robot)
+
+    def forward(self, frames, states, actions):
+        """frames (N, K, C, H, W) of context, states (N, S) at the first frame, actions (N, K-1+T, A):
+        the T predicted frames (N, T, C, H, W)."""
+        k = frames.shape[1]
+        lstm = [None] * 7
+        state = (states - self.state_mean) / self.state_std
+        actions = (actions - self.action_mean) / self.action_std
+        image, out = frames[:, 0], []
+        for t in range(actions.shape[1]):
+            image = frames[:, t] if t < k else image
+            image, state = self.step(image, state, actions[:, t], lstm)
+            if t >= k - 1:
+                out.append(image)
+        return torch.stack(out, 1)
+
+
 @dataclass(frozen=True)
 class BenchOptions(ModelChoice):
     """A planning-shaped rollout of fresh weights of ``model``/``preset``."""
@@ -73,6 +209,8 @@ class BenchOptions(ModelChoice):
     repeats: int = option(3, "timed runs (the median is reported)", low=1)
     bf16: bool = option(False, "bf16 autocast")
     independent: bool = option(True, "also time the same candidates with unshared contexts and as separate calls")
+    baseline: bool = option(False, "also time a plain implementation of the same network (same weights), "
+                                   "interleaved with the model, and print the speed-up and the largest difference")
 
 
 def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
@@ -138,6 +276,9 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                                     torch.bfloat16 if bf16 else torch.float32)
         result.update(reference)
         result["ratio_to_conv5x5"] = result["achieved_gflops"] / reference["conv5x5_gflops"]
+    if o.baseline:
+        result.update(_against_baseline(model, frames, states, context_actions, actions, autocast, dev, warmup,
+                                        repeats))
     if o.independent:
         unshared = timer(independent, warmup, repeats)
         result["independent_median_s"] = unshared
@@ -146,6 +287,41 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
         result["separate_calls_s"] = separate
         result["batched_speedup_over_separate_calls"] = separate / seconds
     return result
+
+
+def _against_baseline(model, frames, states, context_actions, actions, autocast, device, warmup: int,
+                      repeats: int) -> dict[str, Any]:
+    """Model and plain implementation timed in turn, repeat by repeat (the machine's noise hits both)."""
+    plain = PlainPredictor(model.config).to(device).eval()
+    plain.load_state_dict(model.state_dict())
+    n = actions.shape[0]
+    with torch.inference_mode(), autocast:
+        seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
+        seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
+
+        def run_model() -> torch.Tensor:
+            return model.rollout(frames, states, context_actions, actions, return_masks=False,
+                                 return_transforms=False).frames
+
+        def run_plain() -> torch.Tensor:
+            return plain(seq_frames, states[:1].expand(n, -1), seq_actions)
+
+        difference = float((run_model().float() - run_plain().float()).abs().max())
+        for _ in range(warmup):
+            run_model(), run_plain()
+        times: dict[str, list[float]] = {"model": [], "plain": []}
+        for _ in range(repeats):
+            for name, run in (("model", run_model), ("plain", run_plain)):
+                if device.type == "cuda":
+                    torch.cuda.synchronize(device)
+                start = time.perf_counter()
+                run()
+                if device.type == "cuda":
+                    torch.cuda.synchronize(device)
+                times[name].append(time.perf_counter() - start)
+    model_s, plain_s = statistics.median(times["model"]), statistics.median(times["plain"])
+    return {"baseline_median_s": plain_s, "model_interleaved_median_s": model_s,
+            "speedup_over_baseline": plain_s / model_s, "baseline_max_abs_difference": difference}
 
 
 @dataclass(frozen=True)

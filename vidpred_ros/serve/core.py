@@ -18,7 +18,7 @@ from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize,
 from vidpred_ros.data.sync import bridge_option, tolerance_option
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.network import Predictor
+from vidpred_ros.model.network import Prediction, Predictor
 from vidpred_ros.options import check, option
 from vidpred_ros.serve.context import Context
 from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
@@ -70,6 +70,10 @@ class ServeOptions:
                                         "chunks shrink to fit", low=2**20)
     torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
                                    "core to the sensor callbacks)", low=0)
+    precision: str = option("fp32", "fp32, or bf16 autocast: 4x faster for the paper preset on CPUs with AMX, "
+                                    "and on GPUs; frames differ by ~1e-3", choices=("fp32", "bf16"))
+    compile: bool = option(False, "torch.compile the model's step (a minute or more of compiling at the first "
+                                  "request of each chunk shape; chunks are padded to one shape; eager if it fails)")
 
     def __post_init__(self) -> None:
         check(self)
@@ -177,12 +181,22 @@ def torch_device(name: str) -> torch.device:
 class PredictorCore:
     """Validates requests and contexts, then runs chunked scored rollouts within bounded memory."""
 
-    def __init__(self, model: Predictor, options: ServeOptions = ServeOptions()):
-        self.options = options
+    def __init__(self, model: Predictor, options: ServeOptions = ServeOptions(), warn=print):
+        self.options, self.warn = options, warn
         self.device = torch_device(options.device)
         if options.torch_threads:
             torch.set_num_threads(options.torch_threads)
         self.model = model.to(self.device).eval()
+        self.compiled = options.compile and hasattr(self.model, "_step")
+        if self.compiled:
+            import torch._inductor.config as inductor
+
+            inductor.freezing = True  # constant weights: oneDNN gets them prepacked
+            self._eager_step = self.model._step
+            self.model._step = torch.compile(self.model._step, dynamic=False)
+
+    def _autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.options.precision == "bf16")
 
     @property
     def config(self):
@@ -195,7 +209,17 @@ class PredictorCore:
         context = Context(np.zeros((k, s, s, 3), np.uint8), np.zeros((k, c.state_dim), np.float32),
                           np.zeros((k - 1, c.action_dim), np.float32), 0, 0.0, (s, s))
         start = time.perf_counter()
-        self.predict(context, PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1))
+        request = PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1)
+        try:
+            self.predict(context, request)
+        except InputError:
+            raise
+        except Exception as error:  # a compiler that fails on this machine: serve eagerly
+            if not self.compiled:
+                raise
+            self.warn(f"torch.compile failed ({type(error).__name__}: {error}); serving eagerly")
+            self.model._step, self.compiled = self._eager_step, False
+            self.predict(context, request)
         return time.perf_counter() - start
 
     def response_bytes(self, request: PredictRequest, n: int, t: int) -> int:
@@ -264,6 +288,10 @@ class PredictorCore:
     def predict(self, context: Context, request: PredictRequest) -> PredictResult:
         actions = self.validate(request)
         self.check_context(context)
+        with self._autocast():
+            return self._predict(context, request, actions)
+
+    def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray) -> PredictResult:
         c, goal = self.config, request.goal
         device, model = self.device, self.model
         start = time.perf_counter()
@@ -274,8 +302,14 @@ class PredictorCore:
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
         chunk_size = self.chunk_size(0 if maps is None else len(maps))
         for chunk in torch.from_numpy(actions).to(device).split(chunk_size):
+            count = len(chunk)
+            if self.compiled and count < chunk_size:  # one shape for the compiled graph: pad, then drop
+                chunk = torch.cat([chunk, chunk[-1:].expand(chunk_size - count, -1, -1)])
             prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
                                        pixel_maps=maps)
+            if len(chunk) != count:
+                prediction = Prediction(*(None if v is None else v[:count] for v in
+                                          (getattr(prediction, f) for f in Prediction.FIELDS)))
             parts["states"].append(prediction.states.float().cpu().numpy())
             if request.return_frames:
                 frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
