@@ -21,7 +21,7 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.infer.pictures import PredictOptions
 from vidpred_ros.options import add_flags, check, flag_name, from_flags, option, settings
 from vidpred_ros.plan.mpc import ControlOptions, PlannerOptions
-from vidpred_ros.serve.core import ServeOptions
+from vidpred_ros.serve.core import RuntimeOptions, ServeOptions
 from vidpred_ros.sim.record import SimulationOptions
 from vidpred_ros.sim.task import PushTaskOptions, SimRobotOptions
 from vidpred_ros.topics import Topics
@@ -78,7 +78,7 @@ VERB_OPTIONS = {
     "info": [BenchOptions.__mro__[1]], "bench": [BenchOptions], "simulate": [SimulationOptions],
     "bag2shards": [ConversionOptions, BatchOptions], "bench-loader": [LoaderBenchOptions], "eval": [EvalOptions],
     "predict": [PredictOptions], "claims": [ClaimsOptions], "demo": [DemoOptions], "bench-plan": [PlanBenchOptions],
-    "plan-demo": [PlanDemoOptions, PlannerOptions],
+    "plan-demo": [PlanDemoOptions, PlannerOptions, RuntimeOptions],
 }
 
 

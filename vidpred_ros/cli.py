@@ -370,6 +370,21 @@ class Demo(Verb):
         _print(result, False)
 
 
+class BenchTrain(Verb):
+    """training samples/s against pure forward+backward on one batch, shards lazy and in memory (JSON)"""
+
+    name = "bench-train"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.bench import TrainBenchOptions
+        parser.add_argument("data", type=Path, help="shard folder")
+        add_flags(parser, TrainBenchOptions)
+
+    def run(self, args):
+        from vidpred_ros.apps.bench import TrainBenchOptions, benchmark_training
+        _print(benchmark_training(args.data, from_flags(TrainBenchOptions, args)), True)
+
+
 class BenchPlan(Verb):
     """seconds per CEM replanning step with the designated-pixel cost (JSON)"""
 
@@ -392,19 +407,22 @@ class PlanDemo(Verb):
     def arguments(self, parser):
         from vidpred_ros.apps.plan_demo import PlanDemoOptions
         from vidpred_ros.plan.mpc import PlannerOptions
+        from vidpred_ros.serve.core import RuntimeOptions
         parser.add_argument("--out", type=Path, default=Path("out/plan_demo"),
                             help="folder for summary.json and the GIF")
         parser.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
-        parser.add_argument("--device", default="cpu", help="torch device")
         add_flags(parser, PlanDemoOptions)
         add_flags(parser, PlannerOptions)
+        add_flags(parser, RuntimeOptions)
 
     def run(self, args):
         from vidpred_ros.apps.plan_demo import PlanDemoOptions, plan_demo_table, run_plan_demo
         from vidpred_ros.plan.mpc import PlannerOptions
+        from vidpred_ros.serve.core import RuntimeOptions
 
         options = from_flags(PlanDemoOptions, args, planner=from_flags(PlannerOptions, args))
-        summary = run_plan_demo(args.out, args.checkpoint, options, device=args.device, progress=not args.json)
+        summary = run_plan_demo(args.out, args.checkpoint, options, from_flags(RuntimeOptions, args),
+                                progress=not args.json)
         if args.json:
             print(json.dumps(summary, indent=2))
             return

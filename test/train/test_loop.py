@@ -162,3 +162,12 @@ def test_resume_passes_over_a_corrupt_checkpoint_and_cleans_staging(tmp_path: Pa
     assert resumed.steps == 6 and resumed.trained_steps == 4  # from step 2, the last good one
     assert "step-00000004 cannot be restored" in capsys.readouterr().out
     assert not list(checkpoints.glob(".*"))
+
+
+def test_lazy_shards_read_ahead_train_exactly_like_shards_in_memory(tmp_path: Path, tiny_shards: Path) -> None:
+    lazy = train(config(tmp_path / "lazy", tiny_shards, iterations=3, in_memory=False, workers=2), progress=False)
+    memory = train(config(tmp_path / "memory", tiny_shards, iterations=3), progress=False)
+    a = load_model(Path(lazy.run) / "checkpoints" / "step-00000003" / "model.safetensors").state_dict()
+    b = load_model(Path(memory.run) / "checkpoints" / "step-00000003" / "model.safetensors").state_dict()
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=0, atol=0)

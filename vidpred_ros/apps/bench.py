@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import statistics
 import time
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ from vidpred_ros.model.config import PRESETS, ModelChoice
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
 from vidpred_ros.model.network import build_model
 from vidpred_ros.options import check, option
+from vidpred_ros.serve.core import RuntimeOptions
 
 
 def _timer(device: torch.device) -> Callable[[Callable[[], Any], int, int], float]:
@@ -325,7 +327,7 @@ def _against_baseline(model, frames, states, context_actions, actions, autocast,
 
 
 @dataclass(frozen=True)
-class PlanBenchOptions:
+class PlanBenchOptions(RuntimeOptions):
     checkpoint: str | None = option(None, "model (default: the shipped one)")
     model: str = option("cdna", "with --preset: time fresh weights of this model")
     preset: str | None = option(None, "time a fresh model of this preset instead of a checkpoint",
@@ -334,11 +336,6 @@ class PlanBenchOptions:
     plans: tuple[str, ...] = option(("4x2", "5x3"), "distinct actions x action repeat, comma-separated")
     iterations: int = option(3, "CEM iterations", low=1)
     repeats: int = option(3, "timed replans per setting (the median is reported)", low=1)
-    chunk_size: int = option(64, "candidates imagined at once", low=1)
-    device: str = option("cpu", "torch device")
-
-    def __post_init__(self) -> None:
-        check(self)
 
     def plan_shapes(self) -> list[tuple[int, int]]:
         try:
@@ -360,13 +357,15 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
     from vidpred_ros.apps.plan_demo import planning_context
     from vidpred_ros.plan.mpc import PlannerOptions, VisualMPC
     from vidpred_ros.serve.core import PredictorCore, ServeOptions
+    from vidpred_ros.typed_json import dump
 
     o = options
     shapes = o.plan_shapes()
     model = build_model(ModelChoice(o.model, o.preset).config()) if o.preset else \
         load_model(assets.model_path(o.checkpoint))
     config = model.config
-    core = PredictorCore(model, ServeOptions(device=o.device, max_candidate_steps=10**8, chunk_size=o.chunk_size))
+    runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
+    core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8))
     core.warm_up()
     moves, commanded, score = planning_context(core)
     rows = []
@@ -381,8 +380,8 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
             rows.append({"samples": count, "iterations": o.iterations, "distinct_actions": distinct,
                          "action_repeat": repeat, "horizon": distinct * repeat, "seconds_per_replan": seconds,
                          "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds})
-    return {"model": f"{config.name}/{config.preset}", "device": o.device, "threads": torch.get_num_threads(),
-            "chunk_size": o.chunk_size, "results": rows}
+    return {"model": f"{config.name}/{config.preset}", "threads": torch.get_num_threads(), **dump(runtime),
+            "compiled": core.compiled, "results": rows}
 
 
 @dataclass(frozen=True)
@@ -420,3 +419,61 @@ def benchmark_loader(root: str | Path, options: LoaderBenchOptions = LoaderBench
     return {"dir": str(root), "windows": len(data), "sequence_length": o.sequence_length,
             "batch_size": o.batch_size, "workers": o.workers, "in_memory": o.in_memory, "samples": drawn,
             "seconds": seconds, "samples_per_s": drawn / seconds}
+
+
+@dataclass(frozen=True)
+class TrainBenchOptions:
+    config: str = option("cdna-small-cpu", "training settings: a shipped name or a YAML file")
+    iterations: int = option(8, "timed iterations per measurement (after two untimed)", low=1)
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBenchOptions()) -> dict[str, Any]:
+    """The trainer's samples/s against pure forward + backward + Adam steps on one fixed batch, with the
+    shards lazy (read from disk, ``workers`` threads ahead) and in memory: what feeding the model costs."""
+    import tempfile
+
+    from vidpred_ros.train.config import TrainConfig
+    from vidpred_ros.train.loop import model_config_for, native_bf16, resolve_device, sequence_loss, train
+
+    base = TrainConfig.load(options.config, [f"data={data}"])
+    n = options.iterations
+    rows = {}
+    for in_memory in (False, True):
+        config = TrainConfig.from_dict({**base.to_dict(), "in_memory": in_memory, "iterations": n + 2,
+                                        "val_every": 10**9, "checkpoint_every": 10**9, "image_every": 10**9,
+                                        "log_every": 10**9})
+        with tempfile.TemporaryDirectory() as folder:
+            config = TrainConfig.from_dict({**config.to_dict(), "out": str(Path(folder) / "run")})
+            warm = train(TrainConfig.from_dict({**config.to_dict(), "iterations": 2}), progress=False)
+            timed = train(config, resume=True, progress=False)
+        device = resolve_device(config.device)
+        dataset = ShardDataset(data, config.sequence_length, "train", config.val_fraction, config.seed,
+                               in_memory=True, device=device)
+        torch.manual_seed(config.seed)
+        model = build_model(model_config_for(config, dataset)).to(device).train()
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        batch = dataset.batch(torch.arange(config.batch_size) % len(dataset))
+        autocast = torch.autocast(device.type, dtype=torch.bfloat16) if config.bf16 and native_bf16(device) \
+            else contextlib.nullcontext()
+
+        def step() -> None:
+            with autocast:
+                out = model(batch["frames"], batch["states"], batch["actions"], num_ground_truth=config.batch_size // 2,
+                            generator=torch.Generator().manual_seed(0))
+            loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
+                                 config.state_loss_weight)[0]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
+        pure = _timer(device)(step, 2, n) * n  # the median step, times n
+        pure_rate = n * config.batch_size / pure
+        rows["in_memory" if in_memory else "lazy"] = {
+            "trainer_samples_per_s": timed.samples_per_s, "pure_samples_per_s": pure_rate,
+            "fraction_of_pure": timed.samples_per_s / pure_rate, "workers": 0 if in_memory else config.workers,
+            "warm_up_s": warm.seconds}
+    return {"data": str(data), "config": options.config, "model": f"{base.model}/{base.preset}",
+            "batch_size": base.batch_size, "iterations": n, "threads": torch.get_num_threads(), "results": rows}

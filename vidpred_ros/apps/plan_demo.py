@@ -20,6 +20,7 @@ centre projected into the camera), a stand-in for a tracker.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -40,7 +41,7 @@ from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
 from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
 from vidpred_ros.serve.context import Context, ContextBuffer
-from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, RuntimeOptions, ServeOptions, camera_goal
 from vidpred_ros.serve.costs import Goal
 from vidpred_ros.sim.scene import OBJECT_SETS, Frame
 from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, first_usable_task
@@ -58,7 +59,6 @@ class PlanDemoOptions:
     success_distance: float = option(0.04, "a trial succeeds if the object ends this close to its goal (m)",
                                      above=0.0)
     policies: tuple[str, ...] = option(POLICIES, "comma-separated policies", choices=POLICIES)
-    chunk_size: int = option(64, "candidates imagined at once: on 2 CPU cores 64 beats 256 by ~25 %", low=1)
     planner: PlannerOptions = PlannerOptions()
 
     def __post_init__(self) -> None:
@@ -181,12 +181,12 @@ class ClosedLoop:
 
 
 def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOptions = PlanDemoOptions(),
-                  device: str = "cpu", progress: bool = False) -> dict[str, Any]:
+                  runtime: RuntimeOptions = RuntimeOptions(), progress: bool = False) -> dict[str, Any]:
     """Run every policy on the same trials; writes summary.json and plan_demo.gif under ``out``."""
     checkpoint = assets.model_path(checkpoint)
     start = time.perf_counter()
-    core = PredictorCore(load_model(checkpoint), ServeOptions(device=device, max_candidate_steps=10**7,
-                                                              chunk_size=options.chunk_size))
+    fields = {f.name: getattr(runtime, f.name) for f in dataclasses.fields(RuntimeOptions)}
+    core = PredictorCore(load_model(checkpoint), ServeOptions(**fields, max_candidate_steps=10**7))
     loop = ClosedLoop(core, options)
     task_options = PushTaskOptions(objects=options.objects)
     trials: list[Trial] = []

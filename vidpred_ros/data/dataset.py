@@ -91,10 +91,10 @@ class ShardDataset(torch.utils.data.Dataset):
         self._memory_starts = torch.from_numpy(offsets[self.windows[:, 0]] + self.windows[:, 1]).to(self.device)
 
     def batch(self, indices: torch.Tensor | np.ndarray | list[int]) -> dict[str, torch.Tensor]:
-        """Many windows at once, gathered on ``device`` without a DataLoader (in-memory mode)."""
+        """Many windows at once, without a DataLoader: gathered on ``device`` in memory, or with one
+        NumPy gather per shard from the memory-mapped files (then scaled like the in-memory batches)."""
         if not self.in_memory:
-            samples = [self[int(i)] for i in indices]
-            return {key: torch.stack([s[key] for s in samples]) for key in samples[0]}
+            return self._gather(np.asarray(indices, dtype=np.int64).reshape(-1))
         index = torch.as_tensor(indices, device=self.device)
         steps = torch.arange(self.sequence_length, device=self.device)
         rows = self._memory_starts[index][:, None] + steps
@@ -102,6 +102,20 @@ class ShardDataset(torch.utils.data.Dataset):
         frames = self._memory["frames"][rows].permute(0, 1, 4, 2, 3).float().div_(255.0)
         return {"frames": frames, "states": self._memory["states"][rows],
                 "actions": self._memory["actions"][rows[:, :-1]]}
+
+    def _gather(self, indices: np.ndarray) -> dict[str, torch.Tensor]:
+        arrays, length = self._open(), self.sequence_length
+        shards, starts = self.windows[indices, 0], self.windows[indices, 1]
+        out = {key: np.empty((len(indices), length - (key == "actions"), *arrays[key][0].shape[1:]),
+                             arrays[key][0].dtype) for key in ("frames", "states", "actions")}
+        for shard in np.unique(shards):
+            chosen = np.flatnonzero(shards == shard)
+            rows = starts[chosen, None] + np.arange(length)
+            for key in out:
+                out[key][chosen] = arrays[key][shard][rows[:, :-1] if key == "actions" else rows]
+        frames = torch.from_numpy(out["frames"]).permute(0, 1, 4, 2, 3).float().div_(255.0)
+        return {"frames": frames, "states": torch.from_numpy(out["states"]),
+                "actions": torch.from_numpy(out["actions"])}
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         if self.in_memory:

@@ -49,25 +49,12 @@ class PredictResult:
 
 
 @dataclass(frozen=True)
-class ServeOptions:
-    """How a model is served: the predictor node's parameters, declared from here."""
+class RuntimeOptions:
+    """How rollouts run: shared by the node (``ServeOptions``), plan-demo and bench-plan."""
 
-    model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
-    robot: str = option("sim", "robot mapping (camera, state and action streams): a shipped name or a YAML file; "
-                               "the model must have been trained on the same vector layout")
     device: str = option("cpu", "torch device, e.g. cpu or cuda")
-    max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
-    chunk_size: int = option(256, "candidates imagined at once (bounds memory; 64 is faster on a 2-core CPU)",
-                             low=1)
-    context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
-    sync_tolerance: float = tolerance_option()
-    sync_bridge: float = bridge_option()
-    frame_id: str = option(Topics().camera_frame, "frame of published predictions")
-    max_designated_pixels: int = option(64, "most designated pixels a goal may have", low=1)
-    max_response_bytes: int = option(256 * 2**20, "largest answer (frames, masks, states, costs) in bytes",
-                                     low=1024)
-    max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps and their transformed copies; "
-                                        "chunks shrink to fit", low=2**20)
+    chunk_size: int = option(64, "candidates imagined at once: bounds memory; 64 is fastest on a 2-core CPU, "
+                                 "raise it on a GPU", low=1)
     torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
                                    "core to the sensor callbacks)", low=0)
     precision: str = option("fp32", "fp32, or bf16 autocast: 4x faster for the paper preset on CPUs with AMX, "
@@ -77,6 +64,25 @@ class ServeOptions:
 
     def __post_init__(self) -> None:
         check(self)
+
+
+@dataclass(frozen=True)
+class ServeOptions(RuntimeOptions):
+    """How a model is served: the predictor node's parameters, declared from here."""
+
+    model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
+    robot: str = option("sim", "robot mapping (camera, state and action streams): a shipped name or a YAML file; "
+                               "the model must have been trained on the same vector layout")
+    max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
+    context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
+    sync_tolerance: float = tolerance_option()
+    sync_bridge: float = bridge_option()
+    frame_id: str = option(Topics().camera_frame, "frame of published predictions")
+    max_designated_pixels: int = option(64, "most designated pixels a goal may have", low=1)
+    max_response_bytes: int = option(256 * 2**20, "largest answer (frames, masks, states, costs) in bytes",
+                                     low=1024)
+    max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps and their transformed copies; "
+                                        "chunks shrink to fit", low=2**20)
 
     @property
     def window(self) -> Window:

@@ -41,6 +41,7 @@ class TrainConfig:
     device: str = "auto"               # auto: cuda if available, else cpu
     bf16: bool = True                  # bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)
     in_memory: bool = True             # hold the shards on the device
+    workers: int = 0                   # threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they compete
     threads: int = 0                   # torch CPU threads; 0 leaves PyTorch's default
 
     @classmethod
@@ -78,6 +79,8 @@ class TrainConfig:
                     "checkpoint_every", "log_every", "image_every"):
             if getattr(config, key) <= 0:
                 raise InputError(f"training setting {key} must be positive, got {getattr(config, key)}")
+        if config.workers < 0:
+            raise InputError(f"training setting workers must be 0 or more, got {config.workers}")
         if config.context_frames >= config.sequence_length:
             raise InputError(f"context_frames={config.context_frames} must be below "
                              f"sequence_length={config.sequence_length}")

@@ -11,9 +11,13 @@ its slice of every global batch.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
+from collections import deque
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +62,7 @@ class TrainReport:
     seconds: float
     device: str
     world_size: int
-    samples_per_s: float
+    samples_per_s: float          # over the iterations proper, without validation, pictures and checkpoints
     last_val: Validation | None
 
 
@@ -117,7 +121,29 @@ def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
 
 def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
     batch = dataset.batch(torch.from_numpy(indices))
+    if device.type == "cuda" and not dataset.in_memory:
+        batch = {key: value.pin_memory() for key, value in batch.items()}  # so the copy below is asynchronous
     return {key: value.to(device, non_blocking=True) for key, value in batch.items()}
+
+
+def batches(dataset: ShardDataset, config: TrainConfig, first_step: int, device: torch.device, rank: int = 0,
+            world: int = 1) -> Iterator[dict[str, torch.Tensor]]:
+    """The batches of steps first_step, first_step + 1, ...: read one step ahead by ``config.workers``
+    threads while the model trains on the current one (shards on disk: NumPy's reads and copies release
+    the GIL), or gathered on the device when the data is in memory. The order is the steps' own."""
+    def fetch(step: int) -> dict[str, torch.Tensor]:
+        return _get_batch(dataset, batch_indices(step, config.batch_size, len(dataset), config.seed)[rank::world],
+                          device)
+
+    if dataset.in_memory or config.workers == 0:
+        yield from map(fetch, itertools.count(first_step))
+        return
+    with ThreadPoolExecutor(config.workers) as pool:
+        ahead = deque(pool.submit(fetch, first_step + i) for i in range(config.workers))
+        for step in itertools.count(first_step + config.workers):
+            batch = ahead.popleft().result()
+            ahead.append(pool.submit(fetch, step))
+            yield batch
 
 
 @torch.no_grad()
@@ -246,10 +272,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     bar = tqdm(total=config.iterations, initial=step, unit="it", disable=not progress or rank != 0,
                desc=f"train {model.config.name}/{model.config.preset}")
     start_time, start_step = time.perf_counter(), step
+    iterating = 0.0  # seconds in iterations proper (batches, steps), not validation, pictures or checkpoints
     model.train()
+    stream = batches(train_set, config, step, device, rank, world)
     while step < config.iterations:
-        indices = batch_indices(step, config.batch_size, len(train_set), config.seed)[rank::world]
-        batch = _get_batch(train_set, indices, device)
+        began = time.perf_counter()
+        batch = next(stream)
         ground_truth = scheduled_sampling_count(step, local_batch, config.schedule_k)
         generator = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
         with autocast:
@@ -264,11 +292,13 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         loss.backward()
         optimizer.step()
         step += 1
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        iterating += time.perf_counter() - began
         bar.update(1)
         if rank == 0:
             if step % config.log_every == 0 or step == config.iterations:
-                elapsed = time.perf_counter() - start_time
-                rate = (step - start_step) * config.batch_size / max(elapsed, 1e-9)
+                rate = (step - start_step) * config.batch_size / max(iterating, 1e-9)
                 bar.set_postfix(loss=f"{loss.item():.5f}", samples_s=f"{rate:.1f}", gt=ground_truth)
                 writer.add_scalar("train/loss", loss.item(), step)
                 writer.add_scalar("train/image_mse", image_loss.item(), step)
@@ -295,7 +325,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     if world > 1:
         dist.barrier()
     return TrainReport(str(run.root), model.config.name, model.config.preset, step, step - start_step, seconds,
-                       str(device), world, (step - start_step) * config.batch_size / seconds if seconds > 0 else 0.0,
+                       str(device), world, (step - start_step) * config.batch_size / iterating if iterating else 0.0,
                        last_val)
 
 

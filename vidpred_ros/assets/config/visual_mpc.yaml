@@ -2,7 +2,6 @@
 # Only what differs from the defaults belongs here (`ros2 param describe <node> <name>`, docs/ros.md).
 predictor:
   ros__parameters:
-    chunk_size: 64             # on 2 CPU cores ~25 % faster than 256; raise it on a GPU
     sync_tolerance: 0.045      # s: the simulated robot's 10 Hz timer jitters on a busy CPU
 planner:
   ros__parameters:
