@@ -24,9 +24,10 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- PyTorch, safetensors, rosbags, pybullet and tfrecord come from pip, in a virtual
+  <!-- PyTorch, safetensors, rosbags, pybullet, tfrecord and xxhash come from pip, in a virtual
        environment made with system site packages (README, "For ROS users"). -->
 
   <test_depend>launch_testing</test_depend>

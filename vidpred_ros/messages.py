@@ -3,28 +3,25 @@
 sensor_msgs Image / CompressedImage to and from RGB uint8 arrays, stamps and
 poses. Works on any object with the messages' field names (rosbags' classes and
 rclpy's). Row padding (``step``) and byte order (``is_bigendian``) are honoured;
-16-bit images are scaled to 8 bits. Decoding of jpeg/png uses Pillow.
+16-bit images are scaled to 8 bits. OpenCV decodes jpeg/png (faster than Pillow,
+the same pixels).
 Written by hand because cv_bridge's Python byteswap breaks on NumPy 2 and
 rosbags-image ignores ``step`` (docs/ros.md).
 """
 
 from __future__ import annotations
 
-import io
-
+import cv2
 import numpy as np
-from PIL import Image
 
 from vidpred_ros.errors import InputError
 
-#: encoding -> (channels, bytes per channel, channel order to reach RGB)
-ENCODINGS: dict[str, tuple[int, int, tuple[int, ...]]] = {
-    "rgb8": (3, 1, (0, 1, 2)), "bgr8": (3, 1, (2, 1, 0)),
-    "rgba8": (4, 1, (0, 1, 2)), "bgra8": (4, 1, (2, 1, 0)),
-    "mono8": (1, 1, (0, 0, 0)), "8UC1": (1, 1, (0, 0, 0)), "8UC3": (3, 1, (0, 1, 2)),
-    "rgb16": (3, 2, (0, 1, 2)), "bgr16": (3, 2, (2, 1, 0)),
-    "rgba16": (4, 2, (0, 1, 2)), "bgra16": (4, 2, (2, 1, 0)),
-    "mono16": (1, 2, (0, 0, 0)), "16UC1": (1, 2, (0, 0, 0)),
+#: encoding -> (channels, bytes per channel, stored blue first)
+ENCODINGS: dict[str, tuple[int, int, bool]] = {
+    "rgb8": (3, 1, False), "bgr8": (3, 1, True), "rgba8": (4, 1, False), "bgra8": (4, 1, True),
+    "mono8": (1, 1, False), "8UC1": (1, 1, False), "8UC3": (3, 1, False),
+    "rgb16": (3, 2, False), "bgr16": (3, 2, True), "rgba16": (4, 2, False), "bgra16": (4, 2, True),
+    "mono16": (1, 2, False), "16UC1": (1, 2, False),
 }
 
 
@@ -35,38 +32,49 @@ def _to_uint8(values: np.ndarray) -> np.ndarray:
 
 
 def image_to_rgb(msg) -> np.ndarray:
-    """A sensor_msgs/msg/Image to (H, W, 3) uint8 RGB."""
+    """A sensor_msgs/msg/Image to (H, W, 3) uint8 RGB.
+
+    8-bit images come back as read-only views of the message's data (rows may be padded, channels reversed or
+    repeated): a 640x480 image is never copied at full size on its way to ``crop_and_resize``.
+    """
     encoding = msg.encoding
     if encoding not in ENCODINGS:
         raise InputError(f"image encoding {encoding!r} is not supported; supported: {sorted(ENCODINGS)}")
-    channels, depth, order = ENCODINGS[encoding]
+    channels, depth, blue_first = ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if height <= 0 or width <= 0:
         raise InputError(f"image is {width}x{height}: an image needs pixels")
     row_bytes = width * channels * depth
-    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data.tobytes(),
-                         dtype=np.uint8)
+    data = np.frombuffer(msg.data, dtype=np.uint8)  # a view of rosbags' arrays, rclpy's array('B') or bytes
     if step < row_bytes or data.size < step * height:
         raise InputError(f"image data of {data.size} bytes does not fit height={height}, width={width}, "
                          f"step={step}, encoding={encoding!r}")
     rows = data[:step * height].reshape(height, step)[:, :row_bytes]
-    dtype = np.dtype(np.uint8) if depth == 1 else np.dtype(">u2" if msg.is_bigendian else "<u2")
-    pixels = np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels)
-    return np.ascontiguousarray(_to_uint8(pixels)[:, :, list(order)])
+    if depth == 1:
+        pixels = rows.reshape(height, width, channels)
+    else:
+        dtype = np.dtype(">u2" if msg.is_bigendian else "<u2")
+        pixels = _to_uint8(np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels))
+    if channels == 1:
+        return np.broadcast_to(pixels, (height, width, 3))
+    return pixels[:, :, 2::-1] if blue_first else pixels[:, :, :3]
 
 
 def compressed_to_rgb(msg) -> np.ndarray:
-    """A sensor_msgs/msg/CompressedImage (jpeg or png) to (H, W, 3) uint8 RGB."""
+    """A sensor_msgs/msg/CompressedImage (jpeg or png, 8 or 16 bits, gray, colour or with alpha) to RGB uint8,
+    a view where the decoded image has its channels in another order (as ``image_to_rgb``)."""
     kind = msg.format.lower()
     if "jpeg" not in kind and "jpg" not in kind and "png" not in kind:
         raise InputError(f"compressed image format {msg.format!r} is not supported (jpeg, png)")
-    try:
-        with Image.open(io.BytesIO(bytes(msg.data))) as image:
-            if image.mode in ("I;16", "I;16B", "I"):
-                return np.repeat(_to_uint8(np.asarray(image).astype(np.uint16))[:, :, None], 3, axis=2)
-            return np.asarray(image.convert("RGB"))
-    except OSError as error:
-        raise InputError(f"compressed image ({msg.format!r}) cannot be decoded: {error}") from error
+    decoded = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if decoded is None or decoded.size == 0:
+        raise InputError(f"compressed image ({msg.format!r}) of {len(msg.data)} bytes cannot be decoded")
+    pixels = _to_uint8(decoded)
+    if pixels.ndim == 2:
+        return np.broadcast_to(pixels[:, :, None], (*pixels.shape, 3))
+    if pixels.shape[2] == 4:
+        return cv2.cvtColor(pixels, cv2.COLOR_BGRA2RGB)
+    return pixels[:, :, ::-1]  # OpenCV decodes to BGR; a view, as crop_and_resize takes it
 
 
 def message_to_rgb(msg, msgtype: str) -> np.ndarray:

@@ -92,25 +92,46 @@ def test_a_source_changed_in_place_is_converted_again(shards: Path, write_bag, t
     assert result.skipped == () and str(bag) in set(result.converted) | set(result.failed)
 
 
+def test_shards_keyed_by_the_older_crc32_still_load_and_are_converted_again(shards: Path, tmp_path: Path) -> None:
+    for record in [shards / "manifest.json", *shards.glob("*/shard.json")]:
+        text = json.loads(record.read_text())
+        for source in [text["source"]] if "source" in text else [s["source"] for s in text["shards"].values()]:
+            source["crc32"] = 1234
+            del source["xxh3_64"]
+        record.write_text(json.dumps(text))
+    assert len(ShardDataset(shards, sequence_length=4)) > 0
+    result = convert_all([tmp_path / "a"], shards, OPTIONS, progress=False)
+    assert result.converted == (str(tmp_path / "a"),)
+
+
 def test_workers_die_with_a_killed_parent(write_bag, tmp_path: Path) -> None:
     bags = [str(write_bag(f"w{i}", pushes=4, push_s=4.0)) for i in range(4)]
     script = ("import sys; from vidpred_ros.cli import main; "
-              f"main(['bag2shards', *{bags!r}, '--out', {str(tmp_path / 'out')!r}, '--workers', '2', '--quiet'])")
+              f"main(['bag2shards', *{bags!r}, '--out', {str(tmp_path / 'out')!r}, '--image-size', '16', "
+              "'--workers', '2', '--quiet'])")
     parent = subprocess.Popen([sys.executable, "-c", script])
     deadline = time.time() + 60
-    children: list[int] = []
-    while time.time() < deadline and not children:
+    processes: list[int] = []
+    while time.time() < deadline and len(processes) < 3:  # the fork server and two workers
         time.sleep(0.2)
-        out = subprocess.run(["pgrep", "-P", str(parent.pid)], capture_output=True, text=True).stdout.split()
-        children = [int(pid) for pid in out]
-    assert children, "no worker started"
+        processes = _descendants(parent.pid)
+    assert len(processes) >= 3, f"workers did not start: {processes}"
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait()
     deadline = time.time() + 10
-    while time.time() < deadline and any(Path(f"/proc/{pid}").exists() and
-                                         "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
-                                         for pid in children):
+    while time.time() < deadline and any(_running(pid) for pid in processes):
         time.sleep(0.2)
-    alive = [pid for pid in children if Path(f"/proc/{pid}").exists()
-             and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"]
-    assert alive == []
+    assert [pid for pid in processes if _running(pid)] == []
+
+
+def _descendants(pid: int) -> list[int]:
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(pid)], capture_output=True,
+                                               text=True).stdout.split()]
+    return children + [d for child in children for d in _descendants(child)]
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False

@@ -39,3 +39,30 @@ def test_camera_pixels_map_to_where_the_resized_image_puts_them() -> None:
     points = np.random.default_rng(0).uniform(0, 120, size=(5, 2))
     np.testing.assert_allclose(model_to_camera_pixels(camera_to_model_pixels(points, 160, 128, 64), 160, 128, 64),
                                points)
+
+
+def _area_weights(n: int, size: int) -> np.ndarray:
+    """(size, n): the share of input pixel j that output pixel i covers, divided by the pixels per output."""
+    edges = np.arange(size + 1) * n / size
+    return np.array([[max(0.0, min(edges[i + 1], j + 1) - max(edges[i], j)) for j in range(n)]
+                     for i in range(size)]) * size / n
+
+
+def test_downsampling_at_a_non_integer_factor_is_the_exact_area_average() -> None:
+    from vidpred_ros.data.preprocess import crop_and_resize
+
+    image = np.random.default_rng(1).integers(0, 256, size=(120, 150, 3), dtype=np.uint8)  # 120 -> 16: 7.5 each
+    weights = _area_weights(120, 16)
+    expected = np.einsum("iy,yxc,jx->ijc", weights, image[:, 15:135].astype(float), weights)
+    assert np.abs(crop_and_resize(image, 16) - expected).max() <= 0.5 + 1e-6
+
+
+@pytest.mark.parametrize("layout", ["blue first", "one channel", "padded rows", "alpha"])
+def test_views_resize_exactly_like_their_copies(layout: str) -> None:
+    from vidpred_ros.data.preprocess import crop_and_resize
+
+    stored = np.random.default_rng(2).integers(0, 256, size=(96, 130, 4), dtype=np.uint8)
+    view = {"blue first": stored[:, :, 2::-1], "one channel": np.broadcast_to(stored[:, :, :1], (96, 130, 3)),
+            "padded rows": np.ascontiguousarray(stored[:, :, :3])[:, :120], "alpha": stored[:, :, :3]}[layout]
+    out = crop_and_resize(view, 24)
+    assert out.flags.c_contiguous and np.array_equal(out, crop_and_resize(np.ascontiguousarray(view), 24))

@@ -10,15 +10,17 @@ times (which a re-recording replaces); push events carry their own stamp, and
 events without one are mapped from receive time to header time through the
 camera's offset between the two.
 
-Two passes over the images keep memory small on long bags: the first reads
-only their stamps (straight from the CDR header), the second decodes and
-downsamples the images that the synchronised grid selected.
+One pass reads the bag: every chunk of a bag holds every topic, so each
+extra pass would read all images again (~0.3 ms per 640x480 image). Raw
+images are downsampled as they come (a view of the message, 0.2-0.5 ms; the
+pass keeps the model-size frames, 12 KB each at 64 px, and no full image);
+compressed images are decoded afterwards, only those the synchronised grid
+selected, in a second pass over the camera topic.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,14 +28,15 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader
 
+from vidpred_ros.data.cdr import header_stamp_ns, image_fields, pose_stamped
 from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.robot import EVENT_TYPE, RobotMapping
+from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, RobotMapping
 from vidpred_ros.data.streams import RobotStreams
 from vidpred_ros.data.sync import bridge_option, complete_runs, error_summary_ms, grid, nearest, tolerance_option
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import message_to_rgb
+from vidpred_ros.messages import image_to_rgb, message_to_rgb
 from vidpred_ros.options import check, option, settings
 from vidpred_ros.typed_json import dump
 
@@ -75,23 +78,6 @@ class ConversionOptions:
         """The settings as a shard records them, with the robot mapping itself."""
         settings_ = {f.name: getattr(self, f.name) for f, _ in settings(type(self))}
         return {**settings_, "robot": dump(self.mapping())}
-
-
-def header_stamp_ns(raw: bytes | memoryview) -> int:
-    """The header stamp of a serialised message whose first field is a std_msgs/Header."""
-    little = bytes(raw[1:2]) == b"\x01"  # CDR encapsulation: 0x0001 little endian, 0x0000 big
-    sec, nanosec = struct.unpack("<iI" if little else ">iI", bytes(raw[4:12]))
-    return sec * 1_000_000_000 + nanosec
-
-
-def image_size(raw: bytes | memoryview) -> tuple[int, int]:
-    """(width, height) of a serialised sensor_msgs/Image, read from the CDR bytes after its header."""
-    little = bytes(raw[1:2]) == b"\x01"
-    order = "<" if little else ">"
-    length = struct.unpack(order + "I", bytes(raw[12:16]))[0]  # frame_id, with its NUL
-    start = 4 + (16 + length - 4 + 3) // 4 * 4
-    height, width = struct.unpack(order + "II", bytes(raw[start:start + 8]))
-    return width, height
 
 
 def _connections(reader: AnyReader, bag: Path, topic: str, types: tuple[str, ...], role: str) -> list:
@@ -170,6 +156,64 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
     return segment, [(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
 
 
+class _CameraFrames:
+    """The camera's messages in bag order: stamps, and model-size frames of raw images made as they are read.
+
+    A raw image that cannot be read is kept as its error, raised only if the grid selects it; an image without
+    pixels is left out and counted.
+    """
+
+    def __init__(self, bag: Path, topic: str, msgtype: str, size: int, dropped: dict[str, int]):
+        self.bag, self.topic, self.size, self.dropped = bag, topic, size, dropped
+        self.compressed = msgtype == "sensor_msgs/msg/CompressedImage"
+        self.headers: list[int] = []
+        self.received: list[int] = []
+        self.frames: list[np.ndarray | InputError] = []  # raw images: one per kept message
+        self.positions: list[int] = []  # compressed images: each kept message's place among the camera's
+        self.seen = 0
+
+    def add(self, timestamp: int, raw: bytes) -> None:
+        position, self.seen = self.seen, self.seen + 1
+        if self.compressed:
+            self.headers.append(header_stamp_ns(raw))
+            self.received.append(timestamp)
+            self.positions.append(position)
+            return
+        image = image_fields(raw)
+        if image.width == 0 or image.height == 0:
+            self.dropped[self.topic] = self.dropped.get(self.topic, 0) + 1
+            return
+        self.headers.append(image.stamp_ns)
+        self.received.append(timestamp)
+        try:
+            self.frames.append(crop_and_resize(image_to_rgb(image), self.size))
+        except InputError as error:
+            self.frames.append(error)
+
+    def select(self, reader: AnyReader, connections: list, picks: list[np.ndarray]) -> list[np.ndarray]:
+        """(len(p), size, size, 3) frames for each array p of indices into the kept messages."""
+        if self.compressed:
+            decoded = self._decode(reader, connections, {self.positions[i] for p in picks for i in p})
+            chosen = {i: decoded[self.positions[i]] for p in picks for i in p}
+        else:
+            chosen = {i: self.frames[i] for p in picks for i in p}
+        for frame in chosen.values():
+            if isinstance(frame, InputError):
+                raise InputError(f"bag {self.bag}: camera topic {self.topic!r}: {frame}") from frame
+        return [np.stack([chosen[i] for i in p]) for p in picks]
+
+    def _decode(self, reader: AnyReader, connections: list, wanted: set[int]) -> dict[int, np.ndarray | InputError]:
+        decoded: dict[int, np.ndarray | InputError] = {}
+        for position, (connection, _, raw) in enumerate(_messages(reader, connections)):
+            if position in wanted:
+                try:
+                    decoded[position] = crop_and_resize(message_to_rgb(reader.deserialize(raw, connection.msgtype),
+                                                                       connection.msgtype), self.size)
+                except InputError as error:
+                    decoded[position] = error
+        return decoded
+
+
 def read_episodes(bag: str | Path,
                   options: ConversionOptions = ConversionOptions()) -> tuple[list[Episode], SourceReport]:
     """Synchronised episodes of a bag, and a report (counts, dropped grid points, the segmentation used)."""
@@ -202,26 +246,27 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
             raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
                              f"expected {EVENT_TYPE}")
 
-        received, headers, positions = [], [], []
-        raw_images = mapping.camera.type == "sensor_msgs/msg/Image"
-        for position, (_, timestamp, raw) in enumerate(_messages(reader, camera)):
-            if raw_images and 0 in image_size(raw):  # an image without pixels: left out, counted
-                streams.dropped[mapping.camera.topic] = streams.dropped.get(mapping.camera.topic, 0) + 1
-                continue
-            received.append(timestamp)
-            headers.append(header_stamp_ns(raw))
-            positions.append(position)
-        image_stamps, image_receive = np.array(headers, dtype=np.int64), np.array(received, dtype=np.int64)
-        bag_positions = np.array(positions, dtype=np.int64)
+        frames = _CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams.dropped)
+        event_ids = {c.id for c in event_connections}
+        received_events = []
+        for connection, timestamp, raw in _messages(reader, camera + stream_connections + event_connections):
+            try:
+                if connection.topic == mapping.camera.topic:
+                    frames.add(timestamp, raw)
+                elif connection.id in event_ids:
+                    received_events.append((timestamp, reader.deserialize(raw, connection.msgtype).data))
+                elif connection.msgtype == POSE_TYPE:
+                    streams.add_pose(connection.topic, *pose_stamped(raw))
+                else:
+                    streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
+            except InputError as error:
+                raise InputError(f"bag {bag}: topic {connection.topic!r} at {timestamp} ns: {error}") from None
+        image_stamps, image_receive = np.array(frames.headers, np.int64), np.array(frames.received, np.int64)
         if image_stamps.size == 0:
             raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no messages")
-        for connection, _, raw in _messages(reader, stream_connections):
-            streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
         for role, spec in (("state", mapping.state), ("action", mapping.action)):
             if spec.source != "next_state" and streams.count(spec) == 0:
                 raise InputError(f"bag {bag}: the {role} stream {spec.describe()} has no messages; {INSPECT_HINT}")
-        received_events = [(stamp, reader.deserialize(raw, c.msgtype).data)
-                           for c, stamp, raw in _messages(reader, event_connections)]
         events = _event_stamps(received_events, image_receive, image_stamps, options.sync_window.tolerance_ns) \
             if received_events else None
 
@@ -253,30 +298,15 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
                     plans.append((times[a:b], image_index[a:b], states[a:b], actions[a:b],
                                   {k: v[a:b] for k, v in errors.items()}, meta))
 
-        # Second pass: decode only the images the grid picked (by their position in bag order).
-        wanted: dict[int, list[tuple[int, int]]] = {}
-        for episode_index, plan in enumerate(plans):
-            for frame, sorted_index in enumerate(plan[1]):
-                wanted.setdefault(int(bag_positions[image_order[sorted_index]]), []).append((episode_index, frame))
-        size = options.image_size
-        images = [np.zeros((len(plan[0]), size, size, 3), dtype=np.uint8) for plan in plans]
-        for position, (connection, _, raw) in enumerate(_messages(reader, camera)):
-            if position in wanted:
-                try:
-                    rgb = message_to_rgb(reader.deserialize(raw, connection.msgtype), connection.msgtype)
-                except InputError as error:
-                    raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r}: {error}") from error
-                small = crop_and_resize(rgb, size)
-                for episode_index, frame in wanted[position]:
-                    images[episode_index][frame] = small
+        images = frames.select(reader, camera, [image_order[plan[1]] for plan in plans])
 
     topics = {"image": mapping.camera.topic, "state": mapping.state.describe(), "action": mapping.action.describe()}
     episodes = []
-    for (times, _, states, actions, errors, meta), frames in zip(plans, images):
+    for (times, _, states, actions, errors, meta), clip in zip(plans, images):
         info = EpisodeInfo(source_bag=str(bag), segment=segment, topics=topics,
                            time_range_ns=(int(times[0]), int(times[-1])), sync_error_ms=error_summary_ms(errors),
                            push=meta or None)
-        episodes.append(Episode(frames, states.astype(np.float32), actions.astype(np.float32), info))
+        episodes.append(Episode(clip, states.astype(np.float32), actions.astype(np.float32), info))
     report = SourceReport(str(bag), len(episodes), int(sum(len(e.images) for e in episodes)),
                           int(image_stamps.size), dropped, segment=segment, dropped_messages=dict(streams.dropped))
     return episodes, report

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import mmap
 import multiprocessing
+import multiprocessing.pool
 import signal
 import sys
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
+import xxhash
 from tqdm import tqdm
 
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
@@ -31,24 +34,35 @@ from vidpred_ros.options import check, option
 
 
 def source_id(source: Path) -> SourceId:
-    """What identifies a source for resuming: its path as given, its size and a CRC-32 of its files.
+    """What identifies a source for resuming: its path as given, its size and an XXH3-64 digest of its files.
 
-    CRC-32 rather than a cryptographic hash: it reads at ~1.6 GB/s on one core (sha256: ~0.6), and it
-    guards against accidental change, not an adversary.
+    XXH3 rather than a CRC-32 or a cryptographic hash: it runs at ~11 GB/s on one core (CRC-32 at ~1.9 took
+    half as long as converting the images), and it guards against accidental change, not an adversary.
+    Files are mapped, not read: copying them out of the page cache would take as long again.
     """
     files = [source] if source.is_file() else sorted(p for p in source.rglob("*") if p.is_file())
-    crc = 0
+    digest = xxhash.xxh3_64()
     for path in files:
-        with open(path, "rb") as handle:
-            while block := handle.read(1 << 22):
-                crc = zlib.crc32(block, crc)
-    return SourceId(str(source), sum(p.stat().st_size for p in files), crc)
+        if path.stat().st_size:  # an empty file cannot be mapped, and adds nothing
+            with open(path, "rb") as handle, mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                digest.update(data)
+    return SourceId(str(source), sum(p.stat().st_size for p in files), xxh3_64=digest.hexdigest())
 
 
-def _die_with_parent() -> None:
-    """Pool initializer: a worker is killed when its parent dies (Linux), even by SIGKILL."""
+def _start_worker() -> None:
+    """Pool initializer: one OpenCV thread per worker process (the workers are the parallelism), and the worker
+    is killed when its parent (the fork server, which exits with the converting process) dies, even by SIGKILL."""
+    cv2.setNumThreads(1)
     if sys.platform.startswith("linux"):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _worker_pool(workers: int) -> multiprocessing.pool.Pool:
+    """Workers forked from a server that imported the converter once: they start in milliseconds, where
+    spawned workers each spend about a second importing NumPy, rosbags and OpenCV."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    return context.Pool(workers, initializer=_start_worker)
 
 
 def read_source(kind: str, source: Path, options: ConversionOptions) -> tuple[list[Episode], SourceReport,
@@ -121,8 +135,7 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     start = time.perf_counter()
     reports, failures = [], {}
     jobs = [(kind, bag, out, options) for bag in todo]
-    pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_die_with_parent) \
-        if workers > 1 and len(jobs) > 1 else None
+    pool = _worker_pool(workers) if workers > 1 and len(jobs) > 1 else None
     manifest = None
     try:
         results = pool.imap_unordered(_convert_job, jobs) if pool else map(_convert_job, jobs)

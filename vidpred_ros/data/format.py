@@ -88,12 +88,16 @@ class FileEntry:
 
 @dataclass(frozen=True)
 class SourceId:
-    """What identifies a source for resuming: its path as given, its size and a CRC-32 of its bytes
-    (a change anywhere, even one that keeps the size, converts the source again)."""
+    """What identifies a source for resuming: its path as given, its size and an XXH3-64 digest of its bytes
+    (a change anywhere, even one that keeps the size, converts the source again).
+
+    Shards written before the XXH3 digest carry a CRC-32 instead: they still load, and since their
+    identity never equals a new one, resuming converts their sources once more."""
 
     path: str
     bytes: int
-    crc32: int
+    xxh3_64: str | None = None
+    crc32: int | None = None
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,17 @@
 """The paper's image preprocessing, written once for the converter, the trainer and the node.
 
 Centre crop to a square (640x512 -> 512x512), then antialiased downsampling to
-the model size (box filter, i.e. area averaging), then [0, 1] floats in CHW.
-Pillow does the resampling; it works with NumPy 1.26 (ROS 2 Jazzy) and 2.x.
+the model size by exact area averaging, then [0, 1] floats in CHW. OpenCV's
+INTER_AREA does the averaging: it weighs partly covered pixels by the area
+they cover and rounds to nearest, and reads a cropped view without copying it.
+Pillow's BOX filter, used before, is not exact: at factor 2 it rounds x.25 up
+(a third of the pixels one level high), at 480 -> 64 it is up to 10 levels off.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from PIL import Image
 
 from vidpred_ros.errors import InputError
 
@@ -20,16 +23,33 @@ def center_crop_square(image: np.ndarray) -> np.ndarray:
 
 
 def crop_and_resize(image: np.ndarray, size: int) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (size, size, 3) uint8: what shards store, losslessly after this step."""
+    """(H, W, 3) uint8 RGB -> (size, size, 3) uint8: what shards store, losslessly after this step.
+
+    ``image`` may be a view (rows with padding, channels reversed or repeated): nothing is copied at full size.
+    """
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise InputError(f"image must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}")
     if min(image.shape[:2]) < size:
         raise InputError(f"a {image.shape[1]}x{image.shape[0]} image is smaller than the model's {size}x{size}: "
                          f"it would be upsampled, not what the model was trained on")
-    square = Image.fromarray(np.ascontiguousarray(center_crop_square(image)))
-    if square.size[0] != size:
-        square = square.resize((size, size), resample=Image.Resampling.BOX)
-    return np.asarray(square)
+    square = center_crop_square(image)
+    if square.shape[0] == size:
+        return square.copy()
+    return np.ascontiguousarray(_area_resize(square, size))
+
+
+def _area_resize(square: np.ndarray, size: int) -> np.ndarray:
+    """OpenCV needs each pixel's channels side by side; reversing or repeating channels commutes with resizing,
+    so BGR and mono views are resized as they lie and rearranged at the small size."""
+    channel_step, pixel_step = square.strides[2], square.strides[1]
+    if channel_step == -1 and pixel_step == 3:  # BGR seen as RGB
+        return _area_resize(square[:, :, ::-1], size)[:, :, ::-1]
+    if channel_step == 0:  # one channel seen three times
+        small = cv2.resize(square[:, :, 0], (size, size), interpolation=cv2.INTER_AREA)
+        return np.repeat(small[:, :, None], 3, axis=2)
+    if not (channel_step == 1 and pixel_step == 3):
+        square = np.ascontiguousarray(square)
+    return cv2.resize(square, (size, size), interpolation=cv2.INTER_AREA)
 
 
 def camera_to_model_pixels(pixels: np.ndarray, width: int, height: int, size: int) -> np.ndarray:

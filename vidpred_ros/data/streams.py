@@ -59,7 +59,7 @@ class RobotStreams:
 
     def _usable(self, topic: str, row: np.ndarray, pose: bool) -> bool:
         """Finite values and, for a pose, a quaternion of non-zero length; else counted as dropped."""
-        ok = bool(np.all(np.isfinite(row))) and (not pose or np.linalg.norm(row[3:7]) > 1e-6)
+        ok = bool(np.isfinite(row).all()) and (not pose or float(row[3:7] @ row[3:7]) > 1e-12)
         if not ok:
             self.dropped[topic] = self.dropped.get(topic, 0) + 1
         return ok
