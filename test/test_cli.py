@@ -89,7 +89,8 @@ def test_plan_demo_runs_every_policy_on_the_same_trials(capsys, tmp_path: Path) 
 def test_bench_plan_prints_seconds_per_replanning_step(capsys) -> None:
     result = run_json(capsys, "bench-plan", "--samples", "4", "--plans", "2x1", "--iterations", "2", "--repeats", "1")
     row, = result["results"]
-    assert result["model"].startswith("cdna") and result["model"].endswith("/small") and row["horizon"] == 2 and row["predicted_frames_per_replan"] == 16
+    assert result["model"].startswith("cdna") and result["model"].endswith("/small")
+    assert row["horizon"] == 2 and row["predicted_frames_per_replan"] == 16
     assert row["seconds_per_replan"] > 0 and row["predicted_frames_per_s"] > 0
     assert main(["bench-plan", "--plans", "4by2"]) == 2
     assert "plans must look like 4x2,5x3" in capsys.readouterr().err

@@ -265,7 +265,12 @@ class Eval(Verb):
     def run(self, args):
         import dataclasses
 
-        from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
+        from vidpred_ros.train.evaluate import (
+            EvalOptions,
+            evaluate,
+            metrics_table,
+            plot_metrics,
+        )
 
         results = evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args))
         if args.plot:
@@ -295,7 +300,11 @@ class Predict(Verb):
     def run(self, args):
         from vidpred_ros.data.bags import ConversionOptions, read_episodes
         from vidpred_ros.data.shards import load_episode
-        from vidpred_ros.infer.pictures import PredictOptions, predict_sequences, write_video
+        from vidpred_ros.infer.pictures import (
+            PredictOptions,
+            predict_sequences,
+            write_video,
+        )
         from vidpred_ros.model.checkpoint import load_model
 
         options = from_flags(PredictOptions, args)
@@ -334,7 +343,12 @@ class Claims(Verb):
         parser.add_argument("overrides", nargs="*", metavar="key=value", help="override training settings")
 
     def run(self, args):
-        from vidpred_ros.train.claims import ClaimsOptions, claims_table, plot_claims, run_claims
+        from vidpred_ros.train.claims import (
+            ClaimsOptions,
+            claims_table,
+            plot_claims,
+            run_claims,
+        )
         from vidpred_ros.train.config import TrainConfig
 
         options = from_flags(ClaimsOptions, args)
@@ -416,7 +430,11 @@ class PlanDemo(Verb):
         add_flags(parser, RuntimeOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.plan_demo import PlanDemoOptions, plan_demo_table, run_plan_demo
+        from vidpred_ros.apps.plan_demo import (
+            PlanDemoOptions,
+            plan_demo_table,
+            run_plan_demo,
+        )
         from vidpred_ros.plan.mpc import PlannerOptions
         from vidpred_ros.serve.core import RuntimeOptions
 

@@ -60,21 +60,26 @@ def image_to_rgb(msg) -> np.ndarray:
     return pixels[:, :, 2::-1] if blue_first else pixels[:, :, :3]
 
 
-def compressed_to_rgb(msg) -> np.ndarray:
-    """A sensor_msgs/msg/CompressedImage (jpeg or png, 8 or 16 bits, gray, colour or with alpha) to RGB uint8,
-    a view where the decoded image has its channels in another order (as ``image_to_rgb``)."""
-    kind = msg.format.lower()
-    if "jpeg" not in kind and "jpg" not in kind and "png" not in kind:
-        raise InputError(f"compressed image format {msg.format!r} is not supported (jpeg, png)")
-    decoded = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+def decode_rgb(data, what: str) -> np.ndarray:
+    """JPEG or PNG bytes (8 or 16 bits, gray, colour or with alpha) to RGB uint8, a view where the decoded
+    image has its channels in another order (as ``image_to_rgb``); ``what`` names the bytes in errors."""
+    decoded = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if decoded is None or decoded.size == 0:
-        raise InputError(f"compressed image ({msg.format!r}) of {len(msg.data)} bytes cannot be decoded")
+        raise InputError(f"{what} of {len(data)} bytes cannot be decoded")
     pixels = _to_uint8(decoded)
     if pixels.ndim == 2:
         return np.broadcast_to(pixels[:, :, None], (*pixels.shape, 3))
     if pixels.shape[2] == 4:
         return cv2.cvtColor(pixels, cv2.COLOR_BGRA2RGB)
     return pixels[:, :, ::-1]  # OpenCV decodes to BGR; a view, as crop_and_resize takes it
+
+
+def compressed_to_rgb(msg) -> np.ndarray:
+    """A sensor_msgs/msg/CompressedImage (jpeg or png) to RGB uint8 (``decode_rgb``)."""
+    kind = msg.format.lower()
+    if "jpeg" not in kind and "jpg" not in kind and "png" not in kind:
+        raise InputError(f"compressed image format {msg.format!r} is not supported (jpeg, png)")
+    return decode_rgb(msg.data, f"compressed image ({msg.format!r})")
 
 
 def message_to_rgb(msg, msgtype: str) -> np.ndarray:

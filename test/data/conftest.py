@@ -72,7 +72,8 @@ def write_bag(tmp_path: Path) -> Callable[..., Path]:
               events: bool = True, state_type: str = "geometry_msgs/msg/PoseStamped", bad_poses: bool = False,
               empty_images: bool = False) -> Path:
         path = tmp_path / name
-        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(path, version=9, storage_plugin=plugin)
         if compress:
             writer.set_compression(CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE,
                                    CompressionFormat.ZSTD)

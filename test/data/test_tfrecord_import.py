@@ -84,3 +84,12 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
     broken.write_bytes(bair.read_bytes()[:100])
     with pytest.raises(InputError, match="broken.tfrecord"):
         read_tfrecord(broken, FORMATS["bair"], 64)
+    garbled = tmp_path / "garbled.tfrecord"
+    writer = TFRecordWriter(str(garbled))
+    writer.write({"move/0/image/encoded": (b"\xff\xd8 not a jpeg", "byte"),
+                  "move/0/endeffector/vec_pitch_yaw": ([0.0] * 5, "float"),
+                  "move/0/commanded_pose/vec_pitch_yaw": ([0.0] * 5, "float")})
+    writer.close()
+    with pytest.raises(InputError, match=r"garbled.tfrecord: example 0: 'move/0/image/encoded', an image of 13 "
+                                         r"bytes cannot be decoded"):
+        read_tfrecord(garbled, FORMATS["push"], 64)

@@ -204,7 +204,8 @@ def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
 def test_bad_parameters_exit_2_with_a_fatal_line_and_set_parameters_is_refused(checkpoint: Path) -> None:
     env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    for argument, message in (("device:=cuda9", "device 'cuda9'"), ("chunk_size:=-5", "parameter chunk_size: Invalid parameter value (-5)"),
+    for argument, message in (("device:=cuda9", "device 'cuda9'"),
+                              ("chunk_size:=-5", "parameter chunk_size: Invalid parameter value (-5)"),
                               ("robot:=forklift", "no shipped robots config 'forklift'")):
         result = subprocess.run([ROS2, "run", "vidpred_ros", "predictor", "--ros-args", "-p", argument], env=env,
                                 capture_output=True, text=True, timeout=120)

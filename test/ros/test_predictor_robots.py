@@ -44,8 +44,8 @@ def transform(stamp: int, parent: str, child: str, x: float) -> TransformStamped
 
 def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
     checkpoint = tmp_path / "model.safetensors"
-    save_checkpoint(checkpoint, build_model(ModelConfig.for_name("cdna", "small", state_names=("x", "y", "z", "pitch", "yaw"),
-                                                                 action_names=("x", "y", "z", "pitch", "yaw"))))
+    pose = ("x", "y", "z", "pitch", "yaw")
+    save_checkpoint(checkpoint, build_model(ModelConfig.for_name("cdna", "small", state_names=pose, action_names=pose)))
     mapping = tmp_path / "arm.yaml"
     mapping.write_text(f"camera: {{topic: {CAMERA}, type: sensor_msgs/msg/CompressedImage}}\n"
                        "state: {source: tf, parent: base_link, child: tool0}\naction: {source: next_state}\n")
@@ -93,9 +93,11 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
         # A mapping of another layout than the model's is refused at start-up, naming both.
         joints = tmp_path / "joints.yaml"
         joints.write_text(f"camera: {{topic: {CAMERA}, type: sensor_msgs/msg/CompressedImage}}\n"
-                          "state: {source: joints, topic: /joint_states, joints: [a, b]}\naction: {source: next_state}\n")
+                          "state: {source: joints, topic: /joint_states, joints: [a, b]}\n"
+                          "action: {source: next_state}\n")
         from vidpred_ros.errors import InputError
-        with pytest.raises(InputError, match=r"takes states \['x', 'y', 'z', 'pitch', 'yaw'\].*gives states \['a', 'b'\]"):
+        expected = r"takes states \['x', 'y', 'z', 'pitch', 'yaw'\].*gives states \['a', 'b'\]"
+        with pytest.raises(InputError, match=expected):
             PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
                                                                 Parameter("robot", value=str(joints))])
     finally:

@@ -73,7 +73,8 @@ def test_arm_leaves_view_between_motions_and_occludes_during_them(records) -> No
                 if body <= arm:
                     continue
                 index = body - arm - 1
-                unmoved = np.linalg.norm(frame.object_positions[index] - record.frames[0].object_positions[index]) < 0.003
+                moved = frame.object_positions[index] - record.frames[0].object_positions[index]
+                unmoved = np.linalg.norm(moved) < 0.003
                 if unmoved and frame.visible_pixels.get(body, 0) < 0.5 * still[body] and still[body] > 20:
                     occluded = True
     assert occluded

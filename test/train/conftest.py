@@ -11,7 +11,7 @@ from vidpred_ros.data.convert import convert_all  # noqa: E402
 
 
 @pytest.fixture
-def tiny_shards(write_bag, tmp_path: Path) -> Path:
+def tiny_shards(write_bag, tmp_path: Path) -> Path:  # noqa: F811  (the imported fixture)
     """Shards of 16x16 frames: 8 pushes of 21 frames in two bags, objects 'seen'."""
     out = tmp_path / "shards"
     convert_all([write_bag(f"b{i}", pushes=4) for i in range(2)], out, ConversionOptions(image_size=16),

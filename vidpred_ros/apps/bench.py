@@ -436,7 +436,13 @@ def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBench
     import tempfile
 
     from vidpred_ros.train.config import TrainConfig
-    from vidpred_ros.train.loop import model_config_for, native_bf16, resolve_device, sequence_loss, train
+    from vidpred_ros.train.loop import (
+        model_config_for,
+        native_bf16,
+        resolve_device,
+        sequence_loss,
+        train,
+    )
 
     base = TrainConfig.load(options.config, [f"data={data}"])
     n = options.iterations

@@ -24,7 +24,12 @@ from vidpred_ros.fileio import atomic_write_text
 from vidpred_ros.infer.pictures import COUNTERFACTUALS, predict_sequences, write_video
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
-from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
+from vidpred_ros.train.evaluate import (
+    EvalOptions,
+    evaluate,
+    metrics_table,
+    plot_metrics,
+)
 from vidpred_ros.typed_json import dump
 
 

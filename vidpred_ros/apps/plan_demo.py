@@ -41,10 +41,22 @@ from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
 from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
 from vidpred_ros.serve.context import Context, ContextBuffer
-from vidpred_ros.serve.core import PredictorCore, PredictRequest, RuntimeOptions, ServeOptions, camera_goal
+from vidpred_ros.serve.core import (
+    PredictorCore,
+    PredictRequest,
+    RuntimeOptions,
+    ServeOptions,
+    camera_goal,
+)
 from vidpred_ros.serve.costs import Goal
 from vidpred_ros.sim.scene import OBJECT_SETS, Frame
-from vidpred_ros.sim.task import WORKSPACE_HIGH, WORKSPACE_LOW, PushTask, PushTaskOptions, first_usable_task
+from vidpred_ros.sim.task import (
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    PushTask,
+    PushTaskOptions,
+    first_usable_task,
+)
 
 POLICIES = ("cem", "random", "none", "scripted")
 SIM = RobotMapping.load("sim")

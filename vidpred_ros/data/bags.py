@@ -33,7 +33,14 @@ from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, RobotMapping
 from vidpred_ros.data.streams import RobotStreams
-from vidpred_ros.data.sync import bridge_option, complete_runs, error_summary_ms, grid, nearest, tolerance_option
+from vidpred_ros.data.sync import (
+    bridge_option,
+    complete_runs,
+    error_summary_ms,
+    grid,
+    nearest,
+    tolerance_option,
+)
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import image_to_rgb, message_to_rgb

@@ -25,8 +25,19 @@ import xxhash
 from tqdm import tqdm
 
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
-from vidpred_ros.data.format import ConversionReport, Episode, ShardMeta, SourceId, SourceReport
-from vidpred_ros.data.shards import shard_name, shard_records, write_manifest, write_shard
+from vidpred_ros.data.format import (
+    ConversionReport,
+    Episode,
+    ShardMeta,
+    SourceId,
+    SourceReport,
+)
+from vidpred_ros.data.shards import (
+    shard_name,
+    shard_records,
+    write_manifest,
+    write_shard,
+)
 from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import remove_staging

@@ -19,7 +19,13 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.cdr import header_stamp_ns
-from vidpred_ros.data.robot import EVENT_TYPE, IMAGE_TYPES, JOINT_TYPE, POSE_TYPE, TF_TYPE
+from vidpred_ros.data.robot import (
+    EVENT_TYPE,
+    IMAGE_TYPES,
+    JOINT_TYPE,
+    POSE_TYPE,
+    TF_TYPE,
+)
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import tf_transforms
 

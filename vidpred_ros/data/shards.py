@@ -149,7 +149,8 @@ def structure_problems(out: Path, manifest: ShardManifest) -> list[str]:
     for index, episode in enumerate(manifest.episodes):
         shard = manifest.shards.get(episode.shard)
         if shard is None:
-            problems.append(f"{out / MANIFEST}: episodes[{index}] names shard {episode.shard!r}, which it does not list")
+            problems.append(f"{out / MANIFEST}: episodes[{index}] names shard {episode.shard!r}, "
+                            "which it does not list")
             continue
         rows = shard.files.get(f"{episode.shard}/frames.npy")
         length = rows.shape[0] if rows else 0

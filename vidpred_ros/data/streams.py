@@ -17,7 +17,12 @@ from vidpred_ros.data.robot import TF_TOPICS, TF_TYPE, RobotMapping, StreamSpec
 from vidpred_ros.data.tracks import PoseTrack, TransformTree, VectorTrack, Window
 from vidpred_ros.data.vectors import next_state_actions, pose_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import joint_positions, pose_to_arrays, stamp_to_ns, tf_transforms
+from vidpred_ros.messages import (
+    joint_positions,
+    pose_to_arrays,
+    stamp_to_ns,
+    tf_transforms,
+)
 
 
 class _Samples:

@@ -7,7 +7,8 @@
   ``{i}/action`` (4) and ``{i}/endeffector_pos`` (state, 3).
 
 The TFRecord framing is read by the ``tfrecord`` package (which also checks
-nothing TensorFlow-specific); Examples are parsed with its protobuf classes.
+nothing TensorFlow-specific); Examples are parsed with its protobuf classes; JPEGs are
+decoded by OpenCV, as bag images are.
 Images go through the same preprocessing as bags. The split (``push_train``,
 ``push_testseen``, ``push_testnovel``) is read from the file name and kept per
 episode, with ``objects`` = seen / novel for the paper's two test sets.
@@ -15,20 +16,17 @@ episode, with ``objects`` = seen / novel for the paper's two test sets.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image
-from tfrecord import example_pb2
-from tfrecord.reader import tfrecord_iterator
 
 from vidpred_ros.data.format import Episode, EpisodeInfo
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.vectors import POSE_FIELDS, VectorField
 from vidpred_ros.errors import InputError
+from vidpred_ros.messages import decode_rgb
 
 
 @dataclass(frozen=True)
@@ -88,16 +86,17 @@ def _image(example: Any, key: str, fmt: TFRecordFormat, path: Path, index: int, 
             raise InputError(f"{path}: example {index}: {key!r} has {len(data[0])} bytes, expected {expected}")
         rgb = np.frombuffer(data[0], dtype=np.uint8).reshape(fmt.raw_image_shape)
     else:
-        try:
-            with Image.open(io.BytesIO(data[0])) as image:
-                rgb = np.asarray(image.convert("RGB"))
-        except OSError as error:
-            raise InputError(f"{path}: example {index}: {key!r} is not a decodable image: {error}") from error
+        rgb = decode_rgb(data[0], f"{path}: example {index}: {key!r}, an image")
     return crop_and_resize(rgb, size)
 
 
 def read_tfrecord(path: Path, fmt: TFRecordFormat, image_size: int) -> list[Episode]:
     """Every Example of one file as an episode."""
+    # Imported here: the tfrecord package imports PyTorch (a second per process), which bag conversion and its
+    # workers do not need.
+    from tfrecord import example_pb2
+    from tfrecord.reader import tfrecord_iterator
+
     if not path.is_file():
         raise InputError(f"TFRecord file {path} does not exist")
     episodes = []

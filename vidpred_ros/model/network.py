@@ -22,8 +22,20 @@ from torch import nn
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.config import ModelConfig
-from vidpred_ros.model.layers import ConvLSTMCell, LSTMState, init_xavier, layer_norm, upsample
-from vidpred_ros.model.transforms import cdna_transform, composite, dna_transform, normalize_kernels, stp_transform
+from vidpred_ros.model.layers import (
+    ConvLSTMCell,
+    LSTMState,
+    init_xavier,
+    layer_norm,
+    upsample,
+)
+from vidpred_ros.model.transforms import (
+    cdna_transform,
+    composite,
+    dna_transform,
+    normalize_kernels,
+    stp_transform,
+)
 
 IDENTITY_AFFINE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 

@@ -26,7 +26,12 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (
+    DurabilityPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 from sensor_msgs.msg import CompressedImage, Image, JointState
 from tf2_msgs.msg import TFMessage
 
@@ -35,13 +40,23 @@ from vidpred_ros.data.preprocess import model_to_camera_pixels
 from vidpred_ros.data.robot import RobotMapping
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb, message_to_rgb, ns_to_stamp_fields, stamp_to_ns
+from vidpred_ros.messages import (
+    image_to_rgb,
+    message_to_rgb,
+    ns_to_stamp_fields,
+    stamp_to_ns,
+)
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.serve.context import Context, ContextBuffer, explicit_context
-from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal
+from vidpred_ros.serve.core import (
+    PredictorCore,
+    PredictRequest,
+    ServeOptions,
+    camera_goal,
+)
 from vidpred_ros.srv import PredictActions
 
 #: The message classes a robot mapping may name.

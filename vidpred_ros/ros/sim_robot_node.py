@@ -36,7 +36,13 @@ from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.sim.camera import camera_info_fields
 from vidpred_ros.sim.scene import FRAME_RATE_HZ
-from vidpred_ros.sim.task import PushTask, PushTaskOptions, SimRobotOptions, UnusableScene, first_usable_task
+from vidpred_ros.sim.task import (
+    PushTask,
+    PushTaskOptions,
+    SimRobotOptions,
+    UnusableScene,
+    first_usable_task,
+)
 from vidpred_ros.topics import Topics
 
 TOPICS = Topics()

@@ -14,7 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, to_model_input
+from vidpred_ros.data.preprocess import (
+    camera_to_model_pixels,
+    crop_and_resize,
+    to_model_input,
+)
 from vidpred_ros.data.sync import bridge_option, tolerance_option
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError

@@ -82,8 +82,9 @@ class Goal:
             if not isinstance(weights, np.ndarray) or weights.shape != (horizon,) or \
                     not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)) or \
                     (weights < 0).any():
+                shown = np.asarray(weights).tolist()[:8] if isinstance(weights, np.ndarray) else weights
                 raise InputError(f"step_weights must be {horizon} finite non-negative values (one per step), "
-                                 f"got {np.asarray(weights).tolist()[:8] if isinstance(weights, np.ndarray) else weights!r:.40}")
+                                 f"got {shown!r:.40}")
 
     def weights(self, horizon: int) -> np.ndarray:
         if self.step_weights is not None:

@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from vidpred_ros.sim.scene import FRAME_RATE_HZ, HOVER_HEIGHT, PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF
+from vidpred_ros.sim.scene import (
+    FRAME_RATE_HZ,
+    HOVER_HEIGHT,
+    PUSH_HEIGHT,
+    TRAY_CENTER,
+    TRAY_INNER_HALF,
+)
 
 MOTIONS = ("push", "sweep")
 

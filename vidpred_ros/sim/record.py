@@ -33,8 +33,8 @@ from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import rgb_to_image_fields
 from vidpred_ros.fileio import atomic_write
+from vidpred_ros.messages import rgb_to_image_fields
 from vidpred_ros.options import check, option
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
 from vidpred_ros.sim.motions import MOTIONS, plan_motion

@@ -19,7 +19,15 @@ import numpy as np
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import check, option
 from vidpred_ros.sim.camera import CameraSetup
-from vidpred_ros.sim.scene import OBJECT_SETS, PUSH_HEIGHT, TRAY_CENTER, TRAY_INNER_HALF, Frame, PushScene, SceneOptions
+from vidpred_ros.sim.scene import (
+    OBJECT_SETS,
+    PUSH_HEIGHT,
+    TRAY_CENTER,
+    TRAY_INNER_HALF,
+    Frame,
+    PushScene,
+    SceneOptions,
+)
 
 #: Where a planner may move the tool: the bin's inside, less a margin (x, y in metres).
 WORKSPACE_LOW = tuple(float(v) for v in TRAY_CENTER - 0.85 * TRAY_INNER_HALF)

@@ -16,7 +16,13 @@ import numpy as np
 
 from vidpred_ros.options import check, option
 from vidpred_ros.train.config import TrainConfig
-from vidpred_ros.train.evaluate import EvalOptions, EvalReport, Fidelity, StepMetrics, evaluate
+from vidpred_ros.train.evaluate import (
+    EvalOptions,
+    EvalReport,
+    Fidelity,
+    StepMetrics,
+    evaluate,
+)
 from vidpred_ros.train.loop import train
 from vidpred_ros.train.run_folder import RunFolder
 

@@ -41,7 +41,8 @@ class TrainConfig:
     device: str = "auto"               # auto: cuda if available, else cpu
     bf16: bool = True                  # bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)
     in_memory: bool = True             # hold the shards on the device
-    workers: int = 0                   # threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they compete
+    workers: int = 0                   # threads reading batches ahead from disk (a slow disk, a GPU);
+                                       # on a CPU they compete
     threads: int = 0                   # torch CPU threads; 0 leaves PyTorch's default
 
     @classmethod
