@@ -9,11 +9,12 @@ code 2, never as a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import add_flags, from_flags
@@ -95,6 +96,19 @@ class Simulate(Verb):
     def run(self, args):
         from vidpred_ros.sim.record import SimulationOptions, simulate
         _print(simulate(args.out, from_flags(SimulationOptions, args), progress=not args.quiet), args.json)
+
+
+def _answer(result: Any, args: argparse.Namespace, plot: Callable[[Any, Path], None],
+            table: Callable[[Any], str]) -> None:
+    """How eval and claims answer: ``--plot`` writes the curves (the answer names the file), then
+    ``--json`` or a table."""
+    if args.plot:
+        plot(result, args.plot)
+        result = dataclasses.replace(result, plot=str(args.plot))
+    if args.json:
+        _print(result, True)
+    else:
+        print(table(result))
 
 
 def _print_conversion(report: Any, as_json: bool) -> int:
@@ -263,8 +277,6 @@ class Eval(Verb):
         parser.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
 
     def run(self, args):
-        import dataclasses
-
         from vidpred_ros.train.evaluate import (
             EvalOptions,
             evaluate,
@@ -272,14 +284,8 @@ class Eval(Verb):
             plot_metrics,
         )
 
-        results = evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args))
-        if args.plot:
-            plot_metrics(results, args.plot)
-            results = dataclasses.replace(results, plot=str(args.plot))
-        if args.json:
-            _print(results, True)
-        else:
-            print(metrics_table(results))
+        _answer(evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args)), args, plot_metrics,
+                metrics_table)
 
 
 class Predict(Verb):
@@ -355,12 +361,7 @@ class Claims(Verb):
         base = TrainConfig.load(options.config, list(args.overrides))
         summary = run_claims(args.train, args.test, args.out, base, models=options.models,
                              horizon=options.horizon, progress=not args.quiet)
-        if args.plot:
-            plot_claims(summary, args.plot)
-        if args.json:
-            _print(summary, True)
-        else:
-            print(claims_table(summary))
+        _answer(summary, args, plot_claims, claims_table)
 
 
 class Demo(Verb):

@@ -33,20 +33,22 @@ from vidpred_ros.options import check, option
 from vidpred_ros.serve.core import RuntimeOptions
 
 
+def _seconds(run: Callable[[], Any], device: torch.device) -> float:
+    """One timed run; on a GPU the queued work is waited for on both sides."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    start = time.perf_counter()
+    run()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter() - start
+
+
 def _timer(device: torch.device) -> Callable[[Callable[[], Any], int, int], float]:
     def median_seconds(run: Callable[[], Any], warmup: int, repeats: int) -> float:
         for _ in range(warmup):
             run()
-        times = []
-        for _ in range(repeats):
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
-            start = time.perf_counter()
-            run()
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
-            times.append(time.perf_counter() - start)
-        return statistics.median(times)
+        return statistics.median([_seconds(run, device) for _ in range(repeats)])
     return median_seconds
 
 
@@ -314,13 +316,7 @@ def _against_baseline(model, frames, states, context_actions, actions, autocast,
         times: dict[str, list[float]] = {"model": [], "plain": []}
         for _ in range(repeats):
             for name, run in (("model", run_model), ("plain", run_plain)):
-                if device.type == "cuda":
-                    torch.cuda.synchronize(device)
-                start = time.perf_counter()
-                run()
-                if device.type == "cuda":
-                    torch.cuda.synchronize(device)
-                times[name].append(time.perf_counter() - start)
+                times[name].append(_seconds(run, device))
     model_s, plain_s = statistics.median(times["model"]), statistics.median(times["plain"])
     return {"baseline_median_s": plain_s, "model_interleaved_median_s": model_s,
             "speedup_over_baseline": plain_s / model_s, "baseline_max_abs_difference": difference}

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vidpred_ros.data.vectors import VectorField
+from vidpred_ros.data.vectors import VectorField, VectorLayout
 
 FORMAT = "vidpred-shards"
 VERSION = 2   # 2: the vector layouts (state_fields, action_fields)
@@ -101,21 +101,13 @@ class SourceId:
 
 
 @dataclass(frozen=True)
-class ShardMeta:
+class ShardMeta(VectorLayout):
     """What every shard of a folder must agree on."""
 
     image_size: int
     frame_rate_hz: float
     state_fields: tuple[VectorField, ...]
     action_fields: tuple[VectorField, ...]
-
-    @property
-    def state_dim(self) -> int:
-        return len(self.state_fields)
-
-    @property
-    def action_dim(self) -> int:
-        return len(self.action_fields)
 
 
 @dataclass(frozen=True)

@@ -24,13 +24,13 @@ import numpy as np
 
 from vidpred_ros.data.format import Episode, EpisodeInfo
 from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.vectors import POSE_FIELDS, VectorField
+from vidpred_ros.data.vectors import POSE_FIELDS, VectorField, VectorLayout
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import decode_rgb
 
 
 @dataclass(frozen=True)
-class TFRecordFormat:
+class TFRecordFormat(VectorLayout):
     name: str
     image_key: str
     state_key: str
@@ -38,14 +38,6 @@ class TFRecordFormat:
     state_fields: tuple[VectorField, ...]
     action_fields: tuple[VectorField, ...]
     raw_image_shape: tuple[int, int, int] | None  # None: encoded (JPEG/PNG)
-
-    @property
-    def state_dim(self) -> int:
-        return len(self.state_fields)
-
-    @property
-    def action_dim(self) -> int:
-        return len(self.action_fields)
 
 
 #: BAIR's end-effector position is in metres; its 4-D action (planar and vertical motion, gripper) is

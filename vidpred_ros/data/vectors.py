@@ -29,6 +29,21 @@ class VectorField:
     unit: str    # "m" or "rad"
 
 
+class VectorLayout:
+    """The dimensions of a dataclass that declares ``state_fields`` and ``action_fields``."""
+
+    state_fields: tuple[VectorField, ...]
+    action_fields: tuple[VectorField, ...]
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_fields)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_fields)
+
+
 POSE_FIELDS = (VectorField("x", "m"), VectorField("y", "m"), VectorField("z", "m"), VectorField("pitch", "rad"),
                VectorField("yaw", "rad"))
 VECTOR_DIM = len(POSE_FIELDS)

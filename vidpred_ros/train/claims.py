@@ -59,6 +59,7 @@ class ClaimsReport:
     horizon: int
     results: dict[str, EvalReport]   # by model name
     targets: tuple[Target, ...] = ()
+    plot: str | None = None           # the PNG of the curves, where one was written
 
 
 def run_claims(train_data: Path, test_data: list[Path], out: Path, base: TrainConfig,

@@ -1,0 +1,39 @@
+"""The shipped model on the shipped novel-object pushes: the claims a user of the default model relies on."""
+
+import pytest
+import torch
+
+from vidpred_ros import assets
+from vidpred_ros.data.bags import ConversionOptions
+from vidpred_ros.data.convert import convert_all
+from vidpred_ros.data.dataset import ShardDataset
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.train.evaluate import fidelity
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    model = load_model(assets.DEFAULT_MODEL).eval()
+    out = tmp_path_factory.mktemp("novel") / "shards"
+    convert_all([assets.sample_bag("novel")], out, ConversionOptions(image_size=model.config.image_size),
+                progress=False)
+    data = ShardDataset(out, sequence_length=model.config.context_frames + 10, split="all", stride=5)
+    with torch.no_grad():
+        return model, fidelity(model, data, context=model.config.context_frames, batch_size=8,
+                               device=torch.device("cpu"))
+
+
+def test_the_shipped_masks_carry_no_checkerboard_and_pick_out_the_static_background(shipped: tuple) -> None:
+    """The model shipped before the resize-convolution default failed both: 52 % Nyquist share, 0.46 background."""
+    model, result = shipped
+    assert model.config.upsample == "resize"
+    assert result.mask_nyquist < 0.05
+    assert result.background_static > 0.9 > 0.5 > result.background_changing
+
+
+def test_the_shipped_model_follows_its_actions(shipped: tuple) -> None:
+    """Holding the last commanded pose changes the scene less than the recorded pushes, pushing harder more
+    (docs/shipped-model.md has the figures: the paper-level contrast is not reached)."""
+    _, result = shipped
+    zero, recorded, faster = (result.motion_energy[k][-1] for k in ("zero", "recorded", "scale:1.5"))
+    assert zero < 0.75 * recorded < recorded < faster
