@@ -128,7 +128,16 @@ def test_one_pixel_affine_shift() -> None:
 
 
 def test_composite_is_mask_weighted_sum() -> None:
-    components = torch.rand(2, 3, 3, 4, 4)
-    masks = torch.softmax(torch.randn(2, 3, 4, 4), dim=1)
-    expected = sum(components[:, i] * masks[:, i:i + 1] for i in range(3))
-    torch.testing.assert_close(composite(components, masks), expected)
+    torch.manual_seed(0)
+    components = torch.rand(2, 4, 3, 4, 4, dtype=torch.float64)
+    masks = torch.softmax(torch.randn(2, 4, 4, 4, dtype=torch.float64), dim=1)
+    expected = (components * masks.unsqueeze(2)).sum(dim=1)
+    torch.testing.assert_close(composite([components], masks), expected)
+    # Parts in mask order, views and mixed dtypes: computed in the widest.
+    colour_major = components.permute(2, 0, 1, 3, 4).contiguous().permute(1, 2, 0, 3, 4)  # a strided view
+    parts = [components[:, :1].float(), colour_major[:, 1:]]
+    mixed = composite(parts, masks.float())
+    assert mixed.dtype == torch.float64 and not parts[1].is_contiguous()
+    torch.testing.assert_close(mixed, expected)
+    with pytest.raises(ValueError, match="3 components for 4 masks"):
+        composite([components[:, :3]], masks)

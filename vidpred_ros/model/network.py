@@ -341,9 +341,8 @@ class VideoPredictor(Predictor):
         if generated is not None:
             parts.append(torch.sigmoid(generated).unsqueeze(1))
         parts.append(self._apply_transforms(prev_image, transforms))
-        components = torch.cat(parts, dim=1)
         masks = torch.softmax(self.mask_logits(enc6), dim=1)
-        image = composite(components, masks.to(components.dtype))
+        image = composite(parts, masks)
         return _Step(image, next_state, masks if want_masks else None,
                      transforms if want_transforms else None)
 
@@ -360,10 +359,9 @@ class VideoPredictor(Predictor):
 
     def _advect(self, maps: torch.Tensor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
         """Move (B, D, H, W) maps like the image; the generated image's mask multiplies zero."""
-        components = torch.cat([maps.unsqueeze(1), self._apply_transforms(maps, transforms)], dim=1)
         if self.generated_channels:
             masks = torch.cat([masks[:, :1], masks[:, 2:]], dim=1)
-        return composite(components, masks.to(components.dtype))
+        return composite([maps.unsqueeze(1), self._apply_transforms(maps, transforms)], masks)
 
     def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
               lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False) -> _Step:

@@ -9,6 +9,9 @@ fixed flip, and the paper's form makes returned kernels readable as motion.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 
@@ -86,6 +89,23 @@ def stp_transform(image: torch.Tensor, affines: torch.Tensor) -> torch.Tensor:
     return warped.view(batch, num, channels, height, width)
 
 
-def composite(components: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-    """Per-pixel convex combination: components (B, M, C, H, W), masks (B, M, H, W)."""
-    return (components * masks.unsqueeze(2)).sum(dim=1)
+def composite(parts: Sequence[torch.Tensor], masks: torch.Tensor) -> torch.Tensor:
+    """Per-pixel convex combination of the components in ``parts`` ((B, M_i, C, H, W) each, in mask
+    order, M_1 + M_2 + ... = M) weighted by masks (B, M, H, W); returns (B, C, H, W).
+
+    Accumulated one component at a time, in the parts' widest dtype: neither the concatenated
+    components nor their (B, M, C, H, W) product with the masks is built, which took a quarter of a
+    planning rollout's time (the parts are often views, e.g. the CDNA's colour-major output)."""
+    count = sum(part.shape[1] for part in parts)
+    if count != masks.shape[1]:
+        raise ValueError(f"composite: {count} components for {masks.shape[1]} masks")
+    dtype = functools.reduce(torch.promote_types, (part.dtype for part in parts))
+    weights = masks.to(dtype).unsqueeze(2)
+    out = None
+    index = 0
+    for part in parts:
+        for j in range(part.shape[1]):
+            weight = weights[:, index]
+            out = part[:, j] * weight if out is None else out.addcmul_(part[:, j], weight)
+            index += 1
+    return out
