@@ -104,8 +104,12 @@ def test_shards_keyed_by_the_older_crc32_still_load_and_are_converted_again(shar
     assert result.converted == (str(tmp_path / "a"),)
 
 
-def test_workers_die_with_a_killed_parent(write_bag, tmp_path: Path) -> None:
-    bags = [str(write_bag(f"w{i}", pushes=4, push_s=4.0)) for i in range(4)]
+def test_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
+    # Bags that are FIFOs nobody writes: each worker blocks opening its bag, so the workers are surely alive
+    # when the parent is killed, however fast conversion is.
+    bags = [str(tmp_path / f"w{i}.mcap") for i in range(2)]
+    for bag in bags:
+        os.mkfifo(bag)
     script = ("import sys; from vidpred_ros.cli import main; "
               f"main(['bag2shards', *{bags!r}, '--out', {str(tmp_path / 'out')!r}, '--image-size', '16', "
               "'--workers', '2', '--quiet'])")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vidpred_ros.data.preprocess import center_crop_square, preprocess_image
+from vidpred_ros.data.preprocess import center_crop_square, preprocess_image, to_model_input
 from vidpred_ros.errors import InputError
 
 
@@ -66,3 +66,16 @@ def test_views_resize_exactly_like_their_copies(layout: str) -> None:
             "padded rows": np.ascontiguousarray(stored[:, :, :3])[:, :120], "alpha": stored[:, :, :3]}[layout]
     out = crop_and_resize(view, 24)
     assert out.flags.c_contiguous and np.array_equal(out, crop_and_resize(np.ascontiguousarray(view), 24))
+
+
+def test_unit_to_uint8_rounds_and_clips_alike_for_numpy_and_torch() -> None:
+    import torch
+
+    from vidpred_ros.data.preprocess import unit_to_uint8
+    values = np.array([-0.5, 0.0, 0.6 / 255, 0.4 / 255, 0.5, 1.0, 2.0], dtype=np.float32)
+    expected = [0, 0, 1, 0, 128, 255, 255]
+    assert unit_to_uint8(values).tolist() == expected and unit_to_uint8(values).dtype == np.uint8
+    assert unit_to_uint8(torch.from_numpy(values)).tolist() == expected
+    assert unit_to_uint8(torch.from_numpy(values)).dtype == torch.uint8
+    levels = np.arange(256, dtype=np.uint8).reshape(16, 16, 1).repeat(3, axis=-1)
+    assert np.array_equal(unit_to_uint8(to_model_input(levels)), levels.transpose(2, 0, 1))  # a lossless round trip

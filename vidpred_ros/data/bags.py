@@ -167,7 +167,8 @@ class _CameraFrames:
     """The camera's messages in bag order: stamps, and model-size frames of raw images made as they are read.
 
     A raw image that cannot be read is kept as its error, raised only if the grid selects it; an image without
-    pixels is left out and counted.
+    pixels is left out and counted. Compressed images are all kept (their size is only known once decoded), so
+    their index among the kept messages is their place in the camera topic.
     """
 
     def __init__(self, bag: Path, topic: str, msgtype: str, size: int, dropped: dict[str, int]):
@@ -176,15 +177,11 @@ class _CameraFrames:
         self.headers: list[int] = []
         self.received: list[int] = []
         self.frames: list[np.ndarray | InputError] = []  # raw images: one per kept message
-        self.positions: list[int] = []  # compressed images: each kept message's place among the camera's
-        self.seen = 0
 
     def add(self, timestamp: int, raw: bytes) -> None:
-        position, self.seen = self.seen, self.seen + 1
         if self.compressed:
             self.headers.append(header_stamp_ns(raw))
             self.received.append(timestamp)
-            self.positions.append(position)
             return
         image = image_fields(raw)
         if image.width == 0 or image.height == 0:
@@ -200,8 +197,7 @@ class _CameraFrames:
     def select(self, reader: AnyReader, connections: list, picks: list[np.ndarray]) -> list[np.ndarray]:
         """(len(p), size, size, 3) frames for each array p of indices into the kept messages."""
         if self.compressed:
-            decoded = self._decode(reader, connections, {self.positions[i] for p in picks for i in p})
-            chosen = {i: decoded[self.positions[i]] for p in picks for i in p}
+            chosen = self._decode(reader, connections, {int(i) for p in picks for i in p})
         else:
             chosen = {i: self.frames[i] for p in picks for i in p}
         for frame in chosen.values():

@@ -52,27 +52,35 @@ def source_id(source: Path) -> SourceId:
     Files are mapped, not read: copying them out of the page cache would take as long again.
     """
     files = [source] if source.is_file() else sorted(p for p in source.rglob("*") if p.is_file())
+    sizes = [p.stat().st_size for p in files]
     digest = xxhash.xxh3_64()
-    for path in files:
-        if path.stat().st_size:  # an empty file cannot be mapped, and adds nothing
+    for path, size in zip(files, sizes):
+        if size:  # an empty file cannot be mapped, and adds nothing
             with open(path, "rb") as handle, mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
                 digest.update(data)
-    return SourceId(str(source), sum(p.stat().st_size for p in files), xxh3_64=digest.hexdigest())
+    return SourceId(str(source), sum(sizes), xxh3_64=digest.hexdigest())
 
 
-def _start_worker() -> None:
-    """Pool initializer: one OpenCV thread per worker process (the workers are the parallelism), and the worker
-    is killed when its parent (the fork server, which exits with the converting process) dies, even by SIGKILL."""
-    cv2.setNumThreads(1)
+def die_with_parent() -> None:
+    """Have the kernel end this process when its parent dies, even by SIGKILL (Linux)."""
     if sys.platform.startswith("linux"):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def _start_worker() -> None:
+    """Pool initializer: one OpenCV thread per worker process (the workers are the parallelism), and the worker
+    dies with its parent, the fork server."""
+    cv2.setNumThreads(1)
+    die_with_parent()
+
+
 def _worker_pool(workers: int) -> multiprocessing.pool.Pool:
     """Workers forked from a server that imported the converter once: they start in milliseconds, where
-    spawned workers each spend about a second importing NumPy, rosbags and OpenCV."""
+    spawned workers each spend about a second importing NumPy, rosbags and OpenCV. The server dies with
+    the converting process (``data/forkserver_guard.py``), so a killed conversion leaves no worker behind,
+    even one busy reading a bag."""
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
+    context.set_forkserver_preload([__name__, "vidpred_ros.data.forkserver_guard"])
     return context.Pool(workers, initializer=_start_worker)
 
 

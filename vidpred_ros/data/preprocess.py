@@ -78,6 +78,13 @@ def to_model_input(images: np.ndarray) -> np.ndarray:
     return np.moveaxis(np.asarray(images, dtype=np.float32) / 255.0, -1, -3)
 
 
+def unit_to_uint8(values):
+    """[0, 1] floats (a NumPy array or a torch tensor; outside values clipped) to 0-255 uint8 rounded to
+    nearest: the inverse of ``to_model_input``'s scaling, for predicted frames and masks."""
+    scaled = values.clip(0, 1) * 255 + 0.5
+    return scaled.astype(np.uint8) if isinstance(scaled, np.ndarray) else scaled.byte()
+
+
 def preprocess_image(image: np.ndarray, size: int) -> np.ndarray:
     """(H, W, 3) uint8 RGB -> (3, size, size) float32 in [0, 1]."""
     return to_model_input(crop_and_resize(image, size))

@@ -11,16 +11,14 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from vidpred_ros.data.preprocess import unit_to_uint8
 from vidpred_ros.fileio import atomic_write
 
 
 def to_uint8(frames: np.ndarray) -> np.ndarray:
     """(..., C, H, W) floats in [0, 1] (C = 1 or 3) to (..., H, W, 3) uint8."""
-    images = np.clip(np.asarray(frames, dtype=np.float32), 0.0, 1.0)
-    images = np.moveaxis(images, -3, -1)
-    if images.shape[-1] == 1:
-        images = np.repeat(images, 3, axis=-1)
-    return (images * 255.0 + 0.5).astype(np.uint8)
+    images = np.moveaxis(unit_to_uint8(np.asarray(frames, dtype=np.float32)), -3, -1)
+    return np.repeat(images, 3, axis=-1) if images.shape[-1] == 1 else images
 
 
 def tile_rows(rows: list[np.ndarray], scale: int = 2, gap: int = 2) -> np.ndarray:

@@ -36,7 +36,7 @@ from sensor_msgs.msg import CompressedImage, Image, JointState
 from tf2_msgs.msg import TFMessage
 
 from vidpred_ros import assets
-from vidpred_ros.data.preprocess import model_to_camera_pixels
+from vidpred_ros.data.preprocess import model_to_camera_pixels, unit_to_uint8
 from vidpred_ros.data.robot import RobotMapping
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
@@ -197,8 +197,7 @@ class PredictorNode(Node):
         masks = None
         if result.masks is not None:
             background = result.masks[0, :, 0]
-            masks = background if background.dtype == np.uint8 else (np.clip(background, 0, 1) * 255 + 0.5).astype(
-                np.uint8)
+            masks = background if background.dtype == np.uint8 else unit_to_uint8(background)
         for t, frame in enumerate(frames):
             stamp = stamp_ns + (t + 1) * self.period_ns
             self.frames_pub.publish(image_message(frame, stamp, self.frame_id))

@@ -18,6 +18,7 @@ from vidpred_ros.data.preprocess import (
     camera_to_model_pixels,
     crop_and_resize,
     to_model_input,
+    unit_to_uint8,
 )
 from vidpred_ros.data.sync import bridge_option, tolerance_option
 from vidpred_ros.data.tracks import Window
@@ -322,11 +323,11 @@ class PredictorCore:
                                           (getattr(prediction, f) for f in Prediction.FIELDS)))
             parts["states"].append(prediction.states.float().cpu().numpy())
             if request.return_frames:
-                frames = (prediction.frames.clamp(0, 1) * 255 + 0.5).to(torch.uint8).permute(0, 1, 3, 4, 2)
+                frames = unit_to_uint8(prediction.frames).permute(0, 1, 3, 4, 2)
                 parts["frames"].append(frames.cpu().numpy())
             if request.return_masks and prediction.masks is not None:
                 masks = prediction.masks.float()
-                masks = (masks.clamp(0, 1) * 255 + 0.5).to(torch.uint8) if request.masks_uint8 else masks
+                masks = unit_to_uint8(masks) if request.masks_uint8 else masks
                 parts["masks"].append(masks.cpu().numpy())
             if goal is not None:
                 scored = score(prediction, goal)
