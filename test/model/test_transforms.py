@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from vidpred_ros.model.transforms import cdna_transform, composite, dna_transform, normalize_kernels, stp_transform
+from vidpred_ros.model.transforms import cdna_composite, composite, dna_transform, normalize_kernels, stp_transform
 
 
 def loop_convolution(image: np.ndarray, kernel: np.ndarray, y: int, x: int) -> np.ndarray:
@@ -28,21 +28,36 @@ def test_normalize_kernels_is_relu_shift_then_sum() -> None:
     assert torch.all(kernel > 0)
 
 
-@pytest.mark.parametrize("grad", [True, False], ids=["training-path", "planning-path"])
-def test_cdna_matches_loop_convolution(grad: bool) -> None:
+def one_hot_masks(batch: int, num: int, height: int, width: int, chosen: int) -> torch.Tensor:
+    masks = torch.zeros(batch, num, height, width, dtype=torch.float64)
+    masks[:, chosen] = 1.0
+    return masks
+
+
+@pytest.mark.parametrize("grad", [True, False], ids=["training", "planning"])
+def test_cdna_composite_matches_loop_convolution_then_masks(grad: bool) -> None:
     rng = np.random.default_rng(1)
     image = rng.random((2, 3, 7, 9))
     kernels = rng.random((2, 4, 5, 5))
     kernels /= kernels.sum(axis=(2, 3), keepdims=True)
+    masks = rng.random((2, 4, 7, 9))
+    masks /= masks.sum(axis=1, keepdims=True)
+    tensors = [torch.from_numpy(a).requires_grad_(grad) for a in (image, kernels, masks)]
     with torch.set_grad_enabled(grad):
-        out = cdna_transform(torch.from_numpy(image), torch.from_numpy(kernels)).numpy()
-    assert out.shape == (2, 4, 3, 7, 9)
+        out = cdna_composite(*tensors)
+    assert out.shape == (2, 3, 7, 9)
     for b in range(2):
+        for y in range(7):
+            for x in range(9):
+                expected = sum(masks[b, n, y, x] * loop_convolution(image[b], kernels[b, n], y, x) for n in range(4))
+                np.testing.assert_allclose(out[b, :, y, x].detach().numpy(), expected, rtol=1e-10, atol=1e-12)
+    if grad:  # the gradients of the per-pixel form are those of the paper's: checked numerically
+        assert torch.autograd.gradcheck(lambda i, k, m: cdna_composite(i, k, m), tuple(tensors))
+        # one mask at a time picks out one transformed image
         for n in range(4):
-            for y in range(7):
-                for x in range(9):
-                    np.testing.assert_allclose(out[b, n, :, y, x], loop_convolution(image[b], kernels[b, n], y, x),
-                                               rtol=1e-10, atol=1e-12)
+            picked = cdna_composite(tensors[0], tensors[1], one_hot_masks(2, 4, 7, 9, n)).detach().numpy()
+            np.testing.assert_allclose(picked[1, :, 3, 4], loop_convolution(image[1], kernels[1, n], 3, 4),
+                                       rtol=1e-10, atol=1e-12)
 
 
 def test_dna_matches_loop_convolution() -> None:
@@ -92,7 +107,8 @@ def test_delta_kernels_and_identity_affine_reproduce_the_input_exactly() -> None
     image = torch.rand(2, 3, 8, 8)
     delta = torch.zeros(2, 3, 5, 5)
     delta[:, :, 2, 2] = 1.0
-    assert torch.equal(cdna_transform(image, delta), image[:, None].expand(-1, 3, -1, -1, -1))
+    for chosen in range(3):
+        assert torch.equal(cdna_composite(image, delta, one_hot_masks(2, 3, 8, 8, chosen).float()), image)
     per_pixel = torch.zeros(2, 25, 8, 8)
     per_pixel[:, 12] = 1.0
     assert torch.equal(dna_transform(image, per_pixel), image)
@@ -107,7 +123,7 @@ def test_shift_kernel_moves_content_by_its_offset(dy: int, dx: int) -> None:
     image[0, :, 4, 4] = 1.0
     kernel = torch.zeros(1, 1, 5, 5)
     kernel[0, 0, 2 + dy, 2 + dx] = 1.0
-    moved = cdna_transform(image, kernel)[0, 0]
+    moved = cdna_composite(image, kernel, torch.ones(1, 1, 9, 9))[0]
     expected = torch.zeros(3, 9, 9)
     expected[:, 4 + dy, 4 + dx] = 1.0
     assert torch.equal(moved, expected)

@@ -30,7 +30,7 @@ from vidpred_ros.model.layers import (
     upsample,
 )
 from vidpred_ros.model.transforms import (
-    cdna_transform,
+    cdna_composite,
     composite,
     dna_transform,
     normalize_kernels,
@@ -76,6 +76,7 @@ class _Step:
     state: torch.Tensor  # normalised
     masks: torch.Tensor | None
     transforms: torch.Tensor | None
+    maps: torch.Tensor | None = None  # pixel maps moved like the image
 
 
 class Predictor(nn.Module):
@@ -297,7 +298,7 @@ class VideoPredictor(Predictor):
 
     def _decode(self, prev_image: torch.Tensor, enc0: torch.Tensor, enc1: torch.Tensor, enc2: torch.Tensor,
                 state: torch.Tensor, action: torch.Tensor, lstm: list[LSTMState | None],
-                want_masks: bool, want_transforms: bool) -> _Step:
+                want_masks: bool, want_transforms: bool, maps: torch.Tensor | None = None) -> _Step:
         config = self.config
         robot = torch.cat([action, state], dim=1)
         if config.use_state:
@@ -337,41 +338,44 @@ class VideoPredictor(Predictor):
             else:
                 hidden = F.relu(self.stp_hidden(flat))
                 transforms = self.stp_affine(hidden).view(-1, config.num_transforms, 2, 3)
-        parts = [prev_image.unsqueeze(1)]
-        if generated is not None:
-            parts.append(torch.sigmoid(generated).unsqueeze(1))
-        parts.append(self._apply_transforms(prev_image, transforms))
         masks = torch.softmax(self.mask_logits(enc6), dim=1)
-        image = composite(parts, masks)
+        # Pixel maps ride along as extra channels: one pass of the transforms moves both.
+        channels = prev_image.shape[1]
+        moved = self._move(prev_image if maps is None else torch.cat([prev_image, maps.to(prev_image.dtype)], 1),
+                           transforms, masks)
+        image = moved[:, :channels]
+        if generated is not None:
+            image = image + torch.sigmoid(generated) * masks[:, 1:2]
         return _Step(image, next_state, masks if want_masks else None,
-                     transforms if want_transforms else None)
+                     transforms if want_transforms else None, None if maps is None else moved[:, channels:])
 
-    def _apply_transforms(self, images: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
-        """(B, C, H, W) images, any C, under one step's transforms: (B, K, C, H, W) transformed images."""
-        kind = self.config.kind
-        if kind == "dna":
+    def _move(self, images: torch.Tensor, transforms: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) images, any C: kept under mask 0 plus their transformed copies under theirs.
+
+        The generated image's mask (1, where the model has one) is left out: the
+        caller adds the generated image to the frame; pixel maps get nothing there,
+        so no probability mass comes from nowhere.
+        """
+        moved_masks = masks[:, 2 if self.generated_channels else 1:]
+        kept = composite([images.unsqueeze(1)], masks[:, :1])
+        if self.config.kind == "cdna":
+            return kept + cdna_composite(images, transforms[:, :moved_masks.shape[1]], moved_masks)
+        if self.config.kind == "dna":
             transformed = dna_transform(images, transforms).unsqueeze(1)
-        elif kind == "cdna":
-            transformed = cdna_transform(images, transforms)
         else:
             transformed = stp_transform(images, transforms)
-        return transformed[:, :-1] if self.config.drop_last_transform else transformed
-
-    def _advect(self, maps: torch.Tensor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
-        """Move (B, D, H, W) maps like the image; the generated image's mask multiplies zero."""
-        if self.generated_channels:
-            masks = torch.cat([masks[:, :1], masks[:, 2:]], dim=1)
-        return composite([maps.unsqueeze(1), self._apply_transforms(maps, transforms)], masks)
+        return kept + composite([transformed[:, :moved_masks.shape[1]]], moved_masks)  # drop_last_transform
 
     def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
-              lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False) -> _Step:
+              lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False,
+              maps: torch.Tensor | None = None) -> _Step:
         """One step; an image batch of 1 against an action batch of N is encoded once."""
         enc0, enc1, enc2 = self._encode(image, lstm)
         batch = action.shape[0]
         if image.shape[0] != batch:
             enc0, enc1, enc2, image, state = (_expand(t, batch) for t in (enc0, enc1, enc2, image, state))
             lstm[:] = [None if s is None else (_expand(s[0], batch), _expand(s[1], batch)) for s in lstm]
-        return self._decode(image, enc0, enc1, enc2, state, action, lstm, want_masks, want_transforms)
+        return self._decode(image, enc0, enc1, enc2, state, action, lstm, want_masks, want_transforms, maps)
 
     def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
                  return_transforms) -> Prediction:
@@ -404,13 +408,12 @@ class VideoPredictor(Predictor):
         steps: list[_Step] = []
         map_steps: list[torch.Tensor] = []
         for t in range(actions.shape[1]):
-            step = self._step(image, state, actions[:, t], lstm, return_masks or track, return_transforms or track)
+            step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms, maps)
             if track:
-                maps = self._advect(maps, step.masks, step.transforms)
+                maps = step.maps
                 map_steps.append(maps)
             image, state = step.image, step.state
-            steps.append(_Step(step.image, step.state, step.masks if return_masks else None,
-                               step.transforms if return_transforms else None))
+            steps.append(step)
         return self._stack(steps, map_steps)
 
     def _stack(self, steps: list[_Step], map_steps: list[torch.Tensor] | None = None) -> Prediction:

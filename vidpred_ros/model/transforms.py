@@ -25,51 +25,45 @@ def normalize_kernels(logits: torch.Tensor, dim: int | tuple[int, ...]) -> torch
     return positive / positive.sum(dim=dim, keepdim=True)
 
 
-def shifted_copies(image: torch.Tensor, size: int) -> torch.Tensor:
-    """(B, C, H, W) -> (B, size*size, C, H, W): the zero-padded image shifted by every offset of a
-    size x size window, row-major; copy (i, j) holds I(y + i - r, x + j - r) with r = size // 2."""
-    height, width = image.shape[-2:]
-    r = size // 2
-    padded = F.pad(image, (r, r, r, r))
-    return torch.stack([padded[..., i:i + height, j:j + width] for i in range(size) for j in range(size)], dim=1)
-
-
-def cdna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
-    """Convolve each sample's image with its own K kernels, same kernel on every colour.
-
-    image: (B, C, H, W); kernels: (B, K, k, k) normalised. Returns (B, K, C, H, W).
-    Zero padding, as in the original; no per-sample loop. Two equal formulations:
-    without gradients (planning) one grouped convolution, samples as groups, is
-    fastest; with gradients a batched matrix product over the shifted copies of
-    the image is, because a grouped convolution's backward pass is ~10x slower on
-    CPU (and the shifted copies, laid out offset-major, need no transposing copy,
-    unlike ``F.unfold``: 2.3x faster forward and backward).
-    """
-    batch, channels, height, width = image.shape
-    num, size = kernels.shape[1], kernels.shape[-1]
-    # Flipping turns PyTorch's cross-correlation (and the shifted copies' I(x + k)) into the paper's convolution.
-    flipped = kernels.flip(-1, -2).to(image.dtype)
-    if not torch.is_grad_enabled():
-        stacked = image.transpose(0, 1)  # (C, B, H, W): colours become the conv batch
-        out = F.conv2d(stacked, flipped.reshape(batch * num, 1, size, size), padding=size // 2, groups=batch)
-        return out.reshape(channels, batch, num, height, width).permute(1, 2, 0, 3, 4)
-    copies = shifted_copies(image, size).reshape(batch, size * size, channels * height * width)
-    out = torch.bmm(flipped.reshape(batch, num, size * size), copies)
-    return out.view(batch, num, channels, height, width)
-
-
 def dna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     """Apply a different normalised k x k kernel at every pixel (paper eq. 1).
 
     image: (B, C, H, W); kernels: (B, k*k, H, W) normalised over dim 1, the
     k*k axis laid out row-major over offsets (-r..r, -r..r). Zero padding.
-    Returns (B, C, H, W).
+    Returns (B, C, H, W), in the image's dtype. Accumulated one offset at a time
+    over views of the padded image: the k*k shifted copies are never built.
     """
     size = int(round(kernels.shape[1] ** 0.5))
-    copies = shifted_copies(image, size)  # (B, k*k, C, H, W): I(x + i - r, y + j - r)
-    # The copies hold I(x + k); the paper weights I(x - k): reverse the offsets.
-    weights = kernels.flip(1).unsqueeze(2).to(copies.dtype)
-    return (copies * weights).sum(dim=1)
+    r = size // 2
+    height, width = image.shape[-2:]
+    padded = F.pad(image, (r, r, r, r))
+    weights = kernels.to(image.dtype).unsqueeze(2)
+    out = None
+    for index in range(size * size):
+        i, j = divmod(index, size)
+        # The view holds I(x + i - r, y + j - r); the paper weights I(x - k): the offsets reversed.
+        view, weight = padded[..., i:i + height, j:j + width], weights[:, size * size - 1 - index]
+        out = view * weight if out is None else out.addcmul_(view, weight)
+    return out
+
+
+def cdna_composite(image: torch.Tensor, kernels: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    """The CDNA's transformed images composited: sum_k masks_k * (kernel_k convolved with the image).
+
+    image: (B, C, H, W); kernels: (B, K, k, k) normalised, the same kernel on every
+    colour; masks: (B, K, H, W). Returns (B, C, H, W). By linearity this is one
+    per-pixel kernel, sum_k masks_k(x) kernel_k, applied like DNA's: the K
+    transformed images are never built. On a CPU that is 4-5x faster than a
+    grouped convolution (samples as groups) followed by compositing, with or
+    without gradients (docs/benchmarks.md).
+    """
+    batch, num, size = kernels.shape[:3]
+    height, width = masks.shape[-2:]
+    # Built in the image's dtype even under autocast: converting a bf16 product back cost more than the product.
+    with torch.autocast(image.device.type, enabled=False):
+        per_pixel = torch.bmm(kernels.reshape(batch, num, size * size).transpose(1, 2).to(image.dtype),
+                              masks.reshape(batch, num, height * width).to(image.dtype))
+    return dna_transform(image, per_pixel.view(batch, size * size, height, width))
 
 
 def stp_transform(image: torch.Tensor, affines: torch.Tensor) -> torch.Tensor:

@@ -58,8 +58,9 @@ class RuntimeOptions:
     """How rollouts run: shared by the node (``ServeOptions``), plan-demo and bench-plan."""
 
     device: str = option("cpu", "torch device, e.g. cpu or cuda")
-    chunk_size: int = option(20, "candidates imagined at once: bounds memory; 20 is fastest for the shipped "
-                                 "model on a 2-core CPU (activations stay in cache), raise it on a GPU", low=1)
+    chunk_size: int = option(50, "candidates imagined at once: bounds memory; 50 is fastest for the shipped "
+                                 "model on a 2-core CPU (fewer per-step overheads, activations still in cache), "
+                                 "raise it on a GPU", low=1)
     torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
                                    "core to the sensor callbacks)", low=0)
     precision: str = option("fp32", "fp32, or bf16 autocast: 4x faster for the paper preset on CPUs with AMX, "
