@@ -157,3 +157,15 @@ def test_copy_baseline_keeps_the_map_where_it_is() -> None:
     model = build_model(ModelConfig.for_name("copy", "small", image_size=SIZE))
     out = imagine(model, np.array([[3.0, 4.0]]))
     torch.testing.assert_close(expected_positions(out.pixel_maps)[:, :, 0], torch.tensor([[3.0, 4.0]]).expand(2, 3, 2))
+
+
+@pytest.mark.parametrize("name", ["cdna", "dna", "stp"])
+def test_tracking_pixel_maps_leaves_the_frames_unchanged(name: str) -> None:
+    # The maps ride along as extra channels of the frame's transforms; the frames must not notice.
+    torch.manual_seed(4)
+    model = build_model(ModelConfig.for_name(name, "small", lstm_sizes=TINY, image_size=SIZE)).eval()
+    context = (torch.rand(2, 3, SIZE, SIZE), torch.randn(2, 5), torch.randn(1, 5), torch.randn(3, 4, 5))
+    tracked = model.rollout(*context, pixel_maps=pixel_maps_at(np.array([[5.0, 7.0]]), SIZE))
+    plain = model.rollout(*context)
+    torch.testing.assert_close(tracked.frames, plain.frames, rtol=0, atol=1e-6)
+    assert plain.pixel_maps is None and tracked.pixel_maps.shape == (3, 4, 1, SIZE, SIZE)

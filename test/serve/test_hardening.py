@@ -46,8 +46,8 @@ def test_designated_pixels_and_answers_are_bounded(core: PredictorCore) -> None:
 def test_pixel_map_chunks_shrink_to_the_work_budget() -> None:
     model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
     core = PredictorCore(model, ServeOptions(chunk_size=256, max_work_bytes=2**20))
-    # 12 maps (10 transforms, the image, the result) of 16x16 float32 per designated pixel and candidate.
-    assert core.chunk_size(0) == 256 and core.chunk_size(8) == 2**20 // (12 * 8 * 16 * 16 * 4)
+    # 3 maps (joined to the frame, padded, moved) of 16x16 float32 per designated pixel and candidate.
+    assert core.chunk_size(0) == 256 and core.chunk_size(8) == 2**20 // (3 * 8 * 16 * 16 * 4)
 
 
 def test_goals_outside_the_camera_image_are_refused() -> None:

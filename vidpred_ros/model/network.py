@@ -345,7 +345,7 @@ class VideoPredictor(Predictor):
                            transforms, masks)
         image = moved[:, :channels]
         if generated is not None:
-            image = image + torch.sigmoid(generated) * masks[:, 1:2]
+            image = torch.addcmul(image, torch.sigmoid(generated), masks[:, 1:2])
         return _Step(image, next_state, masks if want_masks else None,
                      transforms if want_transforms else None, None if maps is None else moved[:, channels:])
 
@@ -357,14 +357,13 @@ class VideoPredictor(Predictor):
         so no probability mass comes from nowhere.
         """
         moved_masks = masks[:, 2 if self.generated_channels else 1:]
-        kept = composite([images.unsqueeze(1)], masks[:, :1])
         if self.config.kind == "cdna":
-            return kept + cdna_composite(images, transforms[:, :moved_masks.shape[1]], moved_masks)
-        if self.config.kind == "dna":
-            transformed = dna_transform(images, transforms).unsqueeze(1)
+            moved = cdna_composite(images, transforms[:, :moved_masks.shape[1]], moved_masks)
         else:
-            transformed = stp_transform(images, transforms)
-        return kept + composite([transformed[:, :moved_masks.shape[1]]], moved_masks)  # drop_last_transform
+            transformed = dna_transform(images, transforms).unsqueeze(1) if self.config.kind == "dna" \
+                else stp_transform(images, transforms)
+            moved = composite([transformed[:, :moved_masks.shape[1]]], moved_masks)  # drop_last_transform
+        return moved.addcmul_(images, masks[:, :1].to(moved.dtype))
 
     def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
               lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False,

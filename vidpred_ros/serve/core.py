@@ -8,6 +8,7 @@ Everything a ROS service answers comes from here, so it is tested without ROS.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from dataclasses import dataclass
 
@@ -28,6 +29,21 @@ from vidpred_ros.options import check, option
 from vidpred_ros.serve.context import Context
 from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
 from vidpred_ros.topics import Topics
+
+
+def retain_freed_memory() -> bool:
+    """Ask glibc to keep freed heap memory for the next rollout (process-wide; False where there is no glibc).
+
+    Every step of a rollout frees and reallocates the same tens of MB. By default
+    glibc hands much of it back to the kernel and page-faults it in again; with
+    the trim threshold at 1 GiB and the mmap threshold at its 32 MiB maximum a CEM
+    step runs ~4 % faster, and with a fixed 128 KiB mmap threshold it ran 2.5x
+    slower (docs/benchmarks.md). What is kept is bounded by the rollout's own peak.
+    """
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return mallopt is not None and bool(mallopt(m_trim_threshold, 1 << 30)) and bool(
+        mallopt(m_mmap_threshold, 32 << 20))
 
 
 @dataclass
@@ -87,8 +103,8 @@ class ServeOptions(RuntimeOptions):
     max_designated_pixels: int = option(64, "most designated pixels a goal may have", low=1)
     max_response_bytes: int = option(256 * 2**20, "largest answer (frames, masks, states, costs) in bytes",
                                      low=1024)
-    max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps and their transformed copies; "
-                                        "chunks shrink to fit", low=2**20)
+    max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps as they move (three copies a "
+                                        "step); chunks shrink to fit", low=2**20)
 
     @property
     def window(self) -> Window:
@@ -198,6 +214,8 @@ class PredictorCore:
         self.device = torch_device(options.device)
         if options.torch_threads:
             torch.set_num_threads(options.torch_threads)
+        if self.device.type == "cpu":
+            retain_freed_memory()
         self.model = model.to(self.device).eval()
         self.compiled = options.compile and hasattr(self.model, "_step")
         if self.compiled:
@@ -293,7 +311,7 @@ class PredictorCore:
         c = self.config
         if not designated:
             return self.options.chunk_size
-        copies = 2 + getattr(self.model, "num_transformed", 1)
+        copies = 3  # the maps ride along with the frame's channels: concatenated, padded and moved each step
         per_candidate = copies * designated * c.image_size ** 2 * 4
         return max(1, min(self.options.chunk_size, self.options.max_work_bytes // per_candidate))
 
