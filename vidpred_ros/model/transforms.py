@@ -53,9 +53,9 @@ def cdna_composite(image: torch.Tensor, kernels: torch.Tensor, masks: torch.Tens
     image: (B, C, H, W); kernels: (B, K, k, k) normalised, the same kernel on every
     colour; masks: (B, K, H, W). Returns (B, C, H, W). By linearity this is one
     per-pixel kernel, sum_k masks_k(x) kernel_k, applied like DNA's: the K
-    transformed images are never built. On a CPU that is 4-5x faster than a
-    grouped convolution (samples as groups) followed by compositing, with or
-    without gradients (docs/benchmarks.md).
+    transformed images are never built: on a CPU 5x faster than a grouped
+    convolution (samples as groups) followed by compositing, and a training
+    step of the small CDNA 10 % faster (docs/benchmarks.md).
     """
     batch, num, size = kernels.shape[:3]
     height, width = masks.shape[-2:]
