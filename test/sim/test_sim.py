@@ -12,6 +12,7 @@ from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.sim.camera import CameraSetup
+from vidpred_ros.sim.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
 from vidpred_ros.sim.scene import OBJECT_SETS, SceneOptions
 from vidpred_ros.topics import Topics
@@ -36,6 +37,48 @@ def test_motions_last_3_to_5_seconds_at_10hz(records) -> None:
         assert 30 <= len(times) <= 50
         np.testing.assert_allclose(np.diff(times), 0.1, atol=1e-9)
         assert times[0] - record.still.time_s >= 0.3 - 1e-9  # the still comes before the arm moves
+
+
+def _longest_hold(positions: np.ndarray, below: float) -> int:
+    """Most consecutive steps that each move less than ``below`` metres."""
+    longest = run = 0
+    for still in np.linalg.norm(np.diff(positions, axis=0), axis=1) < below:
+        run = run + 1 if still else 0
+        longest = max(longest, run)
+    return longest
+
+
+@pytest.mark.parametrize("kind", MOTIONS)
+def test_a_pace_change_holds_still_and_changes_speed_on_the_same_path(kind: str) -> None:
+    for seed in range(20):
+        plain = plan_motion(kind, np.random.default_rng(seed))
+        paced = plan_motion(kind, np.random.default_rng(seed), pace_change=True)
+        assert paced.shape == plain.shape
+        np.testing.assert_allclose(paced[[0, -1]], plain[[0, -1]], atol=1e-12)  # same start, same end
+        assert 3 <= _longest_hold(paced, 1e-9) <= 8 and _longest_hold(plain, 1e-9) == 0
+        # Every paced point lies on the plain path's polyline (here: within 0.1 mm of its points or segments).
+        contact = np.isclose(plain[:, 2], plain[:, 2].min())
+        segments = plain[contact]
+        for point in paced[np.isclose(paced[:, 2], plain[:, 2].min())]:
+            d = point - segments[:-1]
+            edge = segments[1:] - segments[:-1]
+            t = np.clip(np.sum(d * edge, axis=1) / np.maximum(np.sum(edge * edge, axis=1), 1e-18), 0, 1)
+            assert np.min(np.linalg.norm(d - t[:, None] * edge, axis=1)) < 1e-4
+        if kind == "push":  # evenly spaced before: now two speeds, one on each side of the hold
+            speeds = np.linalg.norm(np.diff(paced[contact], axis=0), axis=1)
+            moving = speeds[speeds > 1e-9]
+            assert 1.5 - 1e-9 <= moving.max() / moving.min() <= 2.0 + 1e-9
+
+
+def test_pace_changes_reach_the_recorded_commands_and_the_arm_follows() -> None:
+    paced = simulate_scene(SceneJob(seed=3, scene_index=0, first_push=0, pushes=2, options=SMALL, pace_changes=1.0))
+    for record in paced:
+        commands = np.array([f.command_position for f in record.frames])
+        measured = np.array([f.tool_position for f in record.frames])
+        assert _longest_hold(commands, 1e-9) >= 3
+        assert _longest_hold(measured, 2e-3) >= 2  # the tool settles while the command holds
+    with pytest.raises(InputError, match="pace_changes"):
+        SimulationOptions(pushes=1, pace_changes=1.5)
 
 
 def _path_distance(record, position: np.ndarray) -> float:

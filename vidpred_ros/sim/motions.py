@@ -32,8 +32,33 @@ def _at_height(xy: np.ndarray, z: float) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
-def plan_motion(kind: str, rng: np.random.Generator) -> np.ndarray:
-    """(F, 3) commanded positions, F in [30, 50], of one recorded motion; the first is its hover point."""
+def change_pace(start: np.ndarray, path: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The same path from ``start`` on another clock: a hold of 3-8 frames at a random moment, and
+    after it a speed 1.5-2x faster or slower than before it; as many frames, the same end point.
+
+    Recorded at a steady pace, the motion seen in the context frames predicts the next frames about
+    as well as the commands do, and a model need not learn what holding still means.
+    """
+    frames = len(path)
+    hold = int(rng.integers(3, min(8, frames - 2) + 1))
+    at = int(rng.integers(1, frames - hold))
+    change = rng.uniform(1.5, 2.0)
+    pace = np.ones(frames)
+    pace[at + hold:] = change if rng.random() < 0.5 else 1.0 / change
+    pace[at:at + hold] = 0.0
+    progress = np.cumsum(pace) / pace.sum()
+    knots = np.concatenate([start[None], path])
+    # Distance along the polyline, so a sweep's uneven steps keep their shape.
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
+    targets = progress * along[-1]
+    return np.column_stack([np.interp(targets, along, knots[:, axis]) for axis in range(knots.shape[1])])
+
+
+def plan_motion(kind: str, rng: np.random.Generator, pace_change: bool = False) -> np.ndarray:
+    """(F, 3) commanded positions, F in [30, 50], of one recorded motion; the first is its hover point.
+
+    ``pace_change``: the contact part holds still for a while and changes speed (``change_pace``).
+    """
     frames = int(rng.integers(int(3 * FRAME_RATE_HZ), int(5 * FRAME_RATE_HZ) + 1))
     descend, lift = max(4, frames // 6), max(3, frames // 8)
     contact = frames - 1 - descend - lift
@@ -58,6 +83,8 @@ def plan_motion(kind: str, rng: np.random.Generator) -> np.ndarray:
         contact_xy = np.array(points[1:])
     else:
         raise ValueError(f"unknown motion {kind!r}; choose from {MOTIONS}")
+    if pace_change:
+        contact_xy = change_pace(first, contact_xy, rng)
     hover = _at_height(first, HOVER_HEIGHT)
     down = _at_height(first, PUSH_HEIGHT)
     contact_path = np.column_stack([contact_xy, np.full(contact, PUSH_HEIGHT)])

@@ -65,6 +65,7 @@ class SceneJob:
     first_push: int
     pushes: int
     options: SceneOptions = field(default_factory=SceneOptions)
+    pace_changes: float = 0.0  # fraction of motions that hold still and change speed mid-contact
 
 
 def simulate_scene(job: SceneJob) -> list[PushRecord]:
@@ -76,7 +77,9 @@ def simulate_scene(job: SceneJob) -> list[PushRecord]:
         for n in range(job.pushes):
             still = scene.observe()
             motion = MOTIONS[int(scene.rng.integers(len(MOTIONS)))]
-            waypoints = plan_motion(motion, scene.rng)
+            # Drawn only when asked for, so that bags of a seed without pace changes stay as they were.
+            paced = job.pace_changes > 0 and bool(scene.rng.random() < job.pace_changes)
+            waypoints = plan_motion(motion, scene.rng, paced)
             scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
             frames = scene.record(waypoints)
             scene.retract()
@@ -121,10 +124,12 @@ def add_crcs(path: Path, compress: bool) -> None:
     atomic_write(path, write)
 
 
-def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int) -> list[SceneJob]:
+def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int,
+               pace_changes: float = 0.0) -> list[SceneJob]:
     jobs = []
     for scene_index, first in enumerate(range(0, pushes, pushes_per_scene)):
-        jobs.append(SceneJob(seed, scene_index, first, min(pushes_per_scene, pushes - first), options))
+        jobs.append(SceneJob(seed, scene_index, first, min(pushes_per_scene, pushes - first), options,
+                             pace_changes))
     return jobs
 
 
@@ -221,6 +226,9 @@ class SimulationOptions:
     num_objects: int = option(6, "objects in the bin", low=1)
     pushes_per_scene: int = option(5, "motions before the bin is refilled with new objects", low=1)
     compress: bool = option(False, "zstd compression (mcap chunks / sqlite3 messages)")
+    pace_changes: float = option(0.0, "fraction of motions that hold still for 3-8 frames and change speed "
+                                      "mid-contact, so that the commands, not the context, say how the scene "
+                                      "moves", low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -252,7 +260,7 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
     camera = CameraSetup(width=width, height=height)
     scene_options = SceneOptions(objects=o.objects, num_objects=o.num_objects, camera=camera)
     PushScene.check_options(scene_options)
-    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene)
+    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene, o.pace_changes)
     # Written inside a staging folder so that the bag's own file is named after ``out``.
     staging = out.with_name(f".{out.name}.partial")
     shutil.rmtree(staging, ignore_errors=True)
