@@ -23,6 +23,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
+from vidpred_ros.ros.runner import drain
 from vidpred_ros.srv import PredictActions
 from vidpred_ros.topics import Topics
 
@@ -71,8 +72,14 @@ def main(argv: list[str] | None = None) -> int:
     client = node.create_client(PredictActions, args.service)
     executor = MultiThreadedExecutor(num_threads=2)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
     stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
 
     # Built once; only the stamps change (a 640x512 image is 1 MB to fill and copy).
     image = image_message(np.full((512, 640, 3), 128, dtype=np.uint8), 0, TOPICS.camera_frame)
@@ -89,13 +96,14 @@ def main(argv: list[str] | None = None) -> int:
             commands.publish(pose)
             time.sleep(1 / 30)
 
-    threading.Thread(target=publish_sensors, daemon=True).start()
-    if not client.wait_for_service(timeout_sec=90.0):
-        print(f"no service {args.service}", file=sys.stderr)
-        return 1
-    time.sleep(1.0)
+    sensors = threading.Thread(target=publish_sensors, daemon=True)
+    sensors.start()
     results = []
     try:
+        if not client.wait_for_service(timeout_sec=90.0):
+            print(f"no service {args.service}", file=sys.stderr)
+            return 1
+        time.sleep(1.0)
         counts = [int(c) for c in args.candidates.split(",")]
         if args.soak:
             results.append(soak(client, node, max(counts), args.horizon, args.soak))
@@ -121,7 +129,11 @@ def main(argv: list[str] | None = None) -> int:
                             "model_s": pure, "in_node_s": statistics.median(inside),
                             "overhead_fraction": (latency - pure) / pure})
     finally:
+        # Both threads end before the node goes: a publish racing destroy_node aborted the process.
         stop.set()
+        sensors.join()
+        spinner.join()
+        drain(executor)
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown()
