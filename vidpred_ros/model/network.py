@@ -341,7 +341,7 @@ class VideoPredictor(Predictor):
         masks = torch.softmax(self.mask_logits(enc6), dim=1)
         # Pixel maps ride along as extra channels: one pass of the transforms moves both.
         channels = prev_image.shape[1]
-        moved = self._move(prev_image if maps is None else torch.cat([prev_image, maps.to(prev_image.dtype)], 1),
+        moved = self._move(prev_image if maps is None else torch.cat([prev_image, maps], 1),
                            transforms, masks)
         image = moved[:, :channels]
         if generated is not None:
@@ -405,17 +405,13 @@ class VideoPredictor(Predictor):
                              f"{self.config.kind} regresses pixels")
         maps = pixel_maps.to(image.dtype)[None].expand(actions.shape[0], -1, -1, -1) if track else None
         steps: list[_Step] = []
-        map_steps: list[torch.Tensor] = []
         for t in range(actions.shape[1]):
             step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms, maps)
-            if track:
-                maps = step.maps
-                map_steps.append(maps)
-            image, state = step.image, step.state
+            image, state, maps = step.image, step.state, step.maps
             steps.append(step)
-        return self._stack(steps, map_steps)
+        return self._stack(steps)
 
-    def _stack(self, steps: list[_Step], map_steps: list[torch.Tensor] | None = None) -> Prediction:
+    def _stack(self, steps: list[_Step]) -> Prediction:
         def stacked(values: list[torch.Tensor | None]) -> torch.Tensor | None:
             return None if not values or values[0] is None else torch.stack(values, dim=1)
 
@@ -423,7 +419,7 @@ class VideoPredictor(Predictor):
                           states=self._denorm_state(torch.stack([s.state for s in steps], dim=1)),
                           masks=stacked([s.masks for s in steps]),
                           transforms=stacked([s.transforms for s in steps]),
-                          pixel_maps=stacked(map_steps or []))
+                          pixel_maps=stacked([s.maps for s in steps]))
 
 
 class CopyLastFrame(Predictor):
