@@ -81,6 +81,30 @@ def test_pace_changes_reach_the_recorded_commands_and_the_arm_follows() -> None:
         SimulationOptions(pushes=1, pace_changes=1.5)
 
 
+@pytest.mark.parametrize("kind", MOTIONS)
+def test_a_hover_wait_holds_the_hover_point_then_runs_the_same_motion(kind: str) -> None:
+    for wait in (1, 4, 10):
+        plain = plan_motion(kind, np.random.default_rng(wait))
+        waiting = plan_motion(kind, np.random.default_rng(wait), hover_wait=wait)
+        assert len(waiting) == len(plain) + wait
+        np.testing.assert_array_equal(waiting[:wait + 1], np.repeat(plain[:1], wait + 1, axis=0))
+        np.testing.assert_array_equal(waiting[wait:], plain)
+
+
+def test_hover_waits_keep_the_arm_still_before_the_descent() -> None:
+    job = SceneJob(seed=3, scene_index=0, first_push=0, pushes=3, options=SMALL, hover_waits=1.0)
+    for record in simulate_scene(job):
+        commands = np.array([f.command_position for f in record.frames])
+        measured = np.array([f.tool_position for f in record.frames])
+        held = np.flatnonzero(np.linalg.norm(commands - commands[0], axis=1) > 1e-9)[0]  # frames at the hover point
+        assert 2 <= held <= 11 and 30 + held - 1 <= len(record.frames) <= 50 + held - 1
+        # The arm stays where it is while the command holds, and moves once it descends.
+        assert np.linalg.norm(measured[:held] - measured[0], axis=1).max() < 2e-3
+        assert np.linalg.norm(measured[held + 2] - measured[0]) > 5e-3
+    with pytest.raises(InputError, match="hover_waits"):
+        SimulationOptions(pushes=1, hover_waits=-0.1)
+
+
 def _path_distance(record, position: np.ndarray) -> float:
     path = np.array([f.tool_position[:2] for f in record.frames])
     return float(np.min(np.linalg.norm(path - position[:2], axis=1)))

@@ -54,10 +54,14 @@ def change_pace(start: np.ndarray, path: np.ndarray, rng: np.random.Generator) -
     return np.column_stack([np.interp(targets, along, knots[:, axis]) for axis in range(knots.shape[1])])
 
 
-def plan_motion(kind: str, rng: np.random.Generator, pace_change: bool = False) -> np.ndarray:
-    """(F, 3) commanded positions, F in [30, 50], of one recorded motion; the first is its hover point.
+def plan_motion(kind: str, rng: np.random.Generator, pace_change: bool = False, hover_wait: int = 0) -> np.ndarray:
+    """(F + hover_wait, 3) commanded positions, F in [30, 50], of one recorded motion; the first is its
+    hover point.
 
     ``pace_change``: the contact part holds still for a while and changes speed (``change_pace``).
+    ``hover_wait``: frames the tool waits at the hover point before it descends. Without waits every
+    recording starts with the descent, so its first frames alone tell a model that the arm is about
+    to go down, and the commands that say so are never needed.
     """
     frames = int(rng.integers(int(3 * FRAME_RATE_HZ), int(5 * FRAME_RATE_HZ) + 1))
     descend, lift = max(4, frames // 6), max(3, frames // 8)
@@ -89,7 +93,7 @@ def plan_motion(kind: str, rng: np.random.Generator, pace_change: bool = False) 
     down = _at_height(first, PUSH_HEIGHT)
     contact_path = np.column_stack([contact_xy, np.full(contact, PUSH_HEIGHT)])
     return np.concatenate([
-        hover[None],
+        np.repeat(hover[None], 1 + hover_wait, axis=0),
         _segment(hover, down, descend),
         contact_path,
         _segment(contact_path[-1], contact_path[-1] + np.array([0.0, 0.0, HOVER_HEIGHT]), lift),

@@ -44,6 +44,7 @@ from vidpred_ros.topics import Topics
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
 START_NS = 1_767_225_600 * 10**9
 SCENE_GAP_S = 2.0
+MAX_HOVER_WAIT = 10  # frames (1 s)
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -66,6 +67,7 @@ class SceneJob:
     pushes: int
     options: SceneOptions = field(default_factory=SceneOptions)
     pace_changes: float = 0.0  # fraction of motions that hold still and change speed mid-contact
+    hover_waits: float = 0.0   # fraction of motions that wait at the hover point before descending
 
 
 def simulate_scene(job: SceneJob) -> list[PushRecord]:
@@ -79,7 +81,10 @@ def simulate_scene(job: SceneJob) -> list[PushRecord]:
             motion = MOTIONS[int(scene.rng.integers(len(MOTIONS)))]
             # Drawn only when asked for, so that bags of a seed without pace changes stay as they were.
             paced = job.pace_changes > 0 and bool(scene.rng.random() < job.pace_changes)
-            waypoints = plan_motion(motion, scene.rng, paced)
+            wait = 0
+            if job.hover_waits > 0 and scene.rng.random() < job.hover_waits:
+                wait = int(scene.rng.integers(1, MAX_HOVER_WAIT + 1))
+            waypoints = plan_motion(motion, scene.rng, paced, wait)
             scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
             frames = scene.record(waypoints)
             scene.retract()
@@ -125,11 +130,11 @@ def add_crcs(path: Path, compress: bool) -> None:
 
 
 def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int,
-               pace_changes: float = 0.0) -> list[SceneJob]:
+               pace_changes: float = 0.0, hover_waits: float = 0.0) -> list[SceneJob]:
     jobs = []
     for scene_index, first in enumerate(range(0, pushes, pushes_per_scene)):
         jobs.append(SceneJob(seed, scene_index, first, min(pushes_per_scene, pushes - first), options,
-                             pace_changes))
+                             pace_changes, hover_waits))
     return jobs
 
 
@@ -229,6 +234,9 @@ class SimulationOptions:
     pace_changes: float = option(0.0, "fraction of motions that hold still for 3-8 frames and change speed "
                                       "mid-contact, so that the commands, not the context, say how the scene "
                                       "moves", low=0.0, high=1.0)
+    hover_waits: float = option(0.0, f"fraction of motions that wait 1-{MAX_HOVER_WAIT} frames at the hover "
+                                     "point before descending, so that the commands, not the first frames, say "
+                                     "when the arm goes down", low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -260,7 +268,7 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
     camera = CameraSetup(width=width, height=height)
     scene_options = SceneOptions(objects=o.objects, num_objects=o.num_objects, camera=camera)
     PushScene.check_options(scene_options)
-    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene, o.pace_changes)
+    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene, o.pace_changes, o.hover_waits)
     # Written inside a staging folder so that the bag's own file is named after ``out``.
     staging = out.with_name(f".{out.name}.partial")
     shutil.rmtree(staging, ignore_errors=True)
