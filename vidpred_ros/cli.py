@@ -364,6 +364,34 @@ class Claims(Verb):
         _answer(summary, args, plot_claims, claims_table)
 
 
+class Counterfactuals(Verb):
+    """play zero and 1.5x actions in the simulator: the true motion beside the model's (docs/metrics.md)"""
+
+    name = "counterfactuals"
+
+    def arguments(self, parser):
+        from vidpred_ros.apps.counterfactuals import CounterfactualOptions
+        from vidpred_ros.sim.record import SimulationOptions
+        add_flags(parser, SimulationOptions, skip=("storage", "compress", "pushes_per_scene"))
+        add_flags(parser, CounterfactualOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    def run(self, args):
+        from vidpred_ros.apps.counterfactuals import (
+            CounterfactualOptions,
+            counterfactual_table,
+            run_counterfactuals,
+        )
+        from vidpred_ros.sim.record import SimulationOptions
+
+        report = run_counterfactuals(from_flags(SimulationOptions, args), from_flags(CounterfactualOptions, args),
+                                     progress=not args.quiet)
+        if args.json:
+            _print(report, True)
+        else:
+            print(counterfactual_table(report))
+
+
 class Demo(Verb):
     """end to end: novel pushes -> shards -> shipped model -> metrics and GIF"""
 

@@ -25,7 +25,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
@@ -70,8 +70,13 @@ class SceneJob:
     hover_waits: float = 0.0   # fraction of motions that wait at the hover point before descending
 
 
-def simulate_scene(job: SceneJob) -> list[PushRecord]:
-    """Run the pushes of one scene (one set of objects). A pure function of the job."""
+def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[Frame]] = PushScene.record
+                   ) -> list[PushRecord]:
+    """Run the pushes of one scene (one set of objects). A pure function of the job.
+
+    ``play`` commands one motion's waypoints and returns its frames; another than ``PushScene.record`` may
+    command something else (``apps.counterfactuals``).
+    """
     seed = int(np.random.SeedSequence([job.seed, job.scene_index]).generate_state(1)[0])
     scene = PushScene(seed, job.options)
     try:
@@ -86,7 +91,7 @@ def simulate_scene(job: SceneJob) -> list[PushRecord]:
                 wait = int(scene.rng.integers(1, MAX_HOVER_WAIT + 1))
             waypoints = plan_motion(motion, scene.rng, paced, wait)
             scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
-            frames = scene.record(waypoints)
+            frames = play(scene, waypoints)
             scene.retract()
             records.append(PushRecord(job.first_push + n, motion, still, frames))
         return records
@@ -242,6 +247,15 @@ class SimulationOptions:
         check(self)
         self.camera_size  # validates the text
 
+    def scene_jobs(self) -> list[SceneJob]:
+        """The scenes these options record, in order."""
+        width, height = self.camera_size
+        scene_options = SceneOptions(objects=self.objects, num_objects=self.num_objects,
+                                     camera=CameraSetup(width=width, height=height))
+        PushScene.check_options(scene_options)
+        return scene_jobs(self.pushes, self.seed, scene_options, self.pushes_per_scene, self.pace_changes,
+                          self.hover_waits)
+
     @property
     def camera_size(self) -> tuple[int, int]:
         try:
@@ -264,11 +278,8 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
     o = options
     if out.exists():
         raise InputError(f"output bag {out} already exists; choose a new path or remove it")
-    width, height = o.camera_size
-    camera = CameraSetup(width=width, height=height)
-    scene_options = SceneOptions(objects=o.objects, num_objects=o.num_objects, camera=camera)
-    PushScene.check_options(scene_options)
-    jobs = scene_jobs(o.pushes, o.seed, scene_options, o.pushes_per_scene, o.pace_changes, o.hover_waits)
+    jobs = o.scene_jobs()
+    camera = jobs[0].options.camera
     # Written inside a staging folder so that the bag's own file is named after ``out``.
     staging = out.with_name(f".{out.name}.partial")
     shutil.rmtree(staging, ignore_errors=True)
@@ -308,6 +319,6 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
         bar.close()
     seconds = time.perf_counter() - start
     return {"bag": str(out), "storage": o.storage, "pushes": o.pushes, "objects": o.objects, "seed": o.seed,
-            "workers": o.workers, "image_size": f"{width}x{height}",
+            "workers": o.workers, "image_size": f"{camera.width}x{camera.height}",
             "frames": recorder.frames_written, "seconds": seconds,
             "pushes_per_minute": 60 * o.pushes / seconds, "frames_per_s": recorder.frames_written / seconds}

@@ -1,0 +1,170 @@
+"""`vidpred counterfactuals`: what the simulated scene really does under the counterfactual actions.
+
+`vidpred eval` asks a model what happens when the robot holds its last commanded pose ("zero") or
+goes 1.5 times as far as recorded ("scale:1.5"), from the first frames of a push, and measures how
+far its prediction moves from the last context frame (motion energy). The simulator can answer the
+question itself: each push is played once per action set, the same up to the last context frame and
+the action set's commands after it. The motion energy of those true frames is what a perfect model
+would score; the model's predictions from the same context are scored against them too (PSNR).
+
+Every push starts a fresh scene, the push that `vidpred simulate --pushes-per-scene 1` records with the
+same options, and is simulated again from the start for each action set: PyBullet is deterministic
+from a fresh world, but its saved states do not restore these objects' contacts exactly (resting
+objects moved by millimetres after a restore).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from vidpred_ros.assets import model_path
+from vidpred_ros.data.preprocess import crop_and_resize, to_model_input
+from vidpred_ros.data.vectors import counterfactual, pose_to_vector
+from vidpred_ros.errors import InputError
+from vidpred_ros.infer.pictures import COUNTERFACTUALS, predict_sequences
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.options import check, option
+from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate_scene
+from vidpred_ros.sim.scene import Frame, PushScene
+from vidpred_ros.train.metrics import psnr
+
+STEP = 10  # the step `vidpred claims` quotes
+
+
+@dataclass(frozen=True)
+class CounterfactualOptions:
+    start: int = option(0, "first context frame within each motion (0: the window `vidpred eval` scores)", low=0)
+    horizon: int = option(18, "steps played and predicted", low=STEP)
+    model: str | None = option(None, "checkpoint to score against the true futures (default: the shipped model)")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+@dataclass(frozen=True)
+class Window:
+    """One push's context and true futures at the model's size, with the recorded state and commands."""
+
+    futures: dict[str, np.ndarray]   # action set -> (context + horizon, S, S, 3) uint8, the context shared
+    states: np.ndarray               # (context + horizon, 5) measured poses of the recorded push
+    actions: np.ndarray              # (context + horizon - 1, 5) commanded poses of the recorded push
+
+
+@dataclass(frozen=True)
+class MotionEnergy:
+    per_step: dict[str, tuple[float, ...]]   # action set -> mean |frame - last context frame|, per step
+    relative: dict[str, float]               # action set -> its energy at STEP over the recorded actions'
+
+
+@dataclass(frozen=True)
+class CounterfactualReport:
+    pushes: int                              # motions long enough for start + context + horizon
+    start: int
+    horizon: int
+    checkpoint: str
+    physics: MotionEnergy                    # the simulator's true futures
+    model: MotionEnergy                      # the model's predictions from the same context
+    psnr: dict[str, tuple[float, ...]]       # action set -> the model's PSNR against the true future
+    copy_psnr: dict[str, tuple[float, ...]]  # ... of the last context frame
+
+
+def play_counterfactual(scene: PushScene, waypoints: np.ndarray, kind: str, last: int, horizon: int) -> list[Frame]:
+    """The motion as recorded up to frame ``last``, then ``horizon`` steps of action set ``kind``.
+
+    Frame t is seen before command t runs, so command t is the action from frame t to t + 1, frame
+    ``last`` looks the same under every action set, and the origin of the action sets is the command
+    before it (as in ``data.vectors.counterfactual_origin``). A motion too short is recorded as it is.
+    """
+    end = last + horizon + 1  # the last command runs after the last frame is seen: it changes no image
+    if len(waypoints) < end:
+        return scene.record(waypoints)
+    return scene.record(np.concatenate([waypoints[:last],
+                                        counterfactual(kind, waypoints[last:end], waypoints[last - 1])]))
+
+
+def push_window(job: SceneJob, start: int, context: int, horizon: int, size: int) -> Window | None:
+    """The true futures of a one-push scene under every action set; None if its motion is too short."""
+    last = start + context - 1
+    played = {}
+    for kind in COUNTERFACTUALS:
+        [record] = simulate_scene(job, partial(play_counterfactual, kind=kind, last=last, horizon=horizon))
+        played[kind] = record.frames[start:last + horizon + 1]
+        if len(played[kind]) < context + horizon:
+            return None
+    recorded = played["recorded"]
+    return Window({kind: np.stack([crop_and_resize(f.image, size) for f in frames]) for kind, frames in played.items()},
+                  np.stack([pose_to_vector(f.tool_position, f.tool_orientation) for f in recorded]),
+                  np.stack([pose_to_vector(f.command_position, f.command_orientation) for f in recorded[:-1]]))
+
+
+def motion_energy(frames: dict[str, torch.Tensor], context: int) -> MotionEnergy:
+    """``frames``: action set -> (N, context + horizon, C, H, W) in [0, 1], the context shared."""
+    per_step = {kind: tuple((f[:, context:] - f[:, context - 1:context]).abs().mean(dim=(0, 2, 3, 4)).tolist())
+                for kind, f in frames.items()}
+    at = STEP - 1
+    return MotionEnergy(per_step, {kind: e[at] / per_step["recorded"][at] for kind, e in per_step.items()})
+
+
+def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOptions = CounterfactualOptions(),
+                        progress: bool = True) -> CounterfactualReport:
+    checkpoint = model_path(options.model)
+    model = load_model(checkpoint, "cpu")
+    context, size = model.config.context_frames, model.config.image_size
+    play = partial(push_window, start=options.start, context=context, horizon=options.horizon, size=size)
+    jobs = dataclasses.replace(simulation, pushes_per_scene=1).scene_jobs()
+    windows: list[Window] = []
+    with tqdm(total=simulation.pushes, unit="push", desc="counterfactuals", disable=not progress) as bar:
+        if simulation.workers == 1:
+            results = map(play, jobs)
+            pool = None
+        else:
+            pool = multiprocessing.get_context("spawn").Pool(simulation.workers)
+            results = pool.imap(play, jobs)
+        try:
+            for window in results:
+                windows += [window] if window is not None else []
+                bar.update()
+        finally:
+            if pool is not None:
+                pool.terminate()
+    if not windows:
+        raise InputError(f"no motion of {simulation.pushes} is {options.start} + {context} + {options.horizon} "
+                         f"frames long; ask for a smaller --start or --horizon")
+    true = {kind: torch.from_numpy(to_model_input(np.stack([w.futures[kind] for w in windows])))
+            for kind in COUNTERFACTUALS}
+    predicted = {kind: [] for kind in COUNTERFACTUALS}
+    for w in windows:
+        prediction = predict_sequences(model, w.futures["recorded"], w.states, w.actions, COUNTERFACTUALS,
+                                       options.horizon).prediction
+        for kind, frames in zip(COUNTERFACTUALS, prediction.frames.float().clamp(0, 1)):
+            predicted[kind].append(frames)
+    predicted_frames = {kind: torch.cat([true[kind][:, :context], torch.stack(p)], dim=1)
+                        for kind, p in predicted.items()}
+    copy = {kind: true[kind][:, context - 1:context].expand_as(true[kind][:, context:]) for kind in true}
+
+    def mean_psnr(frames: dict[str, torch.Tensor]) -> dict[str, tuple[float, ...]]:
+        return {kind: tuple(psnr(f, true[kind][:, context:]).mean(0).tolist()) for kind, f in frames.items()}
+
+    return CounterfactualReport(
+        len(windows), options.start, options.horizon, str(checkpoint),
+        motion_energy(true, context), motion_energy(predicted_frames, context),
+        mean_psnr({kind: f[:, context:] for kind, f in predicted_frames.items()}), mean_psnr(copy))
+
+
+def counterfactual_table(report: CounterfactualReport) -> str:
+    """Motion energy at STEP relative to the recorded actions, and PSNR at STEP, per action set."""
+    at = STEP - 1
+    lines = [f"{report.pushes} pushes from frame {report.start}, step {STEP} ({Path(report.checkpoint).name})",
+             f"{'action set':<12}{'true motion':>12}{'predicted':>11}{'model dB':>10}{'copy dB':>9}"]
+    for kind in COUNTERFACTUALS:
+        lines.append(f"{kind:<12}{report.physics.relative[kind]:>12.2f}{report.model.relative[kind]:>11.2f}"
+                     f"{report.psnr[kind][at]:>10.2f}{report.copy_psnr[kind][at]:>9.2f}")
+    return "\n".join(lines)
