@@ -16,7 +16,6 @@ objects moved by millimetres after a restore).
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -32,7 +31,7 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.infer.pictures import COUNTERFACTUALS, predict_sequences
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
-from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate_scene
+from vidpred_ros.sim.record import SceneJob, SimulationOptions, map_in_order, simulate_scene
 from vidpred_ros.sim.scene import Frame, PushScene
 from vidpred_ros.train.metrics import psnr
 
@@ -122,19 +121,9 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
     jobs = dataclasses.replace(simulation, pushes_per_scene=1).scene_jobs()
     windows: list[Window] = []
     with tqdm(total=simulation.pushes, unit="push", desc="counterfactuals", disable=not progress) as bar:
-        if simulation.workers == 1:
-            results = map(play, jobs)
-            pool = None
-        else:
-            pool = multiprocessing.get_context("spawn").Pool(simulation.workers)
-            results = pool.imap(play, jobs)
-        try:
-            for window in results:
-                windows += [window] if window is not None else []
-                bar.update()
-        finally:
-            if pool is not None:
-                pool.terminate()
+        for window in map_in_order(play, jobs, simulation.workers):
+            windows += [window] if window is not None else []
+            bar.update()
     if not windows:
         raise InputError(f"no motion of {simulation.pushes} is {options.start} + {context} + {options.horizon} "
                          f"frames long; ask for a smaller --start or --horizon")

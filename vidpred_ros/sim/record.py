@@ -25,7 +25,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
@@ -97,6 +97,19 @@ def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[F
         return records
     finally:
         scene.close()
+
+
+def map_in_order(function: Callable[[Any], Any], jobs: list, workers: int) -> Iterator[Any]:
+    """``map`` over scene jobs, in ``workers`` spawned processes if more than one; in order either way,
+    so that what is made of the results does not depend on ``workers``."""
+    if workers == 1:
+        yield from map(function, jobs)
+        return
+    pool = multiprocessing.get_context("spawn").Pool(workers)
+    try:
+        yield from pool.imap(function, jobs)
+    finally:
+        pool.terminate()
 
 
 def add_crcs(path: Path, compress: bool) -> None:
@@ -294,19 +307,9 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
             writer.set_compression(mode, CompressionFormat.ZSTD)
         with writer:
             recorder = BagRecorder(writer, topics, camera, o.objects)
-            if o.workers == 1:
-                results = map(simulate_scene, jobs)
-                pool = None
-            else:
-                pool = multiprocessing.get_context("spawn").Pool(o.workers)
-                results = pool.imap(simulate_scene, jobs)  # ordered: the bag does not depend on workers
-            try:
-                for records in results:
-                    recorder.write_scene(records)
-                    bar.update(len(records))
-            finally:
-                if pool is not None:
-                    pool.terminate()
+            for records in map_in_order(simulate_scene, jobs, o.workers):
+                recorder.write_scene(records)
+                bar.update(len(records))
         if o.storage == "mcap":
             for mcap in tmp.glob("*.mcap"):
                 add_crcs(mcap, o.compress)
