@@ -37,6 +37,11 @@ def load(cls: type, data: Any, where: str) -> Any:
     return _convert(cls, data, where)
 
 
+def _optional(kind: Any) -> bool:
+    return (typing.get_origin(kind) is typing.Union or isinstance(kind, types.UnionType)) and \
+        type(None) in typing.get_args(kind)
+
+
 def _fail(where: str, expected: str, value: Any) -> InputError:
     shown = repr(value) if len(repr(value)) < 60 else repr(value)[:57] + "..."
     return InputError(f"{where} must be {expected}, got {shown}")
@@ -63,7 +68,9 @@ def _convert(kind: Any, value: Any, where: str) -> Any:
         for name, f in fields.items():
             if name not in value:
                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                    raise InputError(f"{where} lacks the field {name!r}")
+                    if not _optional(hints[name]):
+                        raise InputError(f"{where} lacks the field {name!r}")
+                    values[name] = None  # ``dump`` leaves out fields that are None
                 continue
             values[name] = _convert(hints[name], value[name], f"{where}.{name}")
         try:

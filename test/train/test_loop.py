@@ -13,9 +13,11 @@ from PIL import Image
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
 from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
+from vidpred_ros.typed_json import load
 
 BASE = {"model": "cdna", "preset": "small", "iterations": 4, "batch_size": 4, "val_every": 2, "val_batches": 1,
         "checkpoint_every": 2, "log_every": 1, "image_every": 2, "val_fraction": 0.3, "threads": 1}
@@ -130,7 +132,11 @@ def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards:
     assert "cdna beats copy-last-frame at every step (seen)" in claims and "cdna without actions" in claims
     assert "beats raw (seen): mean PSNR gap" in claims and "background mask on static pixels" in claims
     assert (tmp_path / "claims.png").stat().st_size > 10_000
-    assert main(args) == 0  # finished runs are not trained again
+    assert main(args + ["--json"]) == 0  # finished runs are not trained again
+    report = load(ClaimsReport, json.loads(capsys.readouterr().out), "claims JSON")
+    assert set(report.results) == {"cdna", "raw", "cdna-noaction"} and report.plot == str(tmp_path / "claims.png")
+    assert all(isinstance(t.met, bool) for t in report.targets)
+    assert claims.strip() == claims_table(report).split("\n\n")[1]
 
 
 def test_fidelity_of_a_model_that_copies_through_its_background_mask(tiny_shards: Path) -> None:

@@ -51,6 +51,12 @@ class Target:
     threshold: float
     met: bool
 
+    def __post_init__(self) -> None:
+        # The checks compare NumPy scalars; JSON takes Python's own float and bool only.
+        object.__setattr__(self, "value", float(self.value))
+        object.__setattr__(self, "threshold", float(self.threshold))
+        object.__setattr__(self, "met", bool(self.met))
+
 
 @dataclass(frozen=True)
 class ClaimsReport:
