@@ -8,7 +8,7 @@ from vidpred_ros.data.bags import ConversionOptions
 from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.model.checkpoint import load_model
-from vidpred_ros.train.evaluate import fidelity
+from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, fidelity
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,9 @@ def shipped(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     out = tmp_path_factory.mktemp("novel") / "shards"
     convert_all([assets.sample_bag("novel")], out, ConversionOptions(image_size=model.config.image_size),
                 progress=False)
-    data = ShardDataset(out, sequence_length=model.config.context_frames + 10, split="all", stride=5)
+    # The evaluation's windows: each push from its first frame (docs/metrics.md).
+    data = ShardDataset(out, sequence_length=model.config.context_frames + 10, split="all",
+                        stride=ONE_WINDOW_PER_EPISODE)
     with torch.no_grad():
         return model, fidelity(model, data, context=model.config.context_frames, batch_size=8,
                                device=torch.device("cpu"))
@@ -32,8 +34,10 @@ def test_the_shipped_masks_carry_no_checkerboard_and_pick_out_the_static_backgro
 
 
 def test_the_shipped_model_follows_its_actions(shipped: tuple) -> None:
-    """Holding the last commanded pose changes the scene less than the recorded pushes, pushing harder more
-    (docs/shipped-model.md has the figures: the paper-level contrast is not reached)."""
+    """Holding the last commanded pose changes the scene little (the paper's contrast: at most 0.3 of the recorded
+    pushes' change; the model shipped before it, trained without hover waits, predicted 0.97), pushing further
+    more (docs/shipped-model.md has the figures)."""
     _, result = shipped
     zero, recorded, faster = (result.motion_energy[k][-1] for k in ("zero", "recorded", "scale:1.5"))
-    assert zero < 0.75 * recorded < recorded < faster
+    assert zero < 0.3 * recorded < recorded < faster
+    assert result.action_psnr["recorded"][-1] > max(result.action_psnr["zero"][-1], result.action_psnr["scale:1.5"][-1])
