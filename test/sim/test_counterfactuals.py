@@ -1,4 +1,4 @@
-"""The simulator's true counterfactual futures: played from saved physics, the scene left as recorded."""
+"""The simulator's true counterfactual futures: the recorded context, then each action set played for real."""
 
 from functools import partial
 
@@ -38,7 +38,7 @@ def test_true_futures_share_the_recorded_context_and_holding_keeps_the_scene_sti
         np.testing.assert_allclose(window.actions[:, :3], commands[start:start + 1 + STEP], atol=1e-6)
     frames = {kind: torch.from_numpy(np.stack([w.futures[kind] for w in windows])).permute(0, 1, 4, 2, 3) / 255.0
               for kind in windows[0].futures}
-    energy = motion_energy(frames, context=2)
+    energy = motion_energy(frames["recorded"][:, 1:2], {kind: f[:, 2:] for kind, f in frames.items()})
     # Holding the last commanded pose moves the scene far less than the push, going further moves it more.
     assert energy.relative["recorded"] == 1.0
     assert energy.relative["zero"] < 0.3 < 1.1 < energy.relative["scale:1.5"]
@@ -63,7 +63,7 @@ def test_motion_energy_is_the_mean_change_from_the_last_context_frame() -> None:
     frames[1, 1] = 0.1  # the last context frame of the second sequence
     still = frames.clone()
     still[:, 2:] = still[:, 1:2]
-    energy = motion_energy({"recorded": frames, "zero": still}, context=2)
+    energy = motion_energy(frames[:, 1:2], {"recorded": frames[:, 2:], "zero": still[:, 2:]})
     expected = (torch.linspace(0.05, 0.5, STEP) + (torch.linspace(0.05, 0.5, STEP) - 0.1).abs()) / 2
     np.testing.assert_allclose(energy.per_step["recorded"], expected.numpy(), rtol=1e-6)
     assert energy.per_step["zero"] == (0.0,) * STEP and energy.relative == {"recorded": 1.0, "zero": 0.0}

@@ -104,10 +104,10 @@ def push_window(job: SceneJob, start: int, context: int, horizon: int, size: int
                   np.stack([pose_to_vector(f.command_position, f.command_orientation) for f in recorded[:-1]]))
 
 
-def motion_energy(frames: dict[str, torch.Tensor], context: int) -> MotionEnergy:
-    """``frames``: action set -> (N, context + horizon, C, H, W) in [0, 1], the context shared."""
-    per_step = {kind: tuple((f[:, context:] - f[:, context - 1:context]).abs().mean(dim=(0, 2, 3, 4)).tolist())
-                for kind, f in frames.items()}
+def motion_energy(last: torch.Tensor, futures: dict[str, torch.Tensor]) -> MotionEnergy:
+    """``last`` (N, 1, C, H, W): the last context frame, shared by every action set; ``futures``: action
+    set -> (N, T, C, H, W) in [0, 1]."""
+    per_step = {kind: tuple((f - last).abs().mean(dim=(0, 2, 3, 4)).tolist()) for kind, f in futures.items()}
     at = STEP - 1
     return MotionEnergy(per_step, {kind: e[at] / per_step["recorded"][at] for kind, e in per_step.items()})
 
@@ -127,7 +127,8 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
     if not windows:
         raise InputError(f"no motion of {simulation.pushes} is {options.start} + {context} + {options.horizon} "
                          f"frames long; ask for a smaller --start or --horizon")
-    true = {kind: torch.from_numpy(to_model_input(np.stack([w.futures[kind] for w in windows])))
+    last = torch.from_numpy(to_model_input(np.stack([w.futures["recorded"][context - 1:context] for w in windows])))
+    true = {kind: torch.from_numpy(to_model_input(np.stack([w.futures[kind][context:] for w in windows])))
             for kind in COUNTERFACTUALS}
     predicted = {kind: [] for kind in COUNTERFACTUALS}
     for w in windows:
@@ -135,17 +136,13 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
                                        options.horizon).prediction
         for kind, frames in zip(COUNTERFACTUALS, prediction.frames.float().clamp(0, 1)):
             predicted[kind].append(frames)
-    predicted_frames = {kind: torch.cat([true[kind][:, :context], torch.stack(p)], dim=1)
-                        for kind, p in predicted.items()}
-    copy = {kind: true[kind][:, context - 1:context].expand_as(true[kind][:, context:]) for kind in true}
-
-    def mean_psnr(frames: dict[str, torch.Tensor]) -> dict[str, tuple[float, ...]]:
-        return {kind: tuple(psnr(f, true[kind][:, context:]).mean(0).tolist()) for kind, f in frames.items()}
-
+    predicted_frames = {kind: torch.stack(p) for kind, p in predicted.items()}
+    copy = last.expand_as(true["recorded"])
     return CounterfactualReport(
         len(windows), options.start, options.horizon, str(checkpoint),
-        motion_energy(true, context), motion_energy(predicted_frames, context),
-        mean_psnr({kind: f[:, context:] for kind, f in predicted_frames.items()}), mean_psnr(copy))
+        motion_energy(last, true), motion_energy(last, predicted_frames),
+        {kind: tuple(psnr(f, true[kind]).mean(0).tolist()) for kind, f in predicted_frames.items()},
+        {kind: tuple(psnr(copy, f).mean(0).tolist()) for kind, f in true.items()})
 
 
 def counterfactual_table(report: CounterfactualReport) -> str:

@@ -147,15 +147,6 @@ def add_crcs(path: Path, compress: bool) -> None:
     atomic_write(path, write)
 
 
-def scene_jobs(pushes: int, seed: int, options: SceneOptions, pushes_per_scene: int,
-               pace_changes: float = 0.0, hover_waits: float = 0.0) -> list[SceneJob]:
-    jobs = []
-    for scene_index, first in enumerate(range(0, pushes, pushes_per_scene)):
-        jobs.append(SceneJob(seed, scene_index, first, min(pushes_per_scene, pushes - first), options,
-                             pace_changes, hover_waits))
-    return jobs
-
-
 def _stamp(ns: int) -> Any:
     return TYPESTORE.types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
 
@@ -266,8 +257,9 @@ class SimulationOptions:
         scene_options = SceneOptions(objects=self.objects, num_objects=self.num_objects,
                                      camera=CameraSetup(width=width, height=height))
         PushScene.check_options(scene_options)
-        return scene_jobs(self.pushes, self.seed, scene_options, self.pushes_per_scene, self.pace_changes,
-                          self.hover_waits)
+        return [SceneJob(self.seed, scene_index, first, min(self.pushes_per_scene, self.pushes - first),
+                         scene_options, self.pace_changes, self.hover_waits)
+                for scene_index, first in enumerate(range(0, self.pushes, self.pushes_per_scene))]
 
     @property
     def camera_size(self) -> tuple[int, int]:
