@@ -36,8 +36,10 @@ def test_the_shipped_masks_carry_no_checkerboard_and_pick_out_the_static_backgro
 def test_the_shipped_model_follows_its_actions(shipped: tuple) -> None:
     """Holding the last commanded pose changes the scene little (the paper's contrast: at most 0.3 of the recorded
     pushes' change; the model shipped before it, trained without hover waits, predicted 0.97), pushing further
-    more (docs/shipped-model.md has the figures)."""
+    more (docs/shipped-model.md has the figures). 1.5x is compared over the whole horizon: on these four pushes
+    its answer levels off from step 6 on, and its lead at the last step alone is within 2 % either way."""
     _, result = shipped
-    zero, recorded, faster = (result.motion_energy[k][-1] for k in ("zero", "recorded", "scale:1.5"))
-    assert zero < 0.3 * recorded < recorded < faster
+    zero, recorded, faster = (result.motion_energy[k] for k in ("zero", "recorded", "scale:1.5"))
+    assert zero[-1] < 0.3 * recorded[-1]
+    assert sum(faster) > 1.1 * sum(recorded)
     assert result.action_psnr["recorded"][-1] > max(result.action_psnr["zero"][-1], result.action_psnr["scale:1.5"][-1])
