@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from vidpred_ros.apps.counterfactuals import (
-    STEP,
+    QUOTED_STEP,
     CounterfactualOptions,
     counterfactual_table,
-    motion_energy,
+    energy_report,
     play_counterfactual,
     push_window,
     run_counterfactuals,
@@ -26,19 +26,19 @@ SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))
 
 def test_true_futures_share_the_recorded_context_and_holding_keeps_the_scene_still() -> None:
     start = 3  # frames into the motion: the window starts there
-    windows = [push_window(SceneJob(seed=3, scene_index=i, first_push=i, pushes=1, options=SMALL), start, 2, STEP, 32)
-               for i in range(2)]
+    windows = [push_window(SceneJob(seed=3, scene_index=i, first_push=i, pushes=1, options=SMALL), start, 2,
+                           QUOTED_STEP, 32) for i in range(2)]
     for i, window in enumerate(windows):
         [plain] = simulate_scene(SceneJob(seed=3, scene_index=i, first_push=i, pushes=1, options=SMALL))
-        expected = np.stack([crop_and_resize(f.image, 32) for f in plain.frames[start:start + 2 + STEP]])
+        expected = np.stack([crop_and_resize(f.image, 32) for f in plain.frames[start:start + 2 + QUOTED_STEP]])
         np.testing.assert_array_equal(window.futures["recorded"], expected)  # the recording, frame for frame
         for future in window.futures.values():
             np.testing.assert_array_equal(future[:2], expected[:2])
         commands = np.array([f.command_position for f in plain.frames])
-        np.testing.assert_allclose(window.actions[:, :3], commands[start:start + 1 + STEP], atol=1e-6)
+        np.testing.assert_allclose(window.actions[:, :3], commands[start:start + 1 + QUOTED_STEP], atol=1e-6)
     frames = {kind: torch.from_numpy(np.stack([w.futures[kind] for w in windows])).permute(0, 1, 4, 2, 3) / 255.0
               for kind in windows[0].futures}
-    energy = motion_energy(frames["recorded"][:, 1:2], {kind: f[:, 2:] for kind, f in frames.items()})
+    energy = energy_report(frames["recorded"][:, 1:2], {kind: f[:, 2:] for kind, f in frames.items()})
     # Holding the last commanded pose moves the scene far less than the push, going further moves it more.
     assert energy.relative["recorded"] == 1.0
     assert energy.relative["zero"] < 0.3 < 1.1 < energy.relative["scale:1.5"]
@@ -46,37 +46,37 @@ def test_true_futures_share_the_recorded_context_and_holding_keeps_the_scene_sti
 
 def test_zero_holds_the_command_before_the_last_context_frame() -> None:
     job = SceneJob(seed=3, scene_index=0, first_push=0, pushes=1, options=SMALL)
-    [held] = simulate_scene(job, partial(play_counterfactual, kind="zero", last=5, horizon=STEP))
+    [held] = simulate_scene(job, partial(play_counterfactual, kind="zero", last=5, horizon=QUOTED_STEP))
     [plain] = simulate_scene(job)
     commands = np.array([f.command_position for f in held.frames])
-    assert len(held.frames) == 5 + STEP + 1
+    assert len(held.frames) == 5 + QUOTED_STEP + 1
     np.testing.assert_array_equal(commands[:5], [f.command_position for f in plain.frames[:5]])
-    np.testing.assert_array_equal(commands[5:], np.repeat(commands[4:5], STEP + 1, axis=0))
+    np.testing.assert_array_equal(commands[5:], np.repeat(commands[4:5], QUOTED_STEP + 1, axis=0))
     tool = np.array([f.tool_position for f in held.frames])
     # The arm comes to rest where it was sent (it lags its command by up to a few cm while moving).
     assert np.linalg.norm(tool[-1] - tool[-2]) < 1e-3
 
 
 def test_motion_energy_is_the_mean_change_from_the_last_context_frame() -> None:
-    frames = torch.zeros(2, 2 + STEP, 3, 4, 4)
-    frames[:, 2:] = torch.linspace(0.05, 0.5, STEP)[None, :, None, None, None]
+    frames = torch.zeros(2, 2 + QUOTED_STEP, 3, 4, 4)
+    frames[:, 2:] = torch.linspace(0.05, 0.5, QUOTED_STEP)[None, :, None, None, None]
     frames[1, 1] = 0.1  # the last context frame of the second sequence
     still = frames.clone()
     still[:, 2:] = still[:, 1:2]
-    energy = motion_energy(frames[:, 1:2], {"recorded": frames[:, 2:], "zero": still[:, 2:]})
-    expected = (torch.linspace(0.05, 0.5, STEP) + (torch.linspace(0.05, 0.5, STEP) - 0.1).abs()) / 2
+    energy = energy_report(frames[:, 1:2], {"recorded": frames[:, 2:], "zero": still[:, 2:]})
+    expected = (torch.linspace(0.05, 0.5, QUOTED_STEP) + (torch.linspace(0.05, 0.5, QUOTED_STEP) - 0.1).abs()) / 2
     np.testing.assert_allclose(energy.per_step["recorded"], expected.numpy(), rtol=1e-6)
-    assert energy.per_step["zero"] == (0.0,) * STEP and energy.relative == {"recorded": 1.0, "zero": 0.0}
+    assert energy.per_step["zero"] == (0.0,) * QUOTED_STEP and energy.relative == {"recorded": 1.0, "zero": 0.0}
 
 
 def test_the_report_scores_the_shipped_model_against_the_true_futures() -> None:
     simulation = SimulationOptions(pushes=1, objects="novel", seed=1, image_size="80x64", num_objects=4)
-    report = run_counterfactuals(simulation, CounterfactualOptions(horizon=STEP), progress=False)
+    report = run_counterfactuals(simulation, CounterfactualOptions(horizon=QUOTED_STEP), progress=False)
     assert report.pushes == 1 and set(report.psnr) == {"recorded", "zero", "scale:1.5"}
-    assert all(len(v) == STEP for v in (*report.psnr.values(), *report.physics.per_step.values()))
+    assert all(len(v) == QUOTED_STEP for v in (*report.psnr.values(), *report.physics.per_step.values()))
     assert report.physics.relative["zero"] < 0.3
     # Copying the last frame is the true "zero" future, nearly: far better than any other action set's copy.
-    assert report.copy_psnr["zero"][STEP - 1] > report.copy_psnr["recorded"][STEP - 1] + 10
+    assert report.copy_psnr["zero"][QUOTED_STEP - 1] > report.copy_psnr["recorded"][QUOTED_STEP - 1] + 10
     assert "true motion" in counterfactual_table(report)
     with pytest.raises(InputError, match="--start"):
-        run_counterfactuals(simulation, CounterfactualOptions(start=60, horizon=STEP), progress=False)
+        run_counterfactuals(simulation, CounterfactualOptions(start=60, horizon=QUOTED_STEP), progress=False)

@@ -33,15 +33,13 @@ from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, map_in_order, simulate_scene
 from vidpred_ros.sim.scene import Frame, PushScene
-from vidpred_ros.train.metrics import psnr
-
-STEP = 10  # the step `vidpred claims` quotes
+from vidpred_ros.train.metrics import QUOTED_STEP, motion_energy, psnr, relative_motion
 
 
 @dataclass(frozen=True)
 class CounterfactualOptions:
     start: int = option(0, "first context frame within each motion (0: the window `vidpred eval` scores)", low=0)
-    horizon: int = option(18, "steps played and predicted", low=STEP)
+    horizon: int = option(18, "steps played and predicted", low=QUOTED_STEP)
     model: str | None = option(None, "checkpoint to score against the true futures (default: the shipped model)")
 
     def __post_init__(self) -> None:
@@ -60,7 +58,7 @@ class Window:
 @dataclass(frozen=True)
 class MotionEnergy:
     per_step: dict[str, tuple[float, ...]]   # action set -> mean |frame - last context frame|, per step
-    relative: dict[str, float]               # action set -> its energy at STEP over the recorded actions'
+    relative: dict[str, float]               # action set -> its energy at QUOTED_STEP over the recorded actions'
 
 
 @dataclass(frozen=True)
@@ -104,12 +102,11 @@ def push_window(job: SceneJob, start: int, context: int, horizon: int, size: int
                   np.stack([pose_to_vector(f.command_position, f.command_orientation) for f in recorded[:-1]]))
 
 
-def motion_energy(last: torch.Tensor, futures: dict[str, torch.Tensor]) -> MotionEnergy:
+def energy_report(last: torch.Tensor, futures: dict[str, torch.Tensor]) -> MotionEnergy:
     """``last`` (N, 1, C, H, W): the last context frame, shared by every action set; ``futures``: action
     set -> (N, T, C, H, W) in [0, 1]."""
-    per_step = {kind: tuple((f - last).abs().mean(dim=(0, 2, 3, 4)).tolist()) for kind, f in futures.items()}
-    at = STEP - 1
-    return MotionEnergy(per_step, {kind: e[at] / per_step["recorded"][at] for kind, e in per_step.items()})
+    per_step = {kind: tuple(motion_energy(last, f).mean(0).tolist()) for kind, f in futures.items()}
+    return MotionEnergy(per_step, relative_motion(per_step))
 
 
 def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOptions = CounterfactualOptions(),
@@ -140,15 +137,15 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
     copy = last.expand_as(true["recorded"])
     return CounterfactualReport(
         len(windows), options.start, options.horizon, str(checkpoint),
-        motion_energy(last, true), motion_energy(last, predicted_frames),
+        energy_report(last, true), energy_report(last, predicted_frames),
         {kind: tuple(psnr(f, true[kind]).mean(0).tolist()) for kind, f in predicted_frames.items()},
         {kind: tuple(psnr(copy, f).mean(0).tolist()) for kind, f in true.items()})
 
 
 def counterfactual_table(report: CounterfactualReport) -> str:
-    """Motion energy at STEP relative to the recorded actions, and PSNR at STEP, per action set."""
-    at = STEP - 1
-    lines = [f"{report.pushes} pushes from frame {report.start}, step {STEP} ({Path(report.checkpoint).name})",
+    """Motion energy at QUOTED_STEP relative to the recorded actions, and PSNR at QUOTED_STEP, per action set."""
+    at = QUOTED_STEP - 1
+    lines = [f"{report.pushes} pushes from frame {report.start}, step {QUOTED_STEP} ({Path(report.checkpoint).name})",
              f"{'action set':<12}{'true motion':>12}{'predicted':>11}{'model dB':>10}{'copy dB':>9}"]
     for kind in COUNTERFACTUALS:
         lines.append(f"{kind:<12}{report.physics.relative[kind]:>12.2f}{report.model.relative[kind]:>11.2f}"

@@ -24,11 +24,11 @@ from vidpred_ros.train.evaluate import (
     evaluate,
 )
 from vidpred_ros.train.loop import train
+from vidpred_ros.train.metrics import QUOTED_STEP, relative_motion
 from vidpred_ros.train.run_folder import RunFolder
 
 MODELS = ("cdna", "dna", "stp", "raw", "diff", "cdna-noaction")
 MOTION_MODELS = ("cdna", "dna", "stp")
-STEP = 10  # the paper's figures quote the 10th predicted step
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class ClaimsOptions:
     config: str = option("cdna-small-cpu", "shared training settings (a shipped name or a YAML file); the model "
                                            "is set per run")
     models: tuple[str, ...] = option(MODELS, "comma-separated models to train and compare")
-    horizon: int = option(18, "predicted steps in the evaluation", low=STEP)
+    horizon: int = option(18, "predicted steps in the evaluation", low=QUOTED_STEP)
 
     def __post_init__(self) -> None:
         check(self)
@@ -84,7 +84,7 @@ def run_claims(train_data: Path, test_data: list[Path], out: Path, base: TrainCo
 def targets(results: dict[str, EvalReport]) -> list[Target]:
     """The paper's qualitative claims, checked on whatever models the comparison holds."""
     out = []
-    at = STEP - 1
+    at = QUOTED_STEP - 1
     for name in (m for m in MOTION_MODELS if m in results):
         for group, g in results[name].groups.items():
             psnr_margin = min(np.subtract(g.model.psnr, g.copy.psnr))
@@ -107,13 +107,12 @@ def targets(results: dict[str, EvalReport]) -> list[Target]:
                                   gaps["novel"] > gaps["seen"]))
         for group, g in results[name].groups.items():
             f = g.fidelity
-            energy = f.motion_energy
-            zero = energy["zero"][at] / energy["recorded"][at]
-            more = energy["scale:1.5"][at] / energy["recorded"][at]
-            out.append(Target(f"{name}: zero action moves the scene little ({group}): motion energy at step {STEP} "
-                              "relative to the recorded actions'", zero, 0.3, zero <= 0.3))
+            relative = relative_motion(f.motion_energy)
+            zero, more = relative["zero"], relative["scale:1.5"]
+            out.append(Target(f"{name}: zero action moves the scene little ({group}): motion energy at step "
+                              f"{QUOTED_STEP} relative to the recorded actions'", zero, 0.3, zero <= 0.3))
             out.append(Target(f"{name}: 1.5x the actions moves it more ({group}): relative motion energy at step "
-                              f"{STEP}", more, 1.3, more >= 1.3))
+                              f"{QUOTED_STEP}", more, 1.3, more >= 1.3))
             best = min(np.subtract(f.action_psnr["recorded"], np.maximum(f.action_psnr["zero"],
                                                                             f.action_psnr["scale:1.5"])))
             out.append(Target(f"{name}: the recorded actions predict best at every step ({group}): worst PSNR "
@@ -128,7 +127,7 @@ def targets(results: dict[str, EvalReport]) -> list[Target]:
         if blind in results:
             for group, g in results[name].groups.items():
                 loss = g.model.psnr[at] - results[blind].groups[group].model.psnr[at]
-                out.append(Target(f"{name} without actions is worse at step {STEP} ({group}): PSNR loss, dB",
+                out.append(Target(f"{name} without actions is worse at step {QUOTED_STEP} ({group}): PSNR loss, dB",
                                   float(loss), 1.0, loss >= 1.0))
     return out
 
@@ -155,12 +154,11 @@ def claims_table(summary: ClaimsReport) -> str:
 def _row(name: str, group: str, values: StepMetrics, f: Fidelity | None) -> str:
     p, s = values.psnr, values.ssim
     row = (f"{name:<14} {group:<7} {np.mean(p):9.2f} {p[0]:6.2f} {p[min(4, len(p) - 1)]:6.2f} "
-           f"{p[min(STEP - 1, len(p) - 1)]:6.2f} {p[-1]:6.2f} {np.mean(s):9.3f}")
+           f"{p[min(QUOTED_STEP - 1, len(p) - 1)]:6.2f} {p[-1]:6.2f} {np.mean(s):9.3f}")
     if f is None:
         return row
-    at = min(STEP, len(f.motion_energy["recorded"])) - 1
-    rec = f.motion_energy["recorded"][at]
-    extras = [f"{f.motion_energy['zero'][at] / rec:8.2f}", f"{f.motion_energy['scale:1.5'][at] / rec:8.2f}"]
+    relative = relative_motion(f.motion_energy)
+    extras = [f"{relative['zero']:8.2f}", f"{relative['scale:1.5']:8.2f}"]
     if f.background_static is not None:
         extras += [f"{f.background_static:9.3f}", f"{f.copy_static:11.3f}", f"{f.mask_nyquist:7.3f}"]
     else:

@@ -22,7 +22,7 @@ from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 from vidpred_ros.options import check, option
-from vidpred_ros.train.metrics import nyquist_share, psnr, ssim
+from vidpred_ros.train.metrics import motion_energy, nyquist_share, psnr, ssim
 
 ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
 #: The paper's counterfactual action sets: recorded, none, and more of the same motion.
@@ -127,7 +127,7 @@ def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: 
             varied[:, context - 1:] = torch.from_numpy(np.ascontiguousarray(future, np.float32)).to(device)
             out = model(frames, states, varied, return_masks=kind == "recorded", return_transforms=kind == "recorded")
             predicted = out.frames[:, context - 1:].float().clamp(0, 1)
-            energy[kind].append((predicted - last).abs().mean(dim=(2, 3, 4)).cpu())
+            energy[kind].append(motion_energy(last, predicted).cpu())
             action_psnr[kind].append(psnr(predicted, frames[:, context:]).cpu())
             if kind == "recorded" and out.masks is not None:
                 masks, transforms = out.masks[:, context - 1:].float(), out.transforms[:, context - 1:].float()

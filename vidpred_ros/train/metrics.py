@@ -10,14 +10,31 @@ a test holds it against scikit-image's reference implementation.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import torch
 import torch.nn.functional as F
+
+QUOTED_STEP = 10  # the paper's figures quote the 10th predicted step
 
 
 def psnr(predicted: torch.Tensor, target: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
     """(..., C, H, W) -> (...) PSNR in dB of each image."""
     mse = (predicted.float() - target.float()).square().mean(dim=(-3, -2, -1))
     return 10.0 * torch.log10(1.0 / mse.clamp_min(eps))
+
+
+def motion_energy(last: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+    """(N, 1, C, H, W) last context frame, (N, T, C, H, W) frames -> (N, T) mean |frame - last|: how much
+    a prediction (or the true future) changes the scene."""
+    return (frames.float() - last.float()).abs().mean(dim=(-3, -2, -1))
+
+
+def relative_motion(per_step: Mapping[str, Sequence[float]], step: int = QUOTED_STEP) -> dict[str, float]:
+    """Each action set's motion energy at ``step`` (the last step if the horizon is shorter) over the
+    recorded actions'."""
+    at = min(step, len(per_step["recorded"])) - 1
+    return {kind: energy[at] / per_step["recorded"][at] for kind, energy in per_step.items()}
 
 
 def _gaussian_window(size: int, sigma: float, device: torch.device) -> torch.Tensor:
