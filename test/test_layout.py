@@ -38,8 +38,7 @@ def test_no_ros_imports_outside_the_ros_layer() -> None:
 
 def test_the_module_map_lists_every_module_and_nothing_else() -> None:
     listed = set(re.findall(r"`(vidpred_ros/[\w/]+\.py)`", (ROOT / "docs" / "architecture.md").read_text()))
-    modules = {str(p.relative_to(ROOT)) for p in PACKAGE.rglob("*.py")
-               if p.name != "__init__.py" or p.parent.name == "assets"}
+    modules = {str(p.relative_to(ROOT)) for p in PACKAGE.rglob("*.py") if p.name != "__init__.py"}
     assert sorted(modules - listed) == [], "modules missing from docs/architecture.md"
     assert sorted(listed - modules) == [], "docs/architecture.md lists modules that do not exist"
 

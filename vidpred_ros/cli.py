@@ -477,6 +477,41 @@ class PlanDemo(Verb):
         print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")
 
 
+class Ros(Verb):
+    """ROS 2 from pip: build the interfaces, print their environment, or run a node (docs/ros.md)"""
+
+    name = "ros"
+
+    def arguments(self, parser):
+        actions = parser.add_subparsers(dest="action", required=True, metavar="{build,env,run}")
+        described = {"build": "build the interfaces against the ros extra's Jazzy (reused while unchanged)",
+                     "env": "print shell exports that use them: eval \"$(vidpred ros env)\"",
+                     "run": "build if needed, then start a node as `ros2 run vidpred_ros EXE` would"}
+        for action, text in described.items():
+            sub = actions.add_parser(action, help=text, description=text)
+            sub.add_argument("--prefix", type=Path, default=None,
+                             help="where the build goes (default: <the virtual environment>/opt/vidpred_ros)")
+            sub.add_argument("--json", action="store_true", help="print JSON")
+            if action == "build":
+                sub.add_argument("--jobs", type=int, default=None, help="parallel compile jobs (default: all cores)")
+                sub.add_argument("--force", action="store_true", help="rebuild even if the inputs are unchanged")
+            if action == "run":
+                sub.add_argument("executable", help="predictor, planner, sim_robot, bench_service or bag2shards")
+                sub.add_argument("args", nargs=argparse.REMAINDER, help="its arguments (e.g. --ros-args -p ...)")
+
+    def run(self, args):
+        from vidpred_ros import rosbuild
+
+        if args.action == "run":
+            rosbuild.run(args.executable, args.args, args.prefix)
+        result = rosbuild.build(args.prefix, getattr(args, "jobs", None), force=getattr(args, "force", False),
+                                quiet=args.json)
+        if args.action == "env":
+            print(rosbuild.shell_exports(rosbuild.environment(Path(result.prefix))))
+            return
+        _print(result, args.json)
+
+
 def build_parser(verb_name: str | None = None) -> argparse.ArgumentParser:
     """The parser; only ``verb_name``'s flags are declared (declaring one imports its library modules)."""
     parser = argparse.ArgumentParser(prog="vidpred", description="vidpred_ros: action-conditioned video "

@@ -1,6 +1,6 @@
 """A robot mapping: which streams are the camera, the state and the action, and the vector layout.
 
-One YAML file (``vidpred_ros/assets/config/robots/NAME.yaml``, or your own) is read
+One YAML file (``config/robots/NAME.yaml``, or your own) is read
 by the converter and by the predictor node, so training and serving build the
 same vectors from the same streams:
 

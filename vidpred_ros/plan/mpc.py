@@ -90,7 +90,7 @@ class PlannerOptions:
 class ControlOptions:
     """Where the plan meets the robot: the planner node's own parameters (the search's are ``PlannerOptions``)."""
 
-    # No default workspace: moving a real arm needs its own (assets/config/visual_mpc.yaml has the simulator's).
+    # No default workspace: moving a real arm needs its own (config/visual_mpc.yaml has the simulator's).
     workspace_low: tuple[float, ...] = option(help="x, y lower bounds of the tool (m, base frame)", length=2)
     workspace_high: tuple[float, ...] = option(help="x, y upper bounds of the tool (m, base frame)", length=2)
     rate_hz: float = option(10.0, "control rate: the model's frame rate", above=0.0)

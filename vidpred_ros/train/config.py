@@ -47,7 +47,7 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "TrainConfig":
-        """``path`` is a YAML file or the name of a shipped one (``vidpred_ros/assets/config/train/``)."""
+        """``path`` is a YAML file or the name of a shipped one (``config/train/``)."""
         values: dict[str, Any] = {}
         if path is not None:
             path = assets.config_file("train", path)
