@@ -130,15 +130,17 @@ def test_launch_files_and_nodes_take_topic_names_from_topics() -> None:
                 name = call.args[1]
                 from_mapping = any(word in ast.unparse(name) for word in ("mapping", "camera.topic")) or \
                     getattr(name, "id", "") == "topic"
+                private = ast.unparse(name).startswith("f'{self.get_fully_qualified_name()}/")  # for a helper node
                 assert (isinstance(name, ast.Attribute) and getattr(name.value, "id", "") == "TOPICS") or (
-                    isinstance(name, ast.Constant) and name.value.startswith("~/")) or from_mapping, \
+                    isinstance(name, ast.Constant) and name.value.startswith("~/")) or from_mapping or private, \
                     f"{path.name}:{call.lineno}"
 
 
 def test_the_predictor_service_name_is_the_node_name_and_its_private_service() -> None:
     source = (ROOT / "vidpred_ros" / "ros" / "predictor_node.py").read_text()
     node, service = Topics().predict.strip("/").split("/")
-    assert f'super().__init__("{node}"' in source and f'"~/{service}"' in source
+    assert f'super().__init__("{node}"' in source
+    assert f'f"{{self.get_fully_qualified_name()}}/{service}"' in source  # on the helper node, the node's own name
 
 
 def test_the_simulator_mapping_uses_the_package_topic_names() -> None:

@@ -25,5 +25,6 @@ class Topics:
     target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
     goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
     predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")
+    diagnostics: str = option("/diagnostics", "the nodes' health (diagnostic_msgs/DiagnosticArray)")
     camera_frame: str = option("camera_optical_frame", "frame of the camera images")
     base_frame: str = option("base_link", "frame of the gripper poses")

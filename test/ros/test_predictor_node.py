@@ -1,9 +1,12 @@
-"""The predictor node for real under rclpy (skipped where ROS 2 Jazzy is not sourced).
+"""The predictor node for real under rclpy: Jazzy from pip (`vidpred ros build`) or an installed ROS 2.
 
 In-process: a test node publishes a 30 Hz camera and poses, calls ~/predict with
-good and bad requests, and watches the published predictions. Launch test: the
-node started by `ros2 launch vidpred_ros predictor.launch.py` answers
-`ros2 service call` and stops cleanly on SIGINT to its process group.
+good and bad requests, and watches the published predictions and /diagnostics.
+As processes: the installed executable (`ros2 run vidpred_ros predictor`, or
+`vidpred ros run predictor` without the ROS CLI) serves a separate client and a
+separate 640x480 camera, reliable and best effort, refuses bad parameters, and
+stops cleanly on SIGINT. Launch test: the node started by `ros2 launch` answers
+`ros2 service call` (the CLI is not on pip, so that one skips without it).
 """
 
 import json
@@ -20,20 +23,35 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-srv = pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+srv = pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
+from vidpred_ros import assets  # noqa: E402
 from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
 from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
+from vidpred_ros.ros.runner import Spinner  # noqa: E402
 from vidpred_ros.topics import Topics  # noqa: E402
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 TOPICS = Topics()
+ROS2 = shutil.which("ros2")
+VIDPRED = Path(sys.executable).parent / "vidpred"
+
+
+def node_command(executable: str) -> list[str]:
+    """How a user starts one of the package's executables: `ros2 run`, or `vidpred ros run` without the CLI."""
+    return [ROS2, "run", "vidpred_ros", executable] if ROS2 else [str(VIDPRED), "ros", "run", executable]
+
+
+def process_environment(domain: int) -> dict[str, str]:
+    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain + os.getpid() % 30),
+            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
 
 
 @pytest.fixture(scope="module")
@@ -44,20 +62,18 @@ def checkpoint(tmp_path_factory) -> Path:
 
 
 @pytest.fixture
-def ros_graph(checkpoint):
+def ros_graph(checkpoint, request):
     os.environ["ROS_DOMAIN_ID"] = str(40 + os.getpid() % 100)
     context = rclpy.Context()
     rclpy.init(context=context)
     from vidpred_ros.ros.predictor_node import PredictorNode
-    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint))])
+    overrides = [Parameter("model", value=str(checkpoint)), *getattr(request, "param", [])]
+    node = PredictorNode(context=context, parameter_overrides=overrides)
     peer = rclpy.create_node("test_peer", context=context)
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
-    executor.add_node(node)
-    executor.add_node(peer)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    spinners = [Spinner(n) for n in (node, node.service_node, peer)]
     yield node, peer
-    executor.shutdown()
+    for spinner in spinners:
+        spinner.stop()
     node.destroy_node()
     peer.destroy_node()
     rclpy.shutdown(context=context)
@@ -169,14 +185,9 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert call(peer, request).success  # the node stayed up
 
 
-ROS2 = shutil.which("ros2")
-
-
-@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+@pytest.mark.skipif(ROS2 is None, reason="`ros2 launch` and `ros2 service call` are not on pip: no ros2 command on PATH")
 def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
-    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
-    env = {**os.environ, "ROS_DOMAIN_ID": str(140 + os.getpid() % 90),
-           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = process_environment(140)
     params = tmp_path / "predictor.yaml"
     params.write_text(f"predictor:\n  ros__parameters:\n    model: {checkpoint}\n    chunk_size: 64\n")
     launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "predictor.launch.py", f"params:={params}"], env=env,
@@ -200,18 +211,71 @@ def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
     assert launch.returncode == 0, output[-2000:]
 
 
-@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
 def test_bad_parameters_exit_2_with_a_fatal_line_and_set_parameters_is_refused(checkpoint: Path) -> None:
-    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
-           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = process_environment(170)
     for argument, message in (("device:=cuda9", "device 'cuda9'"),
                               ("chunk_size:=-5", "parameter chunk_size: Invalid parameter value (-5)"),
+                              ("camera_reliability:=loud", "camera_reliability must be one of"),
                               ("robot:=forklift", "no shipped robots config 'forklift'")):
-        result = subprocess.run([ROS2, "run", "vidpred_ros", "predictor", "--ros-args", "-p", argument], env=env,
+        result = subprocess.run([*node_command("predictor"), "--ros-args", "-p", argument], env=env,
                                 capture_output=True, text=True, timeout=120)
         output = result.stdout + result.stderr
         assert result.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
         assert "Traceback" not in output
+
+
+def test_a_bad_request_gets_its_own_error_whatever_the_sensors_do(ros_graph) -> None:
+    """No camera ever: each bad request is named for what is wrong with it, not for the missing context."""
+    _, peer = ros_graph
+    cases = (([0.0] * 7, [], "actions has 7 values"), ([float("nan")] + [0.0] * 4, [], "must be finite"),
+             ([0.0] * 5, [30.0], "designated_pixels has 1 values"))
+    for actions, designated, message in cases:
+        request = srv.PredictActions.Request()
+        request.actions, request.num_candidates, request.horizon = actions, 1, 1
+        request.designated_pixels, request.goal_pixels = designated, designated
+        answer = call(peer, request)
+        assert not answer.success and message in answer.message, answer.message
+    good = srv.PredictActions.Request()
+    good.actions, good.num_candidates, good.horizon = [0.0] * 5, 1, 1
+    answer = call(peer, good)
+    assert not answer.success and "no context yet" in answer.message and "images/s received" in answer.message
+
+
+def test_diagnostics_and_a_camera_subscription_that_follows_its_publisher(ros_graph) -> None:
+    node, peer = ros_graph
+    statuses = []
+    peer.create_subscription(DiagnosticArray, "/diagnostics", statuses.append, 10)
+    assert node.camera.describe() == "best effort"  # no publisher yet: hears any
+    reliable = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    images = peer.create_publisher(Image, TOPICS.image, reliable)
+    poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
+    commands = peer.create_publisher(PoseStamped, TOPICS.command, 10)
+    deadline = time.time() + 10
+    while node.camera.describe() != "reliable" and time.time() < deadline:
+        time.sleep(0.05)
+    assert node.camera.describe() == "reliable"  # rechecked every second
+    start = node.get_clock().now().nanoseconds
+    for k in range(105):  # 3.5 s: the rates' 2 s window is full for the last statuses
+        t = start + k * 33_333_333
+        images.publish(image_msg(t, k))
+        poses.publish(pose_msg(t))
+        commands.publish(pose_msg(t))
+        time.sleep(0.033)
+    status = statuses[-1].status[0]
+    values = {v.key: v.value for v in status.values}
+    assert status.name == "/predictor: prediction service" and status.level == bytes([0]), (status.message, values)
+    assert 20 < float(values["camera received Hz"]) < 40 and 25 < float(values["camera stamped Hz"]) < 35, values
+    assert float(values["/gripper/pose received Hz"]) > 10 and values["camera subscription"] == "reliable"
+    assert float(values["context age s"]) < 1.0 and float(values["sync error ms"]) <= 30
+    assert values["model"].startswith("cdna/small") and values["device"] == "cpu"
+
+
+@pytest.mark.parametrize("ros_graph", [[Parameter("camera_reliability", value="best_effort")]], indirect=True)
+def test_a_forced_camera_reliability_stays(ros_graph) -> None:
+    node, peer = ros_graph
+    peer.create_publisher(Image, TOPICS.image, QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+    time.sleep(2.5)
+    assert node.camera.describe() == "best effort"
 
 
 def test_parameters_cannot_be_changed_at_run_time(ros_graph) -> None:
@@ -221,22 +285,65 @@ def test_parameters_cannot_be_changed_at_run_time(ros_graph) -> None:
     assert node.get_parameter("max_candidate_steps").value == 20000
 
 
-@pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
-def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(tmp_path: Path, checkpoint: Path) -> None:
+def start_predictor(checkpoint: Path, env: dict[str, str], *parameters: str) -> subprocess.Popen:
+    arguments = ["-p", f"model:={checkpoint}", *(a for p in parameters for a in ("-p", p))]
+    return subprocess.Popen([*node_command("predictor"), "--ros-args", *arguments], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def stop_cleanly(node: subprocess.Popen) -> str:
+    os.killpg(node.pid, signal.SIGINT)
+    output, _ = node.communicate(timeout=30)
+    assert node.returncode == 0 and "never retrieved" not in output and "Traceback" not in output, output[-2000:]
+    return output
+
+
+def bench(env: dict[str, str], *arguments: str) -> dict:
+    """bench_service, the camera and client in a process of their own; its one result."""
+    run = subprocess.run([*node_command("bench_service"), *arguments], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout[run.stdout.index("{"):])["results"][0]
+
+
+def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(checkpoint: Path) -> None:
     """A 30 Hz camera and poses while back-to-back requests run: no stale context, then a quiet Ctrl-C."""
-    env = {**os.environ, "ROS_DOMAIN_ID": str(200 + os.getpid() % 30),
-           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    node = subprocess.Popen([ROS2, "run", "vidpred_ros", "predictor", "--ros-args", "-p", f"model:={checkpoint}",
-                             "-p", "chunk_size:=64"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    env = process_environment(200)
+    node = start_predictor(checkpoint, env, "chunk_size:=64")
     try:
-        bench = subprocess.run([ROS2, "run", "vidpred_ros", "bench_service", "--candidates", "50", "--horizon", "10",
-                                "--soak", "15"], env=env, capture_output=True, text=True, timeout=240)
-        assert bench.returncode == 0, bench.stderr[-2000:]
-        result = json.loads(bench.stdout[bench.stdout.index("{"):])["results"][0]
+        result = bench(env, "--candidates", "50", "--horizon", "10", "--soak", "15", "--camera-reliability", "reliable")
         assert result["calls"] >= 3 and result["failures"] == 0, result
         assert result["context_age_s_max"] < 0.2, result
     finally:
-        os.killpg(node.pid, signal.SIGINT)
-        output, _ = node.communicate(timeout=30)
-    assert node.returncode == 0 and "never retrieved" not in output and "Traceback" not in output, output[-2000:]
+        stop_cleanly(node)
+
+
+def test_a_640x480_camera_in_another_process_reliable_and_best_effort(checkpoint: Path) -> None:
+    """Jazzy's default middleware, a separate-process 30 Hz rgb8 camera: 100 calls back to back each way.
+
+    Reliable, the node subscribes reliable and answers (nearly) every call. Best
+    effort, Fast DDS loses most 640x480 frames on the way (docs/ros.md): the node
+    answers what it can, and every refusal says how many images arrive of the
+    camera's rate.
+    """
+    env = process_environment(100)
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    env.pop("RMW_IMPLEMENTATION", None)
+    node = start_predictor(checkpoint, env)
+    try:
+        calls = ("--candidates", "1", "--horizon", "10", "--calls", "100", "--camera-size", "640x480")
+        reliable = bench(env, *calls, "--camera-reliability", "reliable")
+        assert reliable["predictor_diagnostics"]["camera subscription"] == "reliable", reliable
+        assert reliable["answered"] >= 95, reliable
+        best_effort = bench(env, *calls, "--camera-reliability", "best_effort")
+        assert best_effort["predictor_diagnostics"]["camera subscription"] == "best effort", best_effort
+        assert best_effort["answered"] >= 95 or all("images/s received" in m for m in best_effort["refusals"]), \
+            sorted({m[-160:] for m in best_effort["refusals"]})
+        # The shipped Fast DDS profile, given to the camera's process: best effort arrives whole.
+        profile = {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(assets.CONFIG / "fastdds_large_images.xml")}
+        large = bench(profile, *calls, "--camera-reliability", "best_effort")
+        assert large["answered"] >= 95, large
+        assert float(large["predictor_diagnostics"]["camera received Hz"]) >= 25, large
+    finally:
+        output = stop_cleanly(node)
+    assert "offer reliable; subscribed reliable" in output and "subscribed best effort" in output, output[-2000:]

@@ -7,7 +7,6 @@ from the composed chain and answers ~/predict.
 
 import io
 import os
-import threading
 import time
 from pathlib import Path
 
@@ -16,10 +15,9 @@ import pytest
 from PIL import Image
 
 rclpy = pytest.importorskip("rclpy")
-srv = pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+srv = pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
 from geometry_msgs.msg import TransformStamped  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import CompressedImage  # noqa: E402
@@ -28,6 +26,7 @@ from tf2_msgs.msg import TFMessage  # noqa: E402
 from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
 from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
 from vidpred_ros.ros.conversions import set_header  # noqa: E402
+from vidpred_ros.ros.runner import Spinner  # noqa: E402
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CAMERA = "/arm/camera/compressed"
@@ -56,10 +55,7 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
     node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
                                                                Parameter("robot", value=str(mapping))])
     peer = rclpy.create_node("arm_driver", context=context)
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
-    executor.add_node(node)
-    executor.add_node(peer)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinners = [Spinner(n) for n in (node, node.service_node, peer)]
     try:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -101,7 +97,8 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
             PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
                                                                 Parameter("robot", value=str(joints))])
     finally:
-        executor.shutdown()
+        for spinner in spinners:
+            spinner.stop()
         node.destroy_node()
         peer.destroy_node()
         rclpy.shutdown(context=context)

@@ -77,6 +77,74 @@ def test_context_errors_name_the_problem() -> None:
         buffer_with(commands=False).context(now_ns=1000 * MS, max_age_ns=500 * MS)
 
 
+def lossy_buffer(kept_hz: float, seed: int = 0, seconds: float = 3.0) -> ContextBuffer:
+    """A 30 Hz camera of which a random ``kept_hz`` per second arrive (stamped at 30 Hz, received 5 ms later)."""
+    rng = np.random.default_rng(seed)
+    buffer = ContextBuffer(SIM, context_frames=2, image_size=16, period_ns=100 * MS, window=Window(30 * MS, 200 * MS))
+    for k in range(int(seconds * 30) + 1):
+        t = round(k * 1e9 / 30)
+        if rng.random() < kept_hz / 30:
+            buffer.add_image(t, np.full((24, 30, 3), k % 256, dtype=np.uint8), received_ns=t + 5 * MS)
+    for k in range(int(seconds * 50) + 3):  # the poses (at 50 Hz, sooner than the images) run 40 ms further
+        buffer.streams.add_pose(SIM.state.topic, k * 20 * MS, np.array([k * 0.02, 0, 0]), DOWN)
+        buffer.streams.add_pose(SIM.action.topic, k * 20 * MS, np.array([k * 0.02 + 1, 0, 0]), DOWN)
+    return buffer
+
+
+def test_a_context_from_whatever_frames_arrived() -> None:
+    """Frames lost in transport: the grid shifts by up to the tolerance to fit the ones that came, so a
+    camera delivering 8 of its 30 frames/s still gives a context (the newest frame 100 ms back is often
+    missing), each image within the tolerance of its grid time, the states at the grid times."""
+    found = 0
+    for seed in range(50):
+        buffer = lossy_buffer(8.0, seed)
+        now = 3000 * MS
+        try:
+            context = buffer.context(now, max_age_ns=1000 * MS)
+        except InputError as error:
+            assert "images/s received of the camera's 30.0 Hz" in str(error)
+            continue
+        found += 1
+        assert context.sync_error_ms <= 30 and now - context.stamp_ns <= 1000 * MS
+        np.testing.assert_allclose(context.states[:, 0], [(context.stamp_ns / 1e9 - 0.1), context.stamp_ns / 1e9],
+                                   atol=1e-6)
+    assert found >= 45  # the rest have no two frames 67-133 ms apart in the last second: nothing fits
+    exact = ContextBuffer(SIM, 2, 16, 100 * MS, Window(30 * MS, 200 * MS))
+    for t in (0, 67 * MS, 167 * MS):  # 100 ms apart only at 67 -> 167 ms
+        exact.add_image(t, np.zeros((24, 30, 3), np.uint8))
+    for k in range(10):
+        exact.streams.add_pose(SIM.state.topic, k * 20 * MS, np.array([k * 0.02, 0, 0]), DOWN)
+        exact.streams.add_pose(SIM.action.topic, k * 20 * MS, np.array([k * 0.02, 0, 0]), DOWN)
+    assert exact.context(170 * MS, 10**9).sync_error_ms == 0.0  # the grid at an image when it fits
+
+
+def test_the_received_rate_beside_the_cameras_own() -> None:
+    buffer = lossy_buffer(2.0, seed=3)
+    rate = buffer.camera_rate
+    assert rate.received_hz(3005 * MS) < 4 and rate.stamped_hz(3005 * MS) == pytest.approx(30.0, rel=0.05)
+    with pytest.raises(InputError, match=r"context is stale.*images/s received of the camera's 30.0 Hz \(by their "
+                                         r"stamps\); frames are lost on the way"):
+        lossy_buffer(1.0, seed=1, seconds=6.0).context(6000 * MS, max_age_ns=10 * MS)
+    full = lossy_buffer(30.0)
+    assert full.camera_rate.received_hz(3005 * MS) == pytest.approx(30.0, abs=1.0)
+    assert "lost" not in full.camera_rate.describe(3005 * MS)
+
+
+def test_the_status_on_diagnostics() -> None:
+    from vidpred_ros.serve.status import ERROR, OK, WARN, CallStats, predictor_status
+
+    calls = CallStats()
+    healthy = predictor_status(lossy_buffer(30.0), calls, 3005 * MS, 1000 * MS, {"model": "m"})
+    assert healthy.level == OK and healthy.values["model"] == "m" and healthy.values["sync error ms"] == "0.0"
+    assert float(healthy.values["context age s"]) < 0.05 and healthy.values["camera stamped Hz"] == "30.0"
+    calls.record(False, 0.01, 0.0, "actions has 7 values")
+    assert predictor_status(lossy_buffer(30.0), calls, 3005 * MS, 1000 * MS, {}).level == WARN
+    lossy = predictor_status(lossy_buffer(4.0, seed=2), CallStats(), 3005 * MS, 1000 * MS, {})
+    assert lossy.level in (WARN, ERROR) and "received of the camera's 30.0 Hz" in lossy.message
+    stale = predictor_status(lossy_buffer(30.0), CallStats(), 9000 * MS, 1000 * MS, {})
+    assert stale.level == ERROR and "context is stale" in stale.message and stale.values["context age s"] == "-"
+
+
 @pytest.fixture
 def core() -> PredictorCore:
     torch.manual_seed(0)

@@ -1,30 +1,37 @@
 """The predictor node: camera and gripper pose in, candidate actions through ~/predict, predictions out.
 
 Thin by design: it translates messages and parameters, and calls the ROS-free
-core (``vidpred_ros.serve``). Sensor callbacks and the service live in separate
-callback groups under a MultiThreadedExecutor, so images and poses keep
-arriving while a prediction runs.
+core (``vidpred_ros.serve``). The sensors and the service spin in two
+single-threaded executors, so images and poses keep arriving while a prediction
+runs: the node's subscriptions in one thread, the service on a helper node
+(``service_node``, answering at ``<node>/predict``) in the thread that loaded the
+model. rclpy's MultiThreadedExecutor was no fit: it re-yields a task queued but
+not yet started in a tight loop that holds the GIL, and with a 640x480 camera a
+64 ms rollout took 1-6 s; and PyTorch's OpenMP pool slows down 2-3x once a
+second thread has run operators (docs/ros.md, "Threads").
 
 Subscriptions follow the robot mapping (parameter ``robot``, ``data.robot``): the
-camera (Image or CompressedImage), and the state and action streams
-(PoseStamped, /tf + /tf_static, or JointState), all best effort except the
-latched /tf_static; remap them as usual. Parameters:
-``vidpred_ros.serve.core.ServeOptions``. Published, reliable:
-``~/prediction/frames`` (one Image per predicted step of candidate 0),
-``~/prediction/masks`` (its background mask, mono8) and ``~/prediction/mosaic``
-(the whole predicted sequence side by side, over its background masks).
+camera (Image or CompressedImage), reliable or best effort as its publishers
+offer (``ros/subscriptions.py``), and the state and action streams (PoseStamped,
+/tf + /tf_static, or JointState), best effort except the latched /tf_static;
+remap them as usual. Parameters: ``vidpred_ros.serve.core.ServeOptions``.
+Published, reliable: ``~/prediction/frames`` (one Image per predicted step of
+candidate 0), ``~/prediction/masks`` (its background mask, mono8) and
+``~/prediction/mosaic`` (the whole predicted sequence side by side, over its
+background masks); ``/diagnostics`` once a second (``serve/status.py``).
 """
 
 from __future__ import annotations
 
 import array
+import dataclasses
 import functools
 import threading
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -50,14 +57,19 @@ from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
+from vidpred_ros.ros.subscriptions import MatchedSubscription
 from vidpred_ros.serve.context import Context, ContextBuffer, explicit_context
 from vidpred_ros.serve.core import (
+    CameraGoal,
     PredictorCore,
     PredictRequest,
     ServeOptions,
-    camera_goal,
 )
+from vidpred_ros.serve.status import CallStats, predictor_status
 from vidpred_ros.srv import PredictActions
+from vidpred_ros.topics import Topics
+
+TOPICS = Topics()
 
 #: The message classes a robot mapping may name.
 MESSAGE_TYPES = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage,
@@ -83,49 +95,76 @@ class PredictorNode(Node):
         self.max_age_ns = round(options.context_max_age * 1e9)
         self.frame_id = options.frame_id
         self.lock = threading.Lock()
+        self.calls = CallStats()
         warm = self.core.warm_up()
+        self.served = {"model": f"{config.name}/{config.preset} ({checkpoint})", "device": options.device,
+                       "precision": options.precision}
 
-        sensors, service = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
         camera = self.mapping.camera
-        self.create_subscription(MESSAGE_TYPES[camera.type], camera.topic, self.on_image, qos_profile_sensor_data,
-                                 callback_group=sensors)
+        self.camera = MatchedSubscription(self, MESSAGE_TYPES[camera.type], camera.topic, self.on_image, None,
+                                          options.camera_reliability)
         # /tf_static is latched (transient local): a late subscriber still gets the fixed links.
         latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for topic, msgtype in self.buffer.streams.topics().items():
             self.create_subscription(MESSAGE_TYPES[msgtype], topic, functools.partial(self.on_stream, topic),
-                                     latched if topic == "/tf_static" else qos_profile_sensor_data,
-                                     callback_group=sensors)
+                                     latched if topic == "/tf_static" else qos_profile_sensor_data)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.frames_pub = self.create_publisher(Image, "~/prediction/frames", reliable)
         self.masks_pub = self.create_publisher(Image, "~/prediction/masks", reliable)
         self.mosaic_pub = self.create_publisher(Image, "~/prediction/mosaic", reliable)
-        self.create_service(PredictActions, "~/predict", self.on_predict, callback_group=service)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, TOPICS.diagnostics, 10)
+        self.create_timer(1.0, self.on_tick)
+        # Not the command line's node name, remaps or parameters: those are the predictor's.
+        self.service_node = Node(f"{self.get_name()}_service", namespace=self.get_namespace(),
+                                 context=self.context, use_global_arguments=False, start_parameter_services=False)
+        self.service_node.create_service(PredictActions, f"{self.get_fully_qualified_name()}/predict",
+                                         self.on_predict)
         self.get_logger().info(f"serving {config.name}/{config.preset} from {checkpoint} on {options.device} "
                                f"(warm-up {warm:.2f} s); context {config.context_frames} frames "
-                               f"at {config.frame_rate_hz:g} Hz; robot {self.mapping.name}: camera {camera.topic}, "
-                               f"state {self.mapping.state.describe()}, action {self.mapping.action.describe()}")
+                               f"at {config.frame_rate_hz:g} Hz; robot {self.mapping.name}: camera {self.camera.topic} "
+                               f"({self.camera.describe()}), state {self.mapping.state.describe()}, "
+                               f"action {self.mapping.action.describe()}")
 
     # -- sensors -----------------------------------------------------------------------------
+    def now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def on_image(self, msg) -> None:
         try:
             rgb = message_to_rgb(msg, self.mapping.camera.type)
             with self.lock:
-                self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb)
+                self.buffer.add_image(stamp_to_ns(msg.header.stamp), rgb, self.now_ns())
         except InputError as error:
             self.get_logger().warning(f"image dropped: {error}", throttle_duration_sec=5.0)
 
     def on_stream(self, topic: str, msg) -> None:
         try:
             with self.lock:
-                self.buffer.streams.add(topic, msg)
+                self.buffer.add_stream(topic, msg, self.now_ns())
         except InputError as error:
             self.get_logger().warning(f"{topic} message dropped: {error}", throttle_duration_sec=5.0)
+
+    def on_tick(self) -> None:
+        """Once a second: follow the camera publishers' reliability, and publish /diagnostics."""
+        self.camera.check()
+        now = self.now_ns()
+        with self.lock:
+            status = predictor_status(self.buffer, self.calls, now, self.max_age_ns,
+                                      {**self.served, "camera topic": self.camera.topic,
+                                       "camera subscription": self.camera.describe()})
+        message = DiagnosticArray()
+        message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp_fields(now).values()
+        message.status = [DiagnosticStatus(
+            level=bytes([status.level]), name=f"{self.get_fully_qualified_name()}: prediction service",
+            message=status.message[:500], hardware_id=self.served["device"],
+            values=[KeyValue(key=k, value=v) for k, v in status.values.items()])]
+        self.diagnostics_pub.publish(message)
 
     # -- service -----------------------------------------------------------------------------
     def _prediction_context(self, request) -> Context:
         if not request.context_images and not request.context_poses:
-            now = self.get_clock().now().nanoseconds
+            now = self.now_ns()
             with self.lock:
                 return self.buffer.context(now, self.max_age_ns)
         config = self.core.config
@@ -144,21 +183,26 @@ class PredictorNode(Node):
                                 [stamp_to_ns(m.header.stamp) for m in request.context_images],
                                 np.stack([pose_message_to_vector(m) for m in request.context_poses]), actions,
                                 config.image_size, self.period_ns, self.buffer.window.tolerance_ns,
-                                self.get_clock().now().nanoseconds, self.max_age_ns)
+                                self.now_ns(), self.max_age_ns)
 
     def on_predict(self, request, response):
         start = time.perf_counter()
         try:
-            context = self._prediction_context(request)
             config = self.core.config
-            goal = camera_goal(np.asarray(request.designated_pixels, np.float32),
-                               np.asarray(request.goal_pixels, np.float32),
-                               image_to_rgb(request.goal_image) if request.goal_image.height else None,
-                               np.asarray(request.step_weights, np.float32), context.camera_size, config.image_size)
-            result = self.core.predict(context, PredictRequest(
+            # The request is checked on its own first: a bad one gets its own error whatever the sensors do.
+            goal = CameraGoal.parse(np.asarray(request.designated_pixels, np.float32),
+                                    np.asarray(request.goal_pixels, np.float32),
+                                    image_to_rgb(request.goal_image) if request.goal_image.height else None,
+                                    np.asarray(request.step_weights, np.float32), self.core.options.max_designated_pixels)
+            predict = PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks,
-                goal=goal, return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8))
+                return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8)
+            self.core.validate(predict)
+            context = self._prediction_context(request)
+            if goal is not None:
+                predict = dataclasses.replace(predict, goal=goal.in_model(context.camera_size, config.image_size))
+            result = self.core.predict(context, predict)
             response.num_candidates, response.horizon = request.num_candidates, request.horizon
             response.image_size, response.state_dim = config.image_size, config.state_dim
             response.num_masks = int(getattr(self.core.model, "num_masks", 0))
@@ -190,7 +234,13 @@ class PredictorNode(Node):
             self.get_logger().error(f"prediction failed: {type(error).__name__}: {error}")
             response.success, response.message = False, f"internal error: {type(error).__name__}: {error}"
         response.total_seconds = time.perf_counter() - start
+        with self.lock:
+            self.calls.record(response.success, response.total_seconds, response.model_seconds, response.message)
         return response
+
+    def destroy_node(self) -> None:
+        self.service_node.destroy_node()
+        super().destroy_node()
 
     def _publish(self, result, stamp_ns: int) -> None:
         frames = result.frames[0]  # candidate 0: (T, S, S, 3)
@@ -210,4 +260,4 @@ class PredictorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PredictorNode, "predictor", num_threads=3, args=args)
+    return run_node(PredictorNode, "predictor", args=args, main_thread_node=lambda node: node.service_node)

@@ -4,10 +4,14 @@ Camera images are preprocessed on arrival (the converter's crop and resize, so
 the node sees what training saw) and kept for a short history with their header
 stamps; state and action messages go into the robot mapping's streams
 (``data.streams``), the converter's own resampling. A context is a grid of K
-times 100 ms apart (at 10 Hz) ending at an image: images nearest within the
-sync tolerance, states and actions interpolated. It ends at the newest image for
-which everything is there (the newest may have arrived before its pose; a
-dropped camera frame leaves an older one), and names what is missing otherwise.
+times 100 ms apart (at 10 Hz): images nearest within the sync tolerance, states
+and actions interpolated. The grid ends at the newest image for which
+everything is there (the newest may have arrived before its pose); where a
+camera frame the grid needs was lost, the grid moves by up to the tolerance so
+that the images that did arrive fit it (a 30 Hz camera missing the frame 100 ms
+back still gives a context from the frames 67 or 133 ms back, each half that
+off its grid time). Otherwise the error names what is missing, and how many
+images arrive against how many the camera stamps.
 """
 
 from __future__ import annotations
@@ -27,6 +31,52 @@ from vidpred_ros.errors import InputError
 
 #: How many of the newest images are tried as the context's last frame.
 ANCHORS_TRIED = 8
+#: Seconds over which the received rate is measured.
+RATE_WINDOW_S = 2.0
+
+
+class RateMeter:
+    """Messages received per second, beside the rate their stamps say the sender publishes at.
+
+    A sender whose messages are lost in transport still stamps them at its own
+    rate: the gaps between the stamps that arrive (over a longer history, for when
+    few do) are whole multiples of its period.
+    """
+
+    def __init__(self, window_s: float = RATE_WINDOW_S, history_s: float = 10.0, most: int = 1000):
+        self.window_ns, self.history_ns = round(window_s * 1e9), round(history_s * 1e9)
+        self.arrivals: deque[tuple[int, int]] = deque(maxlen=most)  # (received, stamp) ns
+
+    def add(self, received_ns: int, stamp_ns: int) -> None:
+        self.arrivals.append((received_ns, stamp_ns))
+
+    def _since(self, start_ns: int) -> np.ndarray:
+        return np.array([a for a in self.arrivals if a[0] > start_ns], dtype=np.int64).reshape(-1, 2)
+
+    def received_hz(self, now_ns: int) -> float:
+        """Arrivals per second over the last window (0 when none)."""
+        return len(self._since(now_ns - self.window_ns)) / (self.window_ns / 1e9)
+
+    def stamped_hz(self, now_ns: int, slack: float = 0.15) -> float | None:
+        """The sender's rate by the stamps that arrived: the longest period of which every gap between them is
+        a whole multiple (within ``slack`` of a period); None with fewer than three, or no such period."""
+        gaps = np.diff(np.unique(self._since(now_ns - self.history_ns)[:, 1])).astype(np.float64)
+        if gaps.size < 2:
+            return None
+        for k in range(1, min(50, int(gaps.min() // 1e6)) + 1):  # periods of at least 1 ms
+            multiples = gaps / (gaps.min() / k)
+            if np.all(np.abs(multiples - np.round(multiples)) <= slack):
+                return float(1e9 * k / gaps.min())
+        return None
+
+    def describe(self, now_ns: int) -> str:
+        received, stamped = self.received_hz(now_ns), self.stamped_hz(now_ns)
+        text = f"{received:.1f} images/s received"
+        if stamped is not None:
+            text += f" of the camera's {stamped:.1f} Hz (by their stamps)"
+            if received < 0.8 * stamped:
+                text += "; frames are lost on the way (docs/ros.md, \"Large images\")"
+        return text
 
 
 @dataclass
@@ -34,7 +84,7 @@ class Context:
     frames: np.ndarray        # (K, S, S, 3) uint8, preprocessed
     states: np.ndarray        # (K, D) float32
     actions: np.ndarray       # (K-1, A) float32, the actions between the context frames
-    stamp_ns: int             # of the newest context frame
+    stamp_ns: int             # the last grid time (the newest context frame lies within the tolerance of it)
     sync_error_ms: float      # the worst image's distance from its grid time
     camera_size: tuple[int, int]  # (width, height) of the camera images before preprocessing
 
@@ -48,14 +98,40 @@ class ContextBuffer:
         self.period_ns, self.window = period_ns, window
         self.images: deque[tuple[int, np.ndarray]] = deque(maxlen=int(history_s * max_camera_hz))
         self.camera_size = (0, 0)
+        self.camera_rate = RateMeter()
         self.streams = RobotStreams(mapping, history_ns=round(history_s * 1e9))
+        self.stream_rates = {topic: RateMeter() for topic in self.streams.topics()}
 
-    def add_image(self, stamp_ns: int, rgb: np.ndarray) -> None:
+    def add_image(self, stamp_ns: int, rgb: np.ndarray, received_ns: int | None = None) -> None:
+        """``received_ns``: when it arrived (default: its stamp), for the received rate."""
         self.images.append((stamp_ns, crop_and_resize(rgb, self.image_size)))
         self.camera_size = (int(rgb.shape[1]), int(rgb.shape[0]))
+        self.camera_rate.add(stamp_ns if received_ns is None else received_ns, stamp_ns)
+
+    def add_stream(self, topic: str, msg, received_ns: int) -> None:
+        """A state or action message (``data.streams``); counted at ``received_ns`` for its rate."""
+        self.stream_rates[topic].add(received_ns, received_ns)
+        self.streams.add(topic, msg)
+
+    def grid_ends(self, stamps: np.ndarray, anchor: int) -> list[int]:
+        """Where a grid ending near the image at ``anchor`` may end: at it, else shifted (by at most the
+        tolerance) to the midpoints that put an arrived image and the anchor equally far from their grid
+        times, the smallest shifts first (in whole ms; earlier before later)."""
+        tolerance, shifted = self.window.tolerance_ns, []
+        for j in range(1, self.context_frames):
+            target = anchor - j * self.period_ns
+            near = stamps[np.abs(stamps - target) <= 2 * tolerance]
+            shifted += [int(anchor + (b - target) // 2) for b in near if b != target]
+        return [int(anchor)] + sorted(set(shifted), key=lambda end: (abs(end - anchor) // 10**6, end > anchor))
 
     def context(self, now_ns: int, max_age_ns: int) -> Context:
-        """The newest complete context; InputError says what is missing or stale."""
+        """The newest complete context; InputError says what is missing or stale, and the camera's rates."""
+        try:
+            return self._context(now_ns, max_age_ns)
+        except InputError as error:
+            raise InputError(f"{error}; {self.camera_rate.describe(now_ns)}") from None
+
+    def _context(self, now_ns: int, max_age_ns: int) -> Context:
         state = self.streams.mapping.state
         if not self.images or self.streams.count(state) == 0:
             raise InputError(f"no context yet: received {len(self.images)} image(s) and "
@@ -70,21 +146,28 @@ class ContextBuffer:
         k, tolerance = self.context_frames, self.window.tolerance_ns
         problem = ""
         for anchor in fresh:
-            grid = anchor - self.period_ns * np.arange(k - 1, -1, -1, dtype=np.int64)
-            where = lambda mask: ", ".join(f"{(g - anchor) / 1e6:+.0f} ms" for g in grid[mask])  # noqa: E731
-            index, error = nearest(stamps, grid)
+            ends = iter(self.grid_ends(stamps, int(anchor)))
+            for end in ends:  # the grid at the anchor, else the nearest shifted one whose images all arrived
+                grid = end - self.period_ns * np.arange(k - 1, -1, -1, dtype=np.int64)
+                index, error = nearest(stamps, grid)
+                if not np.any(error > tolerance):
+                    break
+                if end == anchor:
+                    missing = ", ".join(f"{(g - anchor) / 1e6:+.0f} ms" for g in grid[error > tolerance])
+                    problem = f"no image within {tolerance / 1e6:.0f} ms of context time(s) {missing}"
+            else:
+                continue
+            where = lambda mask: ", ".join(f"{(g - end) / 1e6:+.0f} ms" for g in grid[mask])  # noqa: E731
             states, state_ok = self.streams.states(grid, self.window)
             actions, action_ok = self.streams.actions(grid[:-1], self.window, self.period_ns)
-            if np.any(error > tolerance):
-                problem = f"no image within {tolerance / 1e6:.0f} ms of context time(s) {where(error > tolerance)}"
-            elif not state_ok.all():
-                problem = (f"no state ({state.describe()}) at context time(s) {where(~state_ok)}: a gap longer than "
-                           f"{self.window.bridge_ns / 1e6:.0f} ms, or no message yet")
+            if not state_ok.all():
+                problem = (f"no state ({state.describe()}) at context time(s) {where(~state_ok)}: a gap longer "
+                           f"than {self.window.bridge_ns / 1e6:.0f} ms, or no message yet")
             elif not action_ok.all():
                 problem = (f"no action ({self.streams.mapping.action.describe()}) at context time(s) "
                            f"{where(np.append(~action_ok, False))}")
             else:
-                return Context(np.stack([ordered[i][1] for i in index]), states, actions, int(anchor),
+                return Context(np.stack([ordered[i][1] for i in index]), states, actions, int(end),
                                float(error.max()) / 1e6, self.camera_size)
         raise InputError(f"{problem} (relative to the newest usable image; tried the {fresh.size} newest)")
 

@@ -97,6 +97,9 @@ class ServeOptions(RuntimeOptions):
                                "the model must have been trained on the same vector layout")
     max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
     context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
+    camera_reliability: str = option("auto", "camera subscription: auto follows the publishers (reliable when "
+                                             "they all offer it, else best effort; rechecked every second), or "
+                                             "reliable / best_effort", choices=("auto", "reliable", "best_effort"))
     sync_tolerance: float = tolerance_option()
     sync_bridge: float = bridge_option()
     frame_id: str = option(Topics().camera_frame, "frame of published predictions")
@@ -146,48 +149,74 @@ def flag(name: str, value) -> bool:
     return bool(value)
 
 
-def camera_goal(designated_pixels: np.ndarray, goal_pixels: np.ndarray, goal_image: np.ndarray | None,
-                step_weights: np.ndarray, camera_size: tuple[int, int], image_size: int,
-                clip: bool = False) -> Goal | None:
-    """A goal in camera terms (flat (u, v) pairs, a camera-sized RGB goal image) in the model's; None if empty.
+@dataclass(frozen=True)
+class CameraGoal:
+    """A goal as a request states it, in camera terms: flat (u, v) pairs, a camera-sized RGB goal image.
 
-    Pixels must lie in the camera image. The model sees the camera's centre crop;
-    ``clip`` moves designated pixels beside it onto its border (plan-demo's
-    ground truth can fall just outside), otherwise the goal's validation refuses them.
+    ``parse`` checks what the request alone can tell; ``in_model`` then needs the
+    camera's image size, so it comes after the context (a bad request gets its own
+    error whatever the sensors do).
     """
-    designated_pixels, goal_pixels = numbers("designated_pixels", designated_pixels, 1), \
-        numbers("goal_pixels", goal_pixels, 1)
-    step_weights = numbers("step_weights", step_weights, 1)
-    for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
-        if len(values) % 2:
-            raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
-    pixels = len(designated_pixels) or len(goal_pixels)
-    if not pixels and goal_image is None:
-        if len(step_weights):
-            raise InputError("step_weights were given without a goal (designated_pixels or goal_image)")
-        return None
-    width, height = camera_size
-    if width <= 0 or height <= 0:
-        raise InputError(f"the camera image is {width}x{height}: no goal can be placed in it")
 
-    def to_model(name: str, values: np.ndarray) -> np.ndarray | None:
-        pairs = values.reshape(-1, 2)
-        outside = (pairs < -0.5) | (pairs > np.array([width, height]) - 0.5)
-        if outside.any():
-            row = int(np.flatnonzero(outside.any(axis=1))[0])
-            raise InputError(f"{name}[{row}] = {pairs[row].tolist()} lies outside the {width}x{height} camera image")
-        return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
+    designated_pixels: np.ndarray   # (D, 2) camera pixels
+    goal_pixels: np.ndarray         # (D, 2)
+    goal_image: np.ndarray | None   # (H, W, 3) uint8
+    step_weights: np.ndarray        # (T,) or empty
 
-    designated = to_model("designated_pixels", designated_pixels) if pixels else None
-    if clip and designated is not None:
-        designated = np.clip(designated, 0, image_size - 1)
-    if goal_image is not None and tuple(goal_image.shape[:2]) != (height, width):
-        raise InputError(f"goal_image is {goal_image.shape[1]}x{goal_image.shape[0]}, the camera's images are "
-                         f"{width}x{height}")
-    return Goal(designated_pixels=designated,
-                goal_pixels=to_model("goal_pixels", goal_pixels) if pixels else None,
-                goal_image=None if goal_image is None else crop_and_resize(goal_image, image_size),
-                step_weights=step_weights.astype(np.float32) if len(step_weights) else None)
+    @classmethod
+    def parse(cls, designated_pixels, goal_pixels, goal_image: np.ndarray | None, step_weights,
+              max_pixels: int | None = None) -> "CameraGoal | None":
+        """The goal, None if the request has none, or InputError naming the field."""
+        designated_pixels, goal_pixels = numbers("designated_pixels", designated_pixels, 1), \
+            numbers("goal_pixels", goal_pixels, 1)
+        step_weights = numbers("step_weights", step_weights, 1)
+        for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
+            if len(values) % 2:
+                raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
+        if not len(designated_pixels) and not len(goal_pixels) and goal_image is None:
+            if len(step_weights):
+                raise InputError("step_weights were given without a goal (designated_pixels or goal_image)")
+            return None
+        if max_pixels is not None and len(designated_pixels) // 2 > max_pixels:
+            raise InputError(f"{len(designated_pixels) // 2} designated pixels exceed the limit "
+                             f"max_designated_pixels={max_pixels}")
+        return cls(designated_pixels.reshape(-1, 2), goal_pixels.reshape(-1, 2), goal_image, step_weights)
+
+    def in_model(self, camera_size: tuple[int, int], image_size: int, clip: bool = False) -> Goal:
+        """The goal in the model's image. Pixels must lie in the camera image. The model sees the camera's
+        centre crop; ``clip`` moves designated pixels beside it onto its border (plan-demo's ground truth can
+        fall just outside), otherwise the goal's validation refuses them."""
+        width, height = camera_size
+        if width <= 0 or height <= 0:
+            raise InputError(f"the camera image is {width}x{height}: no goal can be placed in it")
+        pixels = len(self.designated_pixels) or len(self.goal_pixels)
+
+        def to_model(name: str, pairs: np.ndarray) -> np.ndarray | None:
+            outside = (pairs < -0.5) | (pairs > np.array([width, height]) - 0.5)
+            if outside.any():
+                row = int(np.flatnonzero(outside.any(axis=1))[0])
+                raise InputError(f"{name}[{row}] = {pairs[row].tolist()} lies outside the {width}x{height} camera "
+                                 f"image")
+            return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
+
+        designated = to_model("designated_pixels", self.designated_pixels) if pixels else None
+        if clip and designated is not None:
+            designated = np.clip(designated, 0, image_size - 1)
+        image = self.goal_image
+        if image is not None and tuple(image.shape[:2]) != (height, width):
+            raise InputError(f"goal_image is {image.shape[1]}x{image.shape[0]}, the camera's images are "
+                             f"{width}x{height}")
+        return Goal(designated_pixels=designated,
+                    goal_pixels=to_model("goal_pixels", self.goal_pixels) if pixels else None,
+                    goal_image=None if image is None else crop_and_resize(image, image_size),
+                    step_weights=self.step_weights.astype(np.float32) if len(self.step_weights) else None)
+
+
+def camera_goal(designated_pixels, goal_pixels, goal_image: np.ndarray | None, step_weights,
+                camera_size: tuple[int, int], image_size: int, clip: bool = False) -> Goal | None:
+    """``CameraGoal.parse`` then ``in_model``, for callers that know the camera already."""
+    goal = CameraGoal.parse(designated_pixels, goal_pixels, goal_image, step_weights)
+    return None if goal is None else goal.in_model(camera_size, image_size, clip)
 
 
 def torch_device(name: str) -> torch.device:
