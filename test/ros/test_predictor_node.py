@@ -11,7 +11,6 @@ stops cleanly on SIGINT. Launch test: the node started by `ros2 launch` answers
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -37,22 +36,11 @@ from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
 from vidpred_ros.ros.runner import Spinner  # noqa: E402
 from vidpred_ros.topics import Topics  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly  # noqa: E402
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 TOPICS = Topics()
-ROS2 = shutil.which("ros2")
-VIDPRED = Path(sys.executable).parent / "vidpred"
-
-
-def node_command(executable: str) -> list[str]:
-    """How a user starts one of the package's executables: `ros2 run`, or `vidpred ros run` without the CLI."""
-    return [ROS2, "run", "vidpred_ros", executable] if ROS2 else [str(VIDPRED), "ros", "run", executable]
-
-
-def process_environment(domain: int) -> dict[str, str]:
-    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
-    return {**os.environ, "ROS_DOMAIN_ID": str(domain + os.getpid() % 30),
-            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
@@ -287,15 +275,7 @@ def test_parameters_cannot_be_changed_at_run_time(ros_graph) -> None:
 
 def start_predictor(checkpoint: Path, env: dict[str, str], *parameters: str) -> subprocess.Popen:
     arguments = ["-p", f"model:={checkpoint}", *(a for p in parameters for a in ("-p", p))]
-    return subprocess.Popen([*node_command("predictor"), "--ros-args", *arguments], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-
-
-def stop_cleanly(node: subprocess.Popen) -> str:
-    os.killpg(node.pid, signal.SIGINT)
-    output, _ = node.communicate(timeout=30)
-    assert node.returncode == 0 and "never retrieved" not in output and "Traceback" not in output, output[-2000:]
-    return output
+    return start([*node_command("predictor"), "--ros-args", *arguments], env)
 
 
 def bench(env: dict[str, str], *arguments: str) -> dict:

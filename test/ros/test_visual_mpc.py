@@ -1,14 +1,14 @@
-"""Predictor + planner + simulated robot as a real ROS graph (skipped where ROS 2 Jazzy is absent).
+"""Predictor + planner + simulated robot as a real ROS graph.
 
-`ros2 launch vidpred_ros visual_mpc.launch.py` with a small CEM: the simulated
-robot publishes its camera, poses and pixel goal, the planner plans through the
-predictor's service and sends target poses, the robot tracks them, and every
-node stops cleanly on SIGINT to the launch's process group.
+The three nodes with a small CEM, started by `ros2 launch vidpred_ros
+visual_mpc.launch.py` (where the ROS CLI is installed) or as three processes of
+the installed executables with the launch file's parameters (always): the
+simulated robot publishes its camera, poses and pixel goal, the planner plans
+through the predictor's service and sends target poses, the robot tracks them,
+and every node stops cleanly on SIGINT.
 """
 
 import os
-import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 rclpy = pytest.importorskip("rclpy")
-pytest.importorskip("vidpred_ros.srv", reason="vidpred_ros is not built with colcon")
+pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -31,33 +31,35 @@ from vidpred_ros.msg import PixelGoal  # noqa: E402
 from vidpred_ros.assets import CONFIG  # noqa: E402
 from vidpred_ros.topics import Topics  # noqa: E402
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="the ros2 command is not on PATH")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly  # noqa: E402
+
 TOPICS = Topics()
-
-
-def environment() -> dict[str, str]:
-    # The installed scripts run `python3` from PATH: that of this venv, as for a user who activated it.
-    return {**os.environ, "ROS_DOMAIN_ID": str(20 + os.getpid() % 19), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+NODES = ("sim_robot", "predictor", "planner")
 
 
 def test_planner_without_a_workspace_exits_2_and_says_why() -> None:
-    result = subprocess.run([ROS2, "run", "vidpred_ros", "planner"], env=environment(), capture_output=True,
-                            text=True, timeout=60)
+    result = subprocess.run(node_command("planner"), env=process_environment(20), capture_output=True,
+                            text=True, timeout=120)
     assert result.returncode == 2
     assert "parameter workspace_low must be set" in result.stdout + result.stderr
 
 
-def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
-    env = environment()
+@pytest.mark.parametrize("started_by", [
+    pytest.param("launch", marks=pytest.mark.skipif(ROS2 is None, reason="`ros2 launch` is not on pip: no ros2 "
+                                                                       "command on PATH")),
+    "processes"])
+def test_visual_mpc_closes_the_loop(tmp_path: Path, started_by: str) -> None:
+    env = process_environment(50)
     params = tmp_path / "visual_mpc.yaml"
     shipped = yaml.safe_load((CONFIG / "visual_mpc.yaml").read_text())
     shipped["planner"]["ros__parameters"].update(samples=8, iterations=1, elites=2, distinct_actions=2,
                                                  action_repeat=1, execute_steps=1)
     params.write_text(yaml.safe_dump(shipped))
-    launch = subprocess.Popen([ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={params}"], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    if started_by == "launch":
+        processes = [start([ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={params}"], env)]
+    else:  # what the launch file does: each node with the parameter file
+        processes = [start([*node_command(name), "--ros-args", "--params-file", str(params)], env) for name in NODES]
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -73,7 +75,7 @@ def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
     thread.start()
     try:
         deadline = time.time() + 150
-        while len(targets) < 2 and time.time() < deadline and launch.poll() is None:
+        while len(targets) < 2 and time.time() < deadline and all(p.poll() is None for p in processes):
             time.sleep(0.2)
         assert len(targets) >= 2, "the planner never sent a target"
         def xy(msgs: list) -> np.ndarray:
@@ -98,8 +100,7 @@ def test_visual_mpc_launch_closes_the_loop(tmp_path: Path) -> None:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-        os.killpg(launch.pid, signal.SIGINT)
-        output, _ = launch.communicate(timeout=60)
-    assert "planned in" in output and "Traceback" not in output
-    assert launch.returncode == 0, output[-3000:]
-    assert output.count("process has finished cleanly") == 3, output[-3000:]  # robot, predictor, planner
+        output = "".join(stop_cleanly(p) for p in processes)
+    assert "planned in" in output
+    if started_by == "launch":
+        assert output.count("process has finished cleanly") == 3, output[-3000:]  # robot, predictor, planner
