@@ -135,7 +135,8 @@ ament_package()
 """)
 
 
-def _cmake_package(source: Path, build: Path, install: Path, ros_prefix: Path, jobs: int, log, extra: list[str]) -> None:
+def _cmake_package(source: Path, build: Path, install: Path, ros_prefix: Path, jobs: int, log,
+                   extra: list[str]) -> None:
     env = {**os.environ, "AMENT_PREFIX_PATH": f"{install}{os.pathsep}{ros_prefix}"}
     steps = [[cmake(), "-S", str(source), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release", "-DBUILD_TESTING=OFF",
               f"-DPython3_EXECUTABLE={sys.executable}", f"-DCMAKE_PREFIX_PATH={install};{ros_prefix}",

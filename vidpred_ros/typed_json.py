@@ -12,12 +12,39 @@ dataclasses already state, and a dependency the ROS side would have to carry.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import types
 import typing
 from typing import Any
 
 from vidpred_ros.errors import InputError
+
+
+def parse(text: str, where: str, max_bytes: int, max_depth: int = 32) -> Any:
+    """JSON text parsed within limits: InputError naming ``where`` for text over ``max_bytes``, nesting deeper
+    than ``max_depth`` (checked before parsing: the parser recurses, and a deep document is a RecursionError
+    with a traceback) or invalid JSON."""
+    if len(text) > max_bytes:
+        raise InputError(f"{where} is {len(text)} bytes of JSON, over the limit of {max_bytes}")
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:  # brackets outside strings
+        if in_string:
+            escaped, in_string = (False, True) if escaped else (char == "\\", char != '"')
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > max_depth:
+                raise InputError(f"{where} nests JSON deeper than {max_depth} levels")
+        elif char in "]}":
+            depth -= 1
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise InputError(f"{where} is not valid JSON: {error}") from None
 
 
 def dump(instance: Any) -> Any:

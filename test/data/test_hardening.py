@@ -25,7 +25,8 @@ OPTIONS = ConversionOptions(image_size=16)
 def test_non_finite_poses_zero_quaternions_and_empty_images_are_dropped_and_counted(write_bag, tmp_path) -> None:
     bag = write_bag(bad_poses=True, empty_images=True)
     episodes, report = read_episodes(bag, OPTIONS)
-    assert report.dropped_messages == {"/gripper/pose": 3, "/camera/image_raw": 2}
+    assert report.dropped_messages == {"/gripper/pose": {"not finite": 2, "not a unit quaternion": 1},
+                                       "/camera/image_raw": {"no pixels": 2}}
     assert all(np.isfinite(e.states).all() and np.isfinite(e.actions).all() for e in episodes)
     convert_all([bag], tmp_path / "shards", OPTIONS, progress=False)
     json.loads((tmp_path / "shards" / "manifest.json").read_text(),
@@ -61,6 +62,99 @@ def test_verify_checks_every_array_and_every_shard_on_disk(shards: Path, write_b
     (shards / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match="the manifest lists no states.npy"):
         verify(shards)
+
+
+def edited(shards: Path, edit) -> None:
+    manifest = json.loads((shards / "manifest.json").read_text())
+    edit(manifest)
+    (shards / "manifest.json").write_text(json.dumps(manifest))
+
+
+def test_episodes_that_overlap_or_shift_and_stats_that_cannot_normalise_are_refused(shards: Path) -> None:
+    first, second = json.loads((shards / "manifest.json").read_text())["episodes"][:2]
+    assert first["shard"] == second["shard"]
+
+    def overlap(m):  # the first episode reaches into the second, still inside the arrays
+        m["episodes"][0]["length"] += 5
+    edited(shards, overlap)
+    with pytest.raises(InputError, match=r"episodes\[0\] and episodes\[1\] overlap in rows"):
+        verify(shards)
+    with pytest.raises(InputError, match="overlap"):
+        ShardDataset(shards, 10)
+    edited(shards, lambda m: m["episodes"][0].update(length=first["length"]))
+
+    def shifted(m):  # start +5, length -5: inside its old rows, overlapping nothing
+        m["episodes"][0].update(start=first["start"] + 5, length=first["length"] - 5)
+    edited(shards, shifted)
+    problems = verify(shards)
+    assert any("its episodes" in p and "are not the manifest's" in p for p in problems), problems
+    with pytest.raises(InputError, match="failed verification"):
+        ShardDataset(shards, 10)
+    edited(shards, lambda m: m["episodes"][0].update(start=first["start"], length=first["length"]))
+    assert verify(shards) == []
+
+    original = json.loads((shards / "manifest.json").read_text())["stats"]
+    edited(shards, lambda m: m["stats"].update(state_std=[0.0] * len(original["state_std"])))
+    assert any("stats.state_mean/std are not those of the shards' states" in p for p in verify(shards))
+    edited(shards, lambda m: m["stats"].update(state_std=[-1.0] + original["state_std"][1:]))
+    with pytest.raises(InputError, match="stats.state_std = .* is not usable"):
+        ShardDataset(shards, 10)
+    edited(shards, lambda m: m["stats"].update(state_std=original["state_std"],
+                                               action_mean=original["action_mean"][:2]))
+    with pytest.raises(InputError, match="stats.action_mean has 2 values, the layout 5"):
+        load_manifest(shards)
+
+
+def test_a_deleted_shard_record_or_rows_of_no_episode_are_noticed(shards: Path) -> None:
+    name = json.loads((shards / "manifest.json").read_text())["episodes"][0]["shard"]
+    record = (shards / name / "shard.json").read_text()
+    (shards / name / "shard.json").unlink()
+    with pytest.raises(InputError, match=rf"{name}/shard.json: missing \(the manifest lists the shard\)"):
+        verify(shards)
+    (shards / name / "shard.json").write_text(record)
+    assert verify(shards) == []
+    rows = np.load(shards / name / "episodes.npy")
+    rows[0] = 7  # the first row now claims another episode (its file hash is rewritten to match)
+    np.save(shards / name / "episodes.npy", rows)
+    from vidpred_ros.fileio import sha256_file
+    digest = sha256_file(shards / name / "episodes.npy")
+    for path in (shards / "manifest.json", shards / name / "shard.json"):
+        text = json.loads(path.read_text())
+        files = text["files"] if "files" in text else text["shards"][name]["files"]
+        key = "episodes.npy" if "files" in text else f"{name}/episodes.npy"
+        files[key]["sha256"] = digest
+        path.write_text(json.dumps(text))
+    assert any("but episodes.npy puts episode 0 at rows" in p for p in verify(shards))
+
+
+def corrupt_sqlite(bag: Path, topic: str, index: int, offset: int, xor: int) -> None:
+    """Flip bits of one stored message of ``topic`` in place, as a bad disk would (sqlite3 keeps no CRC)."""
+    import sqlite3
+    with sqlite3.connect(next(bag.glob("*.db3"))) as db:
+        topic_id = db.execute("SELECT id FROM topics WHERE name = ?", (topic,)).fetchone()[0]
+        row, data = db.execute("SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp LIMIT 1 OFFSET ?",
+                               (topic_id, index)).fetchone()
+        data = bytearray(data)
+        data[offset] ^= xor
+        db.execute("UPDATE messages SET data = ? WHERE id = ?", (bytes(data), row))
+
+
+def test_flipped_bits_in_a_sqlite3_bag_are_caught_where_they_are_implausible(write_bag) -> None:
+    clean = write_bag("clean", storage="sqlite3")
+    bag = write_bag("flipped", storage="sqlite3")
+    # PoseStamped CDR: 4 encapsulation bytes, stamp (8), frame_id "base_link" (4 + 10, padded to 28), then x.
+    corrupt_sqlite(bag, "/gripper/pose", 30, 28 + 7, 0x40)          # x's exponent: 0.6 -> ~1e+154
+    corrupt_sqlite(bag, "/gripper/pose", 60, 4 + 3, 0x10)           # the stamp's seconds: 2^28 s later
+    corrupt_sqlite(bag, "/camera/image_raw", 20, 4 + 8 + 4 + 4 + 3, 0x01)  # the image height: +2^24 rows
+    episodes, report = read_episodes(bag, OPTIONS)
+    assert report.dropped_messages == {
+        "/gripper/pose": {"an isolated jump (a corrupt value or stamp?)": 2},
+        "/camera/image_raw": {"a size that disagrees with its fields": 1}}
+    reference, _ = read_episodes(clean, OPTIONS)
+    assert len(episodes) == len(reference)
+    for got, want in zip(episodes, reference):  # the dropped pose is interpolated: the same data, nearly
+        np.testing.assert_allclose(got.states, want.states, atol=1e-4)
+    assert read_episodes(clean, OPTIONS)[1].dropped_messages == {}
 
 
 def test_a_failing_later_bag_leaves_a_manifest_of_every_finished_shard(write_bag, tmp_path: Path) -> None:

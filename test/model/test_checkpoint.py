@@ -77,3 +77,21 @@ def test_non_finite_weights_are_refused(tmp_path: Path) -> None:
     save_checkpoint(tmp_path / "nan.safetensors", model)
     with pytest.raises(InputError, match="tensor enc3.weight holds non-finite values"):
         load_model(tmp_path / "nan.safetensors")
+
+
+def test_headers_nested_too_deep_or_too_large_and_weights_of_another_dtype_are_refused(tmp_path: Path) -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16))
+    tensors = {k: v.contiguous() for k, v in model.state_dict().items()}
+    header = json.loads(model.config.to_json())
+    for name, text, message in (
+            ("deep", json.dumps({**header, "state_names": "x"})[:-1] + ', "deep": ' + "[" * 30_000 + "]" * 30_000
+             + "}", "model config nests JSON deeper than 4 levels"),
+            ("large", json.dumps({**header, "padding": "x" * 100_000}), r"model config is \d+ bytes of JSON, over")):
+        path = tmp_path / f"{name}.safetensors"
+        save_file(tensors, str(path), metadata={CONFIG_KEY: text})
+        with pytest.raises(InputError, match=message):
+            load_model(path)
+    doubled = tmp_path / "float64.safetensors"
+    save_file({k: v.double() for k, v in tensors.items()}, str(doubled), metadata={CONFIG_KEY: model.config.to_json()})
+    with pytest.raises(InputError, match=r"tensor \S+ is F64, the model's weights are F32"):
+        load_model(doubled)

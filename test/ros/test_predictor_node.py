@@ -80,7 +80,7 @@ def image_msg(t_ns: int, value: int) -> Image:
 def pose_msg(t_ns: int) -> PoseStamped:
     msg = PoseStamped()
     msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 10**9, t_ns % 10**9
-    msg.pose.position.x, msg.pose.orientation.x = 0.5, 1.0
+    msg.pose.position.x, msg.pose.orientation.x, msg.pose.orientation.w = 0.5, 1.0, 0.0  # pointing down
     return msg
 
 
@@ -173,7 +173,8 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert call(peer, request).success  # the node stayed up
 
 
-@pytest.mark.skipif(ROS2 is None, reason="`ros2 launch` and `ros2 service call` are not on pip: no ros2 command on PATH")
+@pytest.mark.skipif(ROS2 is None, reason="`ros2 launch` and `ros2 service call` are not on pip: no ros2 command "
+                                          "on PATH")
 def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
     env = process_environment(140)
     params = tmp_path / "predictor.yaml"

@@ -1,7 +1,10 @@
-"""The serving core against bad and hostile input: bounded memory and answers, every refusal named,
-and a fuzz test of a thousand bad requests interleaved with valid ones."""
+"""The serving core against bad and hostile input: bounded memory, time and answers, every refusal named,
+every answer finite, and a fuzz test of 1,500 bad requests interleaved with valid ones."""
 
+import dataclasses
 import resource
+import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -10,7 +13,15 @@ import torch
 from vidpred_ros.errors import InputError
 from vidpred_ros.model import ModelConfig, build_model
 from vidpred_ros.serve.context import Context, explicit_context
-from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions, camera_goal, torch_device
+from vidpred_ros.serve.core import (
+    NotFinite,
+    PredictorCore,
+    PredictRequest,
+    RolloutCost,
+    ServeOptions,
+    camera_goal,
+    torch_device,
+)
 from vidpred_ros.serve.costs import Goal
 
 MS = 1_000_000
@@ -98,8 +109,13 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
     pick = lambda values: values[int(rng.integers(len(values)))]  # noqa: E731
     for _ in range(int(rng.integers(1, 3))):
         field = pick(["actions", "num_candidates", "horizon", "return_frames", "return_masks", "goal",
-                      "return_step_costs", "masks_uint8", "goal_pixels", "goal_weights", "goal_image", "size"])
-        if field == "actions":
+                      "return_step_costs", "masks_uint8", "goal_pixels", "goal_weights", "goal_image", "size",
+                      "far", "far"])
+        if field == "far":  # finite, but nothing the model was trained on: float32's largest, 1e30, 2^62
+            far = pick([np.float32(3.4e38), 1e30, -1e30, 2.0 ** 62, 1e4])
+            request.actions = rng.normal(size=n * t * 5).astype(np.int64 if far == 2.0 ** 62 else np.float64)
+            request.actions[int(rng.integers(request.actions.size))] = far
+        elif field == "actions":
             request.actions = pick([None, "abc", [[1, 2], [3]], np.array(["1.0"] * (n * t * 5)),
                                     np.full(n * t * 5, np.nan), np.zeros(n * t * 5 + 1), {"x": 1}, 5.0,
                                     np.full(n * t * 5, np.inf, np.float32)])
@@ -124,7 +140,7 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
     return request
 
 
-def test_a_thousand_bad_requests_get_clean_refusals_and_valid_ones_stay_identical(core: PredictorCore) -> None:
+def test_1500_bad_requests_get_clean_refusals_and_valid_ones_stay_identical(core: PredictorCore) -> None:
     rng = np.random.default_rng(0)
     ctx = context()
     valid = PredictRequest(rng.normal(size=4 * 3 * 5).astype(np.float32), 4, 3, return_masks=True,
@@ -132,7 +148,7 @@ def test_a_thousand_bad_requests_get_clean_refusals_and_valid_ones_stay_identica
     reference = core.predict(ctx, valid)
     refused = accepted = 0
     peak = []
-    for index in range(1200):
+    for index in range(1700):
         if index % 10 == 0:
             again = core.predict(ctx, valid)
             for name in ("frames", "masks", "states", "costs", "step_costs", "pixel_positions"):
@@ -145,5 +161,87 @@ def test_a_thousand_bad_requests_get_clean_refusals_and_valid_ones_stay_identica
         except InputError as error:
             assert str(error) and "\n" not in str(error)
             refused += 1
-    assert refused > 900 and refused + accepted == 1080
+    print(f"fuzz: {refused} refused, {accepted} accepted of {refused + accepted} bad requests")
+    assert refused >= 1500 and refused + accepted == 1530
     assert peak[-1] - peak[5] < 200_000  # kB: no growth once warm
+
+
+def test_actions_and_states_far_outside_the_training_data_are_refused_with_the_range() -> None:
+    pose = ("x", "y", "z", "pitch", "yaw")
+    config = ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2, action_names=pose, state_names=pose,
+                                  action_mean=(0.5, 0.0, 0.1, 1.57, 0.0), action_std=(0.1, 0.1, 0.05, 0.02, 0.02),
+                                  state_mean=(0.5, 0.0, 0.1, 1.57, 0.0), state_std=(0.1, 0.1, 0.05, 0.02, 0.02))
+    core = PredictorCore(build_model(config), ServeOptions(chunk_size=8))
+    ctx = dataclasses.replace(context(), states=np.tile(np.float32(config.state_mean), (2, 1)),
+                              actions=np.float32(config.action_mean)[None])
+    good = np.tile(np.float32(config.action_mean), 3)
+    assert core.predict(ctx, PredictRequest(good, 3, 1)).states.shape == (3, 1, 5)
+    for far in (np.float32(3.4e38), 1e30, -1e30):
+        actions = good.astype(np.float64)
+        actions[5] = far
+        with pytest.raises(InputError, match=r"actions\[1, 0, 0\] \(x\) = .* is far outside what the model was "
+                                             r"trained on: .* standard deviations from the mean 0.5; accepted -9.5 "
+                                             r"to 10.5 \(max_input_deviation=100\)"):
+            core.predict(ctx, PredictRequest(actions, 3, 1))
+    with pytest.raises(InputError, match=r"actions\[0, 0, 0\] \(x\) = 4.61169e\+18 is far outside"):
+        core.predict(ctx, PredictRequest(np.array([2 ** 62, 0, 0, 2, 0] * 3, dtype=np.int64), 3, 1))
+    with pytest.raises(InputError, match=r"actions\[2\] is 1e\+300 \(it overflows float32\)"):
+        core.predict(ctx, PredictRequest(np.array([0.5, 0.0, 1e300, 1.57, 0.0] * 3), 3, 1))
+    millimetres = dataclasses.replace(ctx, states=ctx.states * np.float32([1000, 1000, 1000, 1, 1]))
+    with pytest.raises(InputError, match=r"context states\[0, 0\] \(x\) = 500 is far outside .* accepted -9.5 to 10.5"):
+        core.predict(millimetres, PredictRequest(good, 3, 1))
+
+
+def test_a_model_whose_answer_is_not_finite_refuses_to_serve_and_no_such_answer_is_sent() -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.mul_(1e30)
+    with pytest.raises(InputError, match=r"the model answers its own warm-up .* with non-finite (states|frames)"):
+        PredictorCore(model, ServeOptions(chunk_size=4)).warm_up()
+
+    core = PredictorCore(build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2)),
+                         ServeOptions(chunk_size=2))
+    imagine = core.model.imagine
+
+    def poisoned(*args, **kwargs):  # a candidate whose states overflow, as an unstable model's would
+        prediction = imagine(*args, **kwargs)
+        prediction.states[-1, -1, 0] = float("inf")
+        return prediction
+    core.model.imagine = poisoned
+    with pytest.raises(NotFinite, match=r"non-finite states \(candidate 1\): the model's answer is not a number"):
+        core.predict(context(), PredictRequest(np.zeros(3 * 2 * 5, np.float32), 3, 2))
+
+
+def test_a_time_budget_refuses_before_work_and_stops_between_chunks() -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    core = PredictorCore(model, ServeOptions(chunk_size=4, max_request_seconds=0.5, max_candidate_steps=10**6))
+    core.warm_up()
+    assert core.cost.per_step > 0 and core.cost.per_pixel_step >= 0
+    n = int(2 / core.cost.per_step) + 1  # ~2 s of work
+    start = time.perf_counter()
+    with pytest.raises(InputError, match=rf"the request would take ~\d+\.\d s \({n} x 1 candidate-steps at .* ms on "
+                                         r"this machine\), over max_request_seconds=0.5"):
+        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
+    assert time.perf_counter() - start < 0.2  # refused before any work
+    core.cost = RolloutCost(per_step=1e-9)  # a machine slower than measured
+    with pytest.raises(InputError, match=r"stopped after 0\.\d s with \d+ of \d+ candidates imagined: over "
+                                         r"max_request_seconds=0.5"):
+        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
+    small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
+    assert small.states.shape == (8, 1, 5)
+
+
+def test_sizes_are_checked_before_the_actions_are_copied(core: PredictorCore) -> None:
+    actions = np.zeros(200 * 5, np.float64)  # an answer over the limit: refused without a copy of the actions
+    big = np.zeros((5_000_000,), np.float64)
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError, match="the answer would be"):
+            core.validate(PredictRequest(actions, 200, 1, return_masks=True))
+        with pytest.raises(InputError, match="actions has 5000000 values"):
+            core.validate(PredictRequest(big, 4, 1))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000, peak  # bytes: far below the 40 MB array

@@ -68,6 +68,11 @@ def test_short_gaps_are_bridged_and_long_ones_named() -> None:
 def test_context_errors_name_the_problem() -> None:
     with pytest.raises(InputError, match="no context yet: received 0 image"):
         ContextBuffer(SIM, 2, 16, 100 * MS, Window(20 * MS, 200 * MS)).context(0, 10**9)
+    sloppy = ContextBuffer(SIM, 2, 16, 100 * MS, Window(20 * MS, 200 * MS))
+    sloppy.streams.add_pose(SIM.state.topic, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 1.0]))
+    with pytest.raises(InputError, match=r"0 state message\(s\) \(/gripper/pose\), left out /gripper/pose: 1 not a "
+                                         r"unit quaternion"):
+        sloppy.context(0, 10**9)
     with pytest.raises(InputError, match="context is stale: the newest image is 2.00 s old"):
         buffer_with().context(now_ns=3000 * MS, max_age_ns=500 * MS)
     slow = buffer_with(camera_hz=4.0)

@@ -361,7 +361,7 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
         load_model(assets.model_path(o.checkpoint))
     config = model.config
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
-    core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8))
+    core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8, max_request_seconds=1e9))
     core.warm_up()
     moves, commanded, score = planning_context(core)
     rows = []

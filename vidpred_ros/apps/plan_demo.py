@@ -198,7 +198,8 @@ def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOp
     checkpoint = assets.model_path(checkpoint)
     start = time.perf_counter()
     fields = {f.name: getattr(runtime, f.name) for f in dataclasses.fields(RuntimeOptions)}
-    core = PredictorCore(load_model(checkpoint), ServeOptions(**fields, max_candidate_steps=10**7))
+    core = PredictorCore(load_model(checkpoint), ServeOptions(**fields, max_candidate_steps=10**7,
+                                                              max_request_seconds=1e9))
     loop = ClosedLoop(core, options)
     task_options = PushTaskOptions(objects=options.objects)
     trials: list[Trial] = []

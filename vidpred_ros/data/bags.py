@@ -32,7 +32,7 @@ from vidpred_ros.data.cdr import header_stamp_ns, image_fields, pose_stamped
 from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, RobotMapping
-from vidpred_ros.data.streams import RobotStreams
+from vidpred_ros.data.streams import RobotStreams, isolated_jumps
 from vidpred_ros.data.sync import (
     bridge_option,
     complete_runs,
@@ -43,7 +43,7 @@ from vidpred_ros.data.sync import (
 )
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb, message_to_rgb
+from vidpred_ros.messages import ENCODINGS, image_to_rgb, message_to_rgb
 from vidpred_ros.options import check, option, settings
 from vidpred_ros.typed_json import dump
 
@@ -171,21 +171,27 @@ class _CameraFrames:
     their index among the kept messages is their place in the camera topic.
     """
 
-    def __init__(self, bag: Path, topic: str, msgtype: str, size: int, dropped: dict[str, int]):
-        self.bag, self.topic, self.size, self.dropped = bag, topic, size, dropped
+    def __init__(self, bag: Path, topic: str, msgtype: str, size: int, streams: RobotStreams):
+        self.bag, self.topic, self.size, self.streams = bag, topic, size, streams
         self.compressed = msgtype == "sensor_msgs/msg/CompressedImage"
         self.headers: list[int] = []
         self.received: list[int] = []
         self.frames: list[np.ndarray | InputError] = []  # raw images: one per kept message
+        self.positions: list[int] = []  # compressed images: each kept message's place in the camera topic
 
     def add(self, timestamp: int, raw: bytes) -> None:
         if self.compressed:
+            self.positions.append(len(self.positions))
             self.headers.append(header_stamp_ns(raw))
             self.received.append(timestamp)
             return
         image = image_fields(raw)
         if image.width == 0 or image.height == 0:
-            self.dropped[self.topic] = self.dropped.get(self.topic, 0) + 1
+            self.streams.drop(self.topic, "no pixels")
+            return
+        channels, depth, _ = ENCODINGS.get(image.encoding, (0, 0, False))
+        if len(image.data) != image.step * image.height or image.step < image.width * channels * depth:
+            self.streams.drop(self.topic, "a size that disagrees with its fields")
             return
         self.headers.append(image.stamp_ns)
         self.received.append(timestamp)
@@ -194,10 +200,23 @@ class _CameraFrames:
         except InputError as error:
             self.frames.append(error)
 
+    def drop_isolated_jumps(self) -> None:
+        """Leave out the images whose header stamp jumps far from both neighbours' and back (``streams``)."""
+        bad = isolated_jumps(np.array(self.headers, np.float64)[:, None])
+        if bad.any():
+            keep = np.flatnonzero(~bad)
+            self.headers, self.received = [self.headers[i] for i in keep], [self.received[i] for i in keep]
+            if not self.compressed:
+                self.frames = [self.frames[i] for i in keep]
+            else:  # their place in the topic is what a second pass finds them by
+                self.positions = [self.positions[i] for i in keep]
+            self.streams.drop(self.topic, "an isolated jump (a corrupt value or stamp?)", int(bad.sum()))
+
     def select(self, reader: AnyReader, connections: list, picks: list[np.ndarray]) -> list[np.ndarray]:
         """(len(p), size, size, 3) frames for each array p of indices into the kept messages."""
         if self.compressed:
-            chosen = self._decode(reader, connections, {int(i) for p in picks for i in p})
+            decoded = self._decode(reader, connections, {self.positions[int(i)] for p in picks for i in p})
+            chosen = {int(i): decoded[self.positions[int(i)]] for p in picks for i in p}
         else:
             chosen = {i: self.frames[i] for p in picks for i in p}
         for frame in chosen.values():
@@ -249,7 +268,7 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
             raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
                              f"expected {EVENT_TYPE}")
 
-        frames = _CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams.dropped)
+        frames = _CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams)
         event_ids = {c.id for c in event_connections}
         received_events = []
         for connection, timestamp, raw in _messages(reader, camera + stream_connections + event_connections):
@@ -264,6 +283,8 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
                     streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
             except InputError as error:
                 raise InputError(f"bag {bag}: topic {connection.topic!r} at {timestamp} ns: {error}") from None
+        streams.drop_isolated_jumps()
+        frames.drop_isolated_jumps()
         image_stamps, image_receive = np.array(frames.headers, np.int64), np.array(frames.received, np.int64)
         if image_stamps.size == 0:
             raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no messages")

@@ -155,7 +155,9 @@ class SourceReport:
     images_in_bag: int
     dropped_grid_points: int = 0
     segment: str | None = None     # the segmentation used (bags)
-    dropped_messages: dict[str, int] | None = None   # by topic: not finite, not a rotation, no pixels
+    #: By topic and reason: not finite, not a unit quaternion, no pixels, a size that disagrees with the image's
+    #: fields, an isolated jump of a value or stamp (what a flipped bit makes of a recorded number).
+    dropped_messages: dict[str, dict[str, int]] | None = None
     seconds: float = 0.0
 
 

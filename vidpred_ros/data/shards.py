@@ -131,7 +131,7 @@ def load_manifest(out: Path) -> ShardManifest:
     manifest = typed_json.load(ShardManifest, raw, str(path))
     broken = [p for p in structure_problems(Path(out), manifest) if "does not list (a stale" not in p]
     if broken:
-        raise InputError(f"{path}: {broken[0]}" + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""))
+        raise InputError(broken[0] + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""))  # each names its file
     return manifest
 
 
@@ -157,14 +157,86 @@ def structure_problems(out: Path, manifest: ShardManifest) -> list[str]:
         if episode.start < 0 or episode.length < 1 or episode.start + episode.length > length:
             problems.append(f"{out / MANIFEST}: episodes[{index}] spans rows [{episode.start}, "
                             f"{episode.start + episode.length}) of {episode.shard}, which has {length}")
+    for name in manifest.shards:  # the episodes of one shard are disjoint row ranges
+        spans = sorted((e.start, e.start + e.length, i) for i, e in enumerate(manifest.episodes) if e.shard == name)
+        for (_, end, first), (start, _, second) in zip(spans, spans[1:]):
+            if start < end:
+                problems.append(f"{out / MANIFEST}: episodes[{first}] and episodes[{second}] overlap in rows "
+                                f"[{start}, {end}) of {name}")
+    problems += stats_problems(out / MANIFEST, manifest)
     on_disk = {p.parent.name for p in Path(out).glob(f"*/{SHARD_RECORD}") if not p.parent.name.startswith(".")}
     for name in sorted(on_disk - set(manifest.shards)):
         problems.append(f"{out / name}: a finished shard the manifest does not list (a stale manifest?)")
+    for name in sorted(set(manifest.shards) - on_disk):
+        problems.append(f"{out / name / SHARD_RECORD}: missing (the manifest lists the shard)")
+    return problems
+
+
+def stats_problems(where: Path, manifest: ShardManifest) -> list[str]:
+    """Statistics a trainer cannot normalise by: of the wrong length, not finite, or negative spreads."""
+    problems = []
+    dims = {"state": len(manifest.meta.state_fields), "action": len(manifest.meta.action_fields)}
+    for prefix, dim in dims.items():
+        for kind in ("mean", "std"):
+            values = np.asarray(getattr(manifest.stats, f"{prefix}_{kind}"), dtype=np.float64)
+            if values.shape != (dim,):
+                problems.append(f"{where}: stats.{prefix}_{kind} has {values.size} values, the layout {dim}")
+            elif not np.all(np.isfinite(values)) or (kind == "std" and np.any(values < 0)):
+                problems.append(f"{where}: stats.{prefix}_{kind} = {values.tolist()} is not usable (not finite, "
+                                f"or a negative spread)")
+    return problems
+
+
+def content_problems(out: Path, manifest: ShardManifest) -> list[str]:
+    """What the arrays themselves say against the manifest and the shard records: every shard record agrees
+    with the manifest, each episode's rows carry its index in episodes.npy and together cover the arrays, and
+    the statistics are those of the arrays."""
+    problems = []
+    states, actions = [], []
+    for name, shard in manifest.shards.items():
+        listed = [e for e in manifest.episodes if e.shard == name]
+        try:
+            record = typed_json.load(ShardRecord, _read_json(out / name / SHARD_RECORD), str(out / name / SHARD_RECORD))
+        except (InputError, OSError) as error:
+            problems.append(str(error))
+            continue
+        if [(e.start, e.length) for e in record.episodes] != [(e.start, e.length) for e in listed]:
+            problems.append(f"{out / name / SHARD_RECORD}: its episodes {[(e.start, e.length) for e in record.episodes]}"
+                            f"[:8] are not the manifest's {[(e.start, e.length) for e in listed][:8]}")
+        if {f"{name}/{f}": entry for f, entry in record.files.items()} != shard.files:
+            problems.append(f"{out / name / SHARD_RECORD}: its files' hashes are not the manifest's")
+        try:
+            rows = np.load(out / name / "episodes.npy", allow_pickle=False)
+            states.append(np.load(out / name / "states.npy", allow_pickle=False))
+            actions.append(np.load(out / name / "actions.npy", allow_pickle=False))
+        except (OSError, ValueError) as error:
+            problems.append(f"{out / name}: {error}")
+            continue
+        covered = np.zeros(len(rows), dtype=bool)
+        for index, episode in enumerate(record.episodes):
+            span = rows[episode.start:episode.start + episode.length]
+            if span.size != episode.length or np.any(span != index):
+                problems.append(f"{out / name}: episode {index} is rows [{episode.start}, "
+                                f"{episode.start + episode.length}), but episodes.npy puts episode {index} at rows "
+                                f"{np.flatnonzero(rows == index)[[0, -1]].tolist() if np.any(rows == index) else []}")
+            covered[episode.start:episode.start + episode.length] = True
+        if not covered.all():
+            problems.append(f"{out / name}: {int((~covered).sum())} rows belong to no episode")
+    if states and not problems:
+        states, actions = np.concatenate(states), np.concatenate(actions)
+        stats = manifest.stats
+        for label, data, mean, std in (("state", states, stats.state_mean, stats.state_std),
+                                       ("action", actions, stats.action_mean, stats.action_std)):
+            if not (np.allclose(data.mean(0), mean, rtol=1e-5, atol=1e-7) and
+                    np.allclose(data.std(0), std, rtol=1e-5, atol=1e-7)):
+                problems.append(f"{out / MANIFEST}: stats.{label}_mean/std are not those of the shards' {label}s "
+                                f"(mean {np.round(data.mean(0), 6).tolist()}, std {np.round(data.std(0), 6).tolist()})")
     return problems
 
 
 def verify(out: Path) -> list[str]:
-    """Every problem found: structure, missing files, hash, shape or dtype mismatches. Empty when all is well."""
+    """Every problem found: structure, missing files, hash, shape or dtype mismatches, then (where the files are
+    whole) what their contents say against the manifest and shard records. Empty when all is well."""
     out = Path(out)
     manifest = load_manifest(out)
     problems = structure_problems(out, manifest)
@@ -183,7 +255,7 @@ def verify(out: Path) -> list[str]:
             if tuple(array.shape) != expected.shape or str(array.dtype) != expected.dtype:
                 problems.append(f"{path}: shape {list(array.shape)} dtype {array.dtype}, manifest says "
                                 f"{list(expected.shape)} {expected.dtype}")
-    return problems
+    return problems or content_problems(out, manifest)
 
 
 def load_episode(out: Path, index: int) -> Episode:

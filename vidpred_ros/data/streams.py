@@ -51,6 +51,23 @@ class _Samples:
         return len(self.rows)
 
 
+def isolated_jumps(values: np.ndarray, factor: float = 50.0) -> np.ndarray:
+    """Rows (of a series in recorded order) that leave both neighbours by more than ``factor`` times the
+    series' usual step, while the neighbours agree with each other: isolated spikes. A component's usual
+    step is its median step, at least a thousandth of its typical magnitude (a stream at rest steps by 0)."""
+    values = np.asarray(values, dtype=np.float64)
+    bad = np.zeros(len(values), dtype=bool)
+    if len(values) < 3:
+        return bad
+    steps = np.abs(np.diff(values, axis=0))
+    scale = np.maximum(np.median(steps, axis=0), 1e-3 * np.maximum(1.0, np.median(np.abs(values), axis=0)))
+    left, right = steps[:-1], steps[1:]
+    across = np.abs(values[2:] - values[:-2])
+    spike = (left > factor * scale) & (right > factor * scale) & (across < 0.25 * np.minimum(left, right))
+    bad[1:-1] = spike.any(axis=1)
+    return bad
+
+
 class RobotStreams:
     """Feed it messages by topic (``add``); sample state and action vectors at grid times."""
 
@@ -59,15 +76,33 @@ class RobotStreams:
         self.samples: dict[str, _Samples] = {}
         self.tf_dynamic: dict[tuple[str, str], _Samples] = {}
         self.tree = TransformTree()
-        #: Messages left out, by topic: non-finite values or orientations that are not rotations.
-        self.dropped: dict[str, int] = {}
+        #: Messages left out, by topic and reason (``drop``).
+        self.dropped: dict[str, dict[str, int]] = {}
+
+    def drop(self, topic: str, reason: str, count: int = 1) -> None:
+        reasons = self.dropped.setdefault(topic, {})
+        reasons[reason] = reasons.get(reason, 0) + count
 
     def _usable(self, topic: str, row: np.ndarray, pose: bool) -> bool:
-        """Finite values and, for a pose, a quaternion of non-zero length; else counted as dropped."""
-        ok = bool(np.isfinite(row).all()) and (not pose or float(row[3:7] @ row[3:7]) > 1e-12)
-        if not ok:
-            self.dropped[topic] = self.dropped.get(topic, 0) + 1
-        return ok
+        """Finite values and, for a pose, a unit quaternion (within 1 %); else counted as dropped."""
+        if not np.isfinite(row).all():
+            self.drop(topic, "not finite")
+            return False
+        if pose and abs(float(np.sqrt(row[3:7] @ row[3:7])) - 1.0) > 0.01:
+            self.drop(topic, "not a unit quaternion")
+            return False
+        return True
+
+    def drop_isolated_jumps(self) -> None:
+        """Leave out the samples whose values or stamps jump far from both neighbours and back: what a
+        flipped bit makes of a recorded value, which a bag without checksums (sqlite3) cannot tell."""
+        for name, samples in [*self.samples.items(), *(("/tf", s) for s in self.tf_dynamic.values())]:
+            stamps, rows = samples.arrays()
+            bad = isolated_jumps(rows) | isolated_jumps(stamps[:, None].astype(np.float64))
+            if bad.any():
+                samples.rows = deque(row for row, keep in zip(samples.rows, ~bad) if keep)
+                samples._arrays = None
+                self.drop(name, "an isolated jump (a corrupt value or stamp?)", int(bad.sum()))
 
     def topics(self) -> dict[str, str]:
         """Topic -> message type of every state and action stream the mapping reads."""

@@ -17,6 +17,9 @@ from vidpred_ros.fileio import atomic_write
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 
+#: How safetensors names the dtypes a model's state dict holds.
+SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float16: "F16", torch.bfloat16: "BF16", torch.float64: "F64",
+                      torch.int64: "I64", torch.int32: "I32", torch.uint8: "U8", torch.bool: "BOOL"}
 CONFIG_KEY = "vidpred_config"
 FORMAT_KEY = "vidpred_format"
 FORMAT_VERSION = "1"
@@ -44,8 +47,8 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predicto
     """Rebuild the model a checkpoint describes and load its weights, in eval mode.
 
     Nothing is allocated before the header is checked: the config against its schema and bounds, and
-    the shapes the file declares against those the config needs (computed on PyTorch's meta device,
-    which allocates no memory). Weights that are not all finite are refused.
+    the shapes and dtypes the file declares against those the config needs (computed on PyTorch's meta
+    device, which allocates no memory). Weights that are not all finite are refused.
     """
     metadata = read_metadata(path)
     if CONFIG_KEY not in metadata:
@@ -55,16 +58,22 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predicto
     except InputError as error:
         raise InputError(f"checkpoint {path}: {error}") from error
     with torch.device("meta"):
-        expected = {name: tuple(t.shape) for name, t in build_model(config).state_dict().items()}
+        expected = {name: (tuple(t.shape), SAFETENSORS_DTYPES[t.dtype])
+                    for name, t in build_model(config).state_dict().items()}
     with safe_open(str(path), framework="pt") as handle:
-        declared = {name: tuple(handle.get_slice(name).get_shape()) for name in handle.keys()}
+        declared = {name: (tuple(handle.get_slice(name).get_shape()), handle.get_slice(name).get_dtype())
+                    for name in handle.keys()}
     missing, unexpected = sorted(set(expected) - set(declared)), sorted(set(declared) - set(expected))
     if missing or unexpected:
         raise InputError(f"checkpoint {path} does not match its config: missing {missing[:5]}, "
                          f"unexpected {unexpected[:5]}")
-    for name, shape in declared.items():
-        if shape != expected[name]:
-            raise InputError(f"checkpoint {path}: tensor {name} has shape {shape}, the config needs {expected[name]}")
+    for name, (shape, dtype) in declared.items():
+        if shape != expected[name][0]:
+            raise InputError(f"checkpoint {path}: tensor {name} has shape {shape}, the config needs "
+                             f"{expected[name][0]}")
+        if dtype != expected[name][1]:
+            raise InputError(f"checkpoint {path}: tensor {name} is {dtype}, the model's weights are "
+                             f"{expected[name][1]} (a file of another precision is not this format)")
     tensors = load_file(str(path))
     for name, tensor in tensors.items():
         if tensor.is_floating_point() and not torch.isfinite(tensor).all():

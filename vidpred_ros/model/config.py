@@ -50,6 +50,8 @@ UPSAMPLING = ("resize", "transposed")
 LIMITS = {"image_size": 512, "image_channels": 4, "state_dim": 256, "action_dim": 256, "num_transforms": 64,
           "kernel_size": 15, "stp_hidden": 4096, "context_frames": 32}
 MAX_WIDTH = 1024
+#: A model config is a flat object of a few dozen fields: a header far larger is not one.
+MAX_CONFIG_BYTES = 64 * 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None}
@@ -191,10 +193,7 @@ class ModelConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "ModelConfig":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as error:
-            raise InputError(f"model config is not valid JSON: {error}") from error
+        data = typed_json.parse(text, "model config", max_bytes=MAX_CONFIG_BYTES, max_depth=4)
         if not isinstance(data, dict):
             raise InputError(f"model config must be a JSON object, got {type(data).__name__}")
         return cls.from_dict(data)

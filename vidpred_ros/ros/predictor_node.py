@@ -193,7 +193,8 @@ class PredictorNode(Node):
             goal = CameraGoal.parse(np.asarray(request.designated_pixels, np.float32),
                                     np.asarray(request.goal_pixels, np.float32),
                                     image_to_rgb(request.goal_image) if request.goal_image.height else None,
-                                    np.asarray(request.step_weights, np.float32), self.core.options.max_designated_pixels)
+                                    np.asarray(request.step_weights, np.float32),
+                                    self.core.options.max_designated_pixels)
             predict = PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks,

@@ -134,9 +134,12 @@ class ContextBuffer:
     def _context(self, now_ns: int, max_age_ns: int) -> Context:
         state = self.streams.mapping.state
         if not self.images or self.streams.count(state) == 0:
+            dropped = "; ".join(f"{topic}: {count} {reason}" for topic, reasons in self.streams.dropped.items()
+                                for reason, count in reasons.items())
             raise InputError(f"no context yet: received {len(self.images)} image(s) and "
-                             f"{self.streams.count(state)} state message(s) ({state.describe()}); "
-                             f"is the camera publishing and the robot mapping right?")
+                             f"{self.streams.count(state)} state message(s) ({state.describe()})"
+                             + (f", left out {dropped}" if dropped else "")
+                             + "; is the camera publishing and the robot mapping right?")
         ordered = sorted(self.images, key=lambda item: item[0])
         stamps = np.array([s for s, _ in ordered], dtype=np.int64)
         fresh = stamps[stamps >= now_ns - max_age_ns][::-1][:ANCHORS_TRIED]

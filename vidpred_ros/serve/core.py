@@ -69,6 +69,24 @@ class PredictResult:
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
+@dataclass
+class RolloutCost:
+    """Seconds a rollout takes on this machine, measured: per candidate-step, and per designated pixel and
+    candidate-step. Calibrated at warm-up, then kept near what requests really take (the machine's load)."""
+
+    per_step: float = 0.0
+    per_pixel_step: float = 0.0
+
+    def estimate(self, candidates: int, horizon: int, pixels: int) -> float:
+        return candidates * horizon * (self.per_step + pixels * self.per_pixel_step)
+
+    def update(self, candidates: int, horizon: int, pixels: int, seconds: float) -> None:
+        predicted = self.estimate(candidates, horizon, pixels)
+        if predicted > 0 and seconds > 0:
+            factor = float(np.clip((seconds / predicted) ** 0.3, 0.5, 2.0))  # a third of the way per request
+            self.per_step, self.per_pixel_step = self.per_step * factor, self.per_pixel_step * factor
+
+
 @dataclass(frozen=True)
 class RuntimeOptions:
     """How rollouts run: shared by the node (``ServeOptions``), plan-demo and bench-plan."""
@@ -108,6 +126,13 @@ class ServeOptions(RuntimeOptions):
                                      low=1024)
     max_work_bytes: int = option(2**30, "memory for one chunk's pixel maps as they move (three copies a "
                                         "step); chunks shrink to fit", low=2**20)
+    max_input_deviation: float = option(100.0, "farthest a context state or an action may lie from the training "
+                                               "data's mean, in its standard deviations; farther is refused",
+                                        above=0.0)
+    max_request_seconds: float = option(30.0, "time budget of one request: refused beforehand when the measured "
+                                              "cost per candidate-step and designated pixel says it would take "
+                                              "longer, stopped between chunks when it does (the shipped model's "
+                                              "largest CEM step takes ~3 s on a 2-core CPU)", above=0.0)
 
     @property
     def window(self) -> Window:
@@ -118,8 +143,9 @@ class ServeOptions(RuntimeOptions):
         return self.window.bridge_ns
 
 
-def numbers(name: str, values, ndim: int | None = None) -> np.ndarray:
-    """``values`` as a float64 array, or InputError naming ``name`` (strings, objects and ragged lists refused)."""
+def numbers(name: str, values, ndim: int | None = None, dtype=np.float64) -> np.ndarray:
+    """``values`` as a ``dtype`` array, or InputError naming ``name`` (strings, objects and ragged lists refused;
+    every value finite, also once in ``dtype``)."""
     try:
         array = np.asarray(values)
     except (TypeError, ValueError) as error:
@@ -128,11 +154,32 @@ def numbers(name: str, values, ndim: int | None = None) -> np.ndarray:
         raise InputError(f"{name} must hold numbers, got {array.dtype} values")
     if ndim is not None and array.ndim != ndim:
         raise InputError(f"{name} must have {ndim} dimension(s), got shape {array.shape}")
-    array = array.astype(np.float64)
-    if not np.all(np.isfinite(array)):
-        bad = int(np.flatnonzero(~np.isfinite(array.reshape(-1)))[0])
-        raise InputError(f"{name}[{bad}] is {array.reshape(-1)[bad]}: every value must be finite")
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, naming the value
+        original, array = array, array.astype(dtype, copy=False)
+    finite = np.isfinite(array)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite.reshape(-1))[0])
+        value = original.reshape(-1)[bad]
+        why = f" (it overflows {np.dtype(dtype).name})" if np.isfinite(value) else ""
+        raise InputError(f"{name}[{bad}] is {value}{why}: every value must be finite")
     return array
+
+
+def check_range(name: str, values: np.ndarray, mean: tuple[float, ...], std: tuple[float, ...],
+                names: tuple[str, ...], deviations: float) -> None:
+    """InputError for the first value (last axis: the vector) farther than ``deviations`` standard deviations
+    from the training data's mean, naming the index, the component and the accepted range."""
+    mean_, std_ = np.asarray(mean, np.float64), np.asarray(std, np.float64)
+    far = np.abs((values - mean_) / std_) > deviations
+    if far.any():
+        index = np.unravel_index(int(np.flatnonzero(far)[0]), values.shape)
+        k = index[-1]
+        what = f" ({names[k]})" if names else ""
+        low, high = mean_[k] - deviations * std_[k], mean_[k] + deviations * std_[k]
+        raise InputError(f"{name}{list(map(int, index))}{what} = {float(values[index]):.6g} is far outside what the "
+                         f"model was trained on: {abs(float(values[index]) - mean_[k]) / std_[k]:.3g} standard "
+                         f"deviations from the mean {mean_[k]:.4g}; accepted {low:.4g} to {high:.4g} "
+                         f"(max_input_deviation={deviations:g})")
 
 
 def integer(name: str, value, low: int, high: int) -> int:
@@ -246,6 +293,7 @@ class PredictorCore:
         if self.device.type == "cpu":
             retain_freed_memory()
         self.model = model.to(self.device).eval()
+        self.cost = RolloutCost()  # measured by warm_up; until then nothing is refused for its time
         self.compiled = options.compile and hasattr(self.model, "_step")
         if self.compiled:
             import torch._inductor.config as inductor
@@ -262,24 +310,40 @@ class PredictorCore:
         return self.model.config
 
     def warm_up(self) -> float:
-        """One small rollout so the first real request does not pay for lazy initialisation."""
+        """Small rollouts from the training data's mean state and actions, so that the first real request
+        does not pay for lazy initialisation: they measure the cost per candidate-step and designated pixel
+        (``cost``), and a model whose answer is not finite even there is refused."""
         c = self.config
         k, s = c.context_frames, c.image_size
-        context = Context(np.zeros((k, s, s, 3), np.uint8), np.zeros((k, c.state_dim), np.float32),
-                          np.zeros((k - 1, c.action_dim), np.float32), 0, 0.0, (s, s))
+        context = Context(np.full((k, s, s, 3), 128, np.uint8), np.tile(np.float32(c.state_mean), (k, 1)),
+                          np.tile(np.float32(c.action_mean), (k - 1, 1)), 0, 0.0, (s, s))
+        n = min(self.options.chunk_size, 16)
+        actions = np.tile(np.float32(c.action_mean), n * 2)
+        pixels = min(4, self.options.max_designated_pixels)
+        goal = Goal(np.full((pixels, 2), (s - 1) / 2, np.float32), np.zeros((pixels, 2), np.float32))
         start = time.perf_counter()
-        request = PredictRequest(np.zeros(2 * c.action_dim, np.float32), 2, 1)
         try:
-            self.predict(context, request)
-        except InputError:
-            raise
-        except Exception as error:  # a compiler that fails on this machine: serve eagerly
-            if not self.compiled:
+            try:
+                self.predict(context, PredictRequest(actions, n, 2))
+            except InputError:
                 raise
-            self.warn(f"torch.compile failed ({type(error).__name__}: {error}); serving eagerly")
-            self.model._step, self.compiled = self._eager_step, False
-            self.predict(context, request)
-        return time.perf_counter() - start
+            except Exception as error:  # a compiler that fails on this machine: serve eagerly
+                if not self.compiled:
+                    raise
+                self.warn(f"torch.compile failed ({type(error).__name__}: {error}); serving eagerly")
+                self.model._step, self.compiled = self._eager_step, False
+                self.predict(context, PredictRequest(actions, n, 2))
+            plain = time.perf_counter()
+            self.predict(context, PredictRequest(actions, n, 2))
+            with_pixels = time.perf_counter()
+            self.predict(context, PredictRequest(actions, n, 2, return_frames=False, goal=goal))
+            end = time.perf_counter()
+        except NotFinite as error:
+            raise InputError(f"the model answers its own warm-up (the training data's mean state and actions) "
+                             f"with {error}: refusing to serve it") from None
+        self.cost = RolloutCost(per_step=(with_pixels - plain) / (n * 2),
+                                per_pixel_step=max(0.0, (end - with_pixels) - (with_pixels - plain)) / (n * 2 * pixels))
+        return end - start
 
     def response_bytes(self, request: PredictRequest, n: int, t: int) -> int:
         c = self.config
@@ -293,10 +357,11 @@ class PredictorCore:
         return size
 
     def validate(self, request: PredictRequest) -> np.ndarray:
-        """The candidates as (N, T, A) float32, or InputError naming the field and value."""
+        """The candidates as (N, T, A) float32, or InputError naming the field and value. Sizes, the answer's
+        bytes and the time budget are checked before the actions are copied or converted."""
         if not isinstance(request, PredictRequest):
             raise InputError(f"a request must be a PredictRequest, got {type(request).__name__}")
-        limit, a = self.options.max_candidate_steps, self.config.action_dim
+        limit, c, options = self.options.max_candidate_steps, self.config, self.options
         n = integer("num_candidates", request.num_candidates, 1, limit)
         t = integer("horizon", request.horizon, 1, limit)
         for name in ("return_frames", "return_masks", "return_step_costs", "masks_uint8"):
@@ -304,21 +369,34 @@ class PredictorCore:
         if n * t > limit:
             raise InputError(f"num_candidates x horizon = {n} x {t} = {n * t} exceeds the limit "
                              f"max_candidate_steps={limit}")
-        actions = numbers("actions", request.actions).reshape(-1)
-        if actions.size != n * t * a:
-            raise InputError(f"actions has {actions.size} values; num_candidates x horizon x action_dim = "
-                             f"{n} x {t} x {a} = {n * t * a}")
         goal = request.goal
         if goal is not None:
             if not isinstance(goal, Goal):
                 raise InputError(f"goal must be a Goal, got {type(goal).__name__}")
-            goal.validate(self.config.image_size, t, self.options.max_designated_pixels)
+            goal.validate(c.image_size, t, options.max_designated_pixels)
         size = self.response_bytes(request, n, t)
-        if size > self.options.max_response_bytes:
+        if size > options.max_response_bytes:
             raise InputError(f"the answer would be {size / 2**20:.1f} MiB (frames, masks, states), over "
-                             f"max_response_bytes={self.options.max_response_bytes / 2**20:.1f} MiB; ask for fewer "
+                             f"max_response_bytes={options.max_response_bytes / 2**20:.1f} MiB; ask for fewer "
                              f"candidates or steps, no frames, or masks_uint8")
-        return actions.astype(np.float32).reshape(n, t, a)
+        pixels = len(goal.designated_pixels) if goal is not None and goal.uses_pixels else 0
+        estimate = self.cost.estimate(n, t, pixels)
+        if estimate > options.max_request_seconds:
+            raise InputError(f"the request would take ~{estimate:.1f} s ({n} x {t} candidate-steps at "
+                             f"{self.cost.per_step * 1e3:.2f} ms" + (f", {pixels} designated pixels at "
+                                                                    f"{self.cost.per_pixel_step * 1e3:.2f} ms each"
+                                                                    if pixels else "")
+                             + f" on this machine), over max_request_seconds={options.max_request_seconds:g}; "
+                               f"ask for fewer candidates, steps or pixels")
+        # An array is counted as it is; anything else (lists, scalars) is converted first.
+        actions = request.actions if isinstance(request.actions, np.ndarray) else \
+            numbers("actions", request.actions, dtype=np.float32)
+        if actions.size != n * t * c.action_dim:
+            raise InputError(f"actions has {actions.size} values; num_candidates x horizon x action_dim "
+                             f"= {n} x {t} x {c.action_dim} = {n * t * c.action_dim}")
+        actions = numbers("actions", actions, dtype=np.float32).reshape(n, t, c.action_dim)
+        check_range("actions", actions, c.action_mean, c.action_std, c.action_names, options.max_input_deviation)
+        return actions
 
     def check_context(self, context: Context) -> None:
         c = self.config
@@ -329,11 +407,13 @@ class PredictorCore:
         if not isinstance(frames, np.ndarray) or frames.shape != (k, s, s, 3) or frames.dtype != np.uint8:
             raise InputError(f"context frames must be ({k}, {s}, {s}, 3) uint8, got "
                              f"{getattr(frames, 'shape', None)} {getattr(frames, 'dtype', type(frames).__name__)}")
-        for name, value, shape in (("states", context.states, (k, c.state_dim)),
-                                   ("actions", context.actions, (k - 1, c.action_dim))):
+        for name, value, shape, stats in (
+                ("states", context.states, (k, c.state_dim), (c.state_mean, c.state_std, c.state_names)),
+                ("actions", context.actions, (k - 1, c.action_dim), (c.action_mean, c.action_std, c.action_names))):
             array = numbers(f"context {name}", value)
             if array.shape != shape:
                 raise InputError(f"context {name} have shape {array.shape}, the model needs {shape}")
+            check_range(f"context {name}", array, *stats, self.options.max_input_deviation)
 
     def chunk_size(self, designated: int) -> int:
         """Candidates per chunk: the option, fewer where the pixel maps would exceed max_work_bytes."""
@@ -347,10 +427,14 @@ class PredictorCore:
     def predict(self, context: Context, request: PredictRequest) -> PredictResult:
         actions = self.validate(request)
         self.check_context(context)
+        pixels = len(request.goal.designated_pixels) if request.goal is not None and request.goal.uses_pixels else 0
         with self._autocast():
-            return self._predict(context, request, actions)
+            result = self._predict(context, request, actions, time.perf_counter() + self.options.max_request_seconds)
+        self.cost.update(len(actions), actions.shape[1], pixels, result.model_seconds)
+        return result
 
-    def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray) -> PredictResult:
+    def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray,
+                 deadline: float) -> PredictResult:
         c, goal = self.config, request.goal
         device, model = self.device, self.model
         start = time.perf_counter()
@@ -360,6 +444,7 @@ class PredictorCore:
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
         chunk_size = self.chunk_size(0 if maps is None else len(maps))
+        done = 0
         for chunk in torch.from_numpy(actions).to(device).split(chunk_size):
             count = len(chunk)
             if self.compiled and count < chunk_size:  # one shape for the compiled graph: pad, then drop
@@ -369,6 +454,8 @@ class PredictorCore:
             if len(chunk) != count:
                 prediction = Prediction(*(None if v is None else v[:count] for v in
                                           (getattr(prediction, f) for f in Prediction.FIELDS)))
+            for name in ("frames", "states", "masks"):
+                finite(name, getattr(prediction, name), done)
             parts["states"].append(prediction.states.float().cpu().numpy())
             if request.return_frames:
                 frames = unit_to_uint8(prediction.frames).permute(0, 1, 3, 4, 2)
@@ -379,13 +466,30 @@ class PredictorCore:
                 parts["masks"].append(masks.cpu().numpy())
             if goal is not None:
                 scored = score(prediction, goal)
+                finite("costs", scored.costs, done)
                 parts["costs"].append(scored.costs.float().cpu().numpy())
                 if request.return_step_costs:
                     parts["step_costs"].append(scored.step_costs.float().cpu().numpy())
                 if scored.pixel_positions is not None:
                     parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
+            done += count
+            if time.perf_counter() > deadline and done < len(actions):
+                raise InputError(f"stopped after {time.perf_counter() - start:.1f} s with {done} of {len(actions)} "
+                                 f"candidates imagined: over max_request_seconds={self.options.max_request_seconds:g} "
+                                 f"(this machine is slower now than measured); ask for fewer candidates or steps")
         joined = {name: np.concatenate(values) if values else None for name, values in parts.items()}
         return PredictResult(model_seconds=time.perf_counter() - start, **joined)
+
+
+class NotFinite(InputError):
+    """The model's answer holds NaN or infinity: refused, never sent."""
+
+
+def finite(name: str, values: torch.Tensor | None, offset: int) -> None:
+    if values is not None and not bool(torch.isfinite(values).all()):
+        candidate = offset + int(torch.nonzero(~torch.isfinite(values.reshape(len(values), -1)))[0, 0])
+        raise NotFinite(f"non-finite {name} (candidate {candidate}): the model's answer is not a number there, "
+                        f"so it is not sent")
 
 
 PARTS = ("frames", "masks", "states", "costs", "step_costs", "pixel_positions")

@@ -215,8 +215,9 @@ def _restore(folder: Path, model: Predictor, optimizer: torch.optim.Optimizer) -
     for key, value in tensors.items():
         _, index, name = key.split(".", 2)
         state.setdefault(int(index), {})[name] = value
-    optimizer.load_state_dict({"state": state, "param_groups": json.loads(meta["param_groups"])})
-    last_val = json.loads(meta["extra"]).get("last_val")
+    header = lambda key: typed_json.parse(meta[key], f"{folder / TRAINER_FILE}: {key}", 2**20, 8)  # noqa: E731
+    optimizer.load_state_dict({"state": state, "param_groups": header("param_groups")})
+    last_val = header("extra").get("last_val")
     return int(meta["step"]), typed_json.load(Validation, last_val, f"{folder}: last_val") if last_val else None
 
 
