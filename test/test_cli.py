@@ -1,13 +1,17 @@
-"""The command line: JSON output, figures present, clear errors with exit code 2."""
+"""The command line: JSON output, figures present, clear errors with exit code 2, help for every argument,
+settings in any position, no output folder left empty by a failure."""
 
+import argparse
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from PIL import Image
 
 from vidpred_ros.assets import sample_bag
-from vidpred_ros.cli import main
+from vidpred_ros.cli import Verb, build_parser, main
 
 
 def run_json(capsys, *argv: str) -> dict:
@@ -34,7 +38,7 @@ def test_demo_end_to_end(capsys, tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = run_json(capsys, "demo", "--out", str(out), "--horizon", "6")
     with Image.open(out / "demo.gif") as gif:
-        assert gif.n_frames == 6
+        assert gif.n_frames == 2 + 6  # the context, then the predicted steps
         assert gif.size[0] > 5 * gif.size[1]  # ground truth, three predictions, two masks side by side
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["groups"]["novel"]["sequences"] == 4
@@ -104,3 +108,61 @@ def test_inspect_prints_the_streams_and_a_mapping(capsys) -> None:
     assert "state: {source: pose, topic: /gripper/pose}" in summary["suggested_mapping"]
     assert main(["inspect", str(sample_bag("novel"))]) == 0
     assert "Suggested robot mapping" in capsys.readouterr().out
+
+
+def test_every_verb_explains_every_argument_and_its_help_prints_nothing_else() -> None:
+    for cls in Verb.registry:
+        parser = build_parser(cls.name)
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[cls.name]
+        for action in sub._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                continue
+            text = action.help or ""
+            assert text and text != argparse.SUPPRESS, f"{cls.name} {action.dest} has no help"
+            assert "(default: None)" not in text and "(default: required)" not in text, (cls.name, text)
+            assert text.count("default:") <= 1, (cls.name, text)
+    script = ("import contextlib, io\nfrom vidpred_ros.cli import Verb, main\n"
+              "for cls in Verb.registry:\n"
+              "    with contextlib.redirect_stdout(io.StringIO()):\n"
+              "        try:\n            main([cls.name, '--help'])\n        except SystemExit as end:\n"
+              "            assert end.code == 0, cls.name\n")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and run.stderr == "" and run.stdout == "", run.stderr[-500:]  # no C library banners
+
+
+def test_training_settings_are_taken_wherever_they_stand(capsys, tmp_path: Path) -> None:
+    # A list-valued flag (--test) before them took them as folders; now the settings' own check answers.
+    assert main(["claims", "--train", str(tmp_path / "a"), "--test", str(tmp_path / "b"), "iterations=0",
+                 "val_fraction=0.4"]) == 2
+    assert "training setting iterations must be positive, got 0" in capsys.readouterr().err
+    assert main(["train", "iterations=-3", "--config", "cdna-small-cpu", "--data", str(tmp_path)]) == 2
+    assert "iterations must be positive, got -3" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    listed = capsys.readouterr().out
+    assert "training settings (key=value" in listed and "val_fraction=0.05" in listed and "schedule_k=900.0" in listed
+
+
+def test_a_failing_verb_ends_in_one_line_and_leaves_no_empty_output_behind(capsys, tmp_path: Path) -> None:
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    cases = [["demo", "--out", str(blocked / "demo")],                       # cannot be created
+             ["bag2shards", str(tmp_path / "missing"), "--out", str(tmp_path / "shards"), "--quiet"],
+             ["import-tfrecord", str(tmp_path / "missing.tfrecord"), "--format", "push", "--out",
+              str(tmp_path / "imported"), "--quiet"],
+             ["train", "--config", "cdna-small-cpu", "--data", str(tmp_path / "nothing"), "--out",
+              str(tmp_path / "run"), "--quiet"]]
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"vidpred {argv[0]}: error: "), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # no empty shards/, imported/ or run/
+
+
+def test_a_handful_of_pushes_trains(capsys, tmp_path: Path) -> None:
+    shards = tmp_path / "shards"
+    assert main(["bag2shards", str(sample_bag("seen")), "--out", str(shards), "--quiet"]) == 0
+    capsys.readouterr()
+    report = run_json(capsys, "train", "--config", "cdna-small-cpu", "--data", str(shards), "--out",
+                      str(tmp_path / "run"), "--quiet", "iterations=1", "val_every=1", "batch_size=2", "val_batches=1")
+    assert report["steps"] == 1 and report["last_val"] is not None

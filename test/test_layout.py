@@ -67,3 +67,10 @@ def test_one_version() -> None:
 
 def test_no_file_over_15_mb() -> None:
     assert [p.name for p in tracked_files() if p.stat().st_size > 15 * 2**20] == []
+
+
+def test_a_license_file_matches_the_package_metadata() -> None:
+    text = (ROOT / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text
+    assert "<license>Apache-2.0</license>" in (ROOT / "package.xml").read_text()
+    assert tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"] == {"text": "Apache-2.0"}

@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any, Callable, ClassVar
@@ -37,6 +38,8 @@ class Verb:
 
     name: ClassVar[str]
     registry: ClassVar[list[type["Verb"]]] = []
+    #: Takes training settings as key=value words, anywhere on its command line (``overrides``).
+    takes_settings: ClassVar[bool] = False
 
     def __init_subclass__(cls) -> None:
         Verb.registry.append(cls)
@@ -182,12 +185,13 @@ class ImportTFRecord(Verb):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.data.convert import BatchOptions
         from vidpred_ros.data.tfrecord_import import FORMATS
-        parser.add_argument("files", nargs="+", type=Path)
-        parser.add_argument("--format", choices=sorted(FORMATS), required=True)
-        parser.add_argument("--out", type=Path, required=True)
+        parser.add_argument("files", nargs="+", type=Path, help="TFRecord files of the dataset")
+        parser.add_argument("--format", choices=sorted(FORMATS), required=True,
+                            help="push: the paper's Google push dataset; bair: BAIR robot pushing")
+        parser.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
         add_flags(parser, ConversionOptions, only=("image_size",))
         add_flags(parser, BatchOptions)
-        parser.add_argument("--quiet", action="store_true")
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(self, args):
         from vidpred_ros.data.bags import ConversionOptions
@@ -204,7 +208,7 @@ class Verify(Verb):
     name = "verify"
 
     def arguments(self, parser):
-        parser.add_argument("dir", type=Path)
+        parser.add_argument("dir", type=Path, help="shard folder (with its manifest.json)")
 
     def run(self, args):
         from vidpred_ros.data.shards import load_manifest, verify
@@ -224,7 +228,7 @@ class BenchLoader(Verb):
 
     def arguments(self, parser):
         from vidpred_ros.apps.bench import LoaderBenchOptions
-        parser.add_argument("dir", type=Path)
+        parser.add_argument("dir", type=Path, help="shard folder")
         add_flags(parser, LoaderBenchOptions)
 
     def run(self, args):
@@ -236,6 +240,7 @@ class Train(Verb):
     """train a model on shards (paper defaults; torchrun for several GPUs)"""
 
     name = "train"
+    takes_settings = True
 
     def arguments(self, parser):
         parser.add_argument("--config", default=None,
@@ -243,8 +248,7 @@ class Train(Verb):
         parser.add_argument("--data", default=None, help="shard folder")
         parser.add_argument("--out", default=None, help="run folder (checkpoints, TensorBoard)")
         parser.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
-        parser.add_argument("--quiet", action="store_true")
-        parser.add_argument("overrides", nargs="*", metavar="key=value", help="override config settings")
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(self, args):
         from vidpred_ros.train.config import TrainConfig
@@ -271,10 +275,11 @@ class Eval(Verb):
 
     def arguments(self, parser):
         from vidpred_ros.train.evaluate import EvalOptions
-        parser.add_argument("--checkpoint", type=Path, required=True)
+        parser.add_argument("--checkpoint", type=Path, required=True, help="model to evaluate (.safetensors)")
         parser.add_argument("--data", type=Path, nargs="+", required=True, help="shard folder(s) of test episodes")
         add_flags(parser, EvalOptions)
         parser.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
+        parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
     def run(self, args):
         from vidpred_ros.train.evaluate import (
@@ -284,8 +289,8 @@ class Eval(Verb):
             plot_metrics,
         )
 
-        _answer(evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args)), args, plot_metrics,
-                metrics_table)
+        _answer(evaluate(args.checkpoint, args.data, from_flags(EvalOptions, args), progress=not args.quiet), args,
+                plot_metrics, metrics_table)
 
 
 class Predict(Verb):
@@ -296,7 +301,7 @@ class Predict(Verb):
     def arguments(self, parser):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.infer.pictures import PredictOptions
-        parser.add_argument("--checkpoint", type=Path, required=True)
+        parser.add_argument("--checkpoint", type=Path, required=True, help="model to predict with (.safetensors)")
         parser.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
         parser.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
         add_flags(parser, ConversionOptions, only=("robot",))
@@ -328,7 +333,7 @@ class Predict(Verb):
             episode = load_episode(args.data, options.episode)
         picture = predict_sequences(model, episode.images, episode.states, episode.actions, options.actions,
                                     options.horizon)
-        write_video(args.out, picture.rows)
+        write_video(args.out, picture)
         _print({"out": str(args.out), "columns": picture.labels, "horizon": options.horizon}, args.json)
 
 
@@ -336,6 +341,7 @@ class Claims(Verb):
     """train CDNA, DNA, STP, raw and diff alike; compare on seen/novel objects"""
 
     name = "claims"
+    takes_settings = True
 
     def arguments(self, parser):
         from vidpred_ros.train.claims import ClaimsOptions
@@ -345,8 +351,7 @@ class Claims(Verb):
         parser.add_argument("--out", type=Path, default=Path("runs/claims"), help="one run folder per model")
         add_flags(parser, ClaimsOptions)
         parser.add_argument("--plot", type=Path, default=None, help="write the PSNR and motion curves to this PNG")
-        parser.add_argument("--quiet", action="store_true")
-        parser.add_argument("overrides", nargs="*", metavar="key=value", help="override training settings")
+        parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
     def run(self, args):
         from vidpred_ros.train.claims import (
@@ -417,15 +422,18 @@ class BenchTrain(Verb):
     """training samples/s against pure forward+backward on one batch, shards lazy and in memory (JSON)"""
 
     name = "bench-train"
+    takes_settings = True
 
     def arguments(self, parser):
         from vidpred_ros.apps.bench import TrainBenchOptions
         parser.add_argument("data", type=Path, help="shard folder")
         add_flags(parser, TrainBenchOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     def run(self, args):
         from vidpred_ros.apps.bench import TrainBenchOptions, benchmark_training
-        _print(benchmark_training(args.data, from_flags(TrainBenchOptions, args)), True)
+        _print(benchmark_training(args.data, from_flags(TrainBenchOptions, args), args.overrides,
+                                  progress=not args.quiet), True)
 
 
 class BenchPlan(Verb):
@@ -457,6 +465,7 @@ class PlanDemo(Verb):
         add_flags(parser, PlanDemoOptions)
         add_flags(parser, PlannerOptions)
         add_flags(parser, RuntimeOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress bars or per-trial lines")
 
     def run(self, args):
         from vidpred_ros.apps.plan_demo import (
@@ -469,7 +478,7 @@ class PlanDemo(Verb):
 
         options = from_flags(PlanDemoOptions, args, planner=from_flags(PlannerOptions, args))
         summary = run_plan_demo(args.out, args.checkpoint, options, from_flags(RuntimeOptions, args),
-                                progress=not args.json)
+                                progress=not args.quiet)
         if args.json:
             print(json.dumps(summary, indent=2))
             return
@@ -519,22 +528,44 @@ def build_parser(verb_name: str | None = None) -> argparse.ArgumentParser:
     verbs = parser.add_subparsers(dest="verb", required=True)
     for cls in Verb.registry:
         verb = cls()
-        sub = verbs.add_parser(cls.name, help=cls.__doc__, description=cls.__doc__)
+        sub = verbs.add_parser(cls.name, help=cls.__doc__, description=cls.__doc__,
+                               formatter_class=argparse.RawDescriptionHelpFormatter)
         sub.set_defaults(handler=verb.run)
         sub.add_argument("--json", action="store_true", help="print JSON")
         if verb_name in (None, cls.name):
             verb.arguments(sub)
+            if cls.takes_settings:
+                from vidpred_ros.options import settings_help
+                from vidpred_ros.train.config import TrainConfig
+                sub.add_argument("overrides", nargs="*", metavar="key=value",
+                                 help="training settings, anywhere on the line (listed below)")
+                sub.epilog = settings_help(TrainConfig, "training settings (key=value; a YAML --config sets them "
+                                                        "too):")
     return parser
 
 
+SETTING = re.compile(r"^[A-Za-z_]\w*=")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run a verb. Bad input, and files that cannot be read or written, end in one line on stderr (exit 2);
+    an --out folder the failed verb created, and left empty, is removed."""
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if a in {cls.name for cls in Verb.registry}), "")
-    args = build_parser(chosen).parse_args(argv)
+    verb = next((cls for cls in Verb.registry if cls.name == chosen), None)
+    settings = [a for a in argv if SETTING.match(a)] if verb is not None and verb.takes_settings else []
+    args = build_parser(chosen).parse_args([a for a in argv if a not in settings])
+    if settings:
+        args.overrides = settings  # key=value words wherever they stood (a list-valued flag took none)
+    out = getattr(args, "out", None)
+    created = out is not None and not Path(out).exists()
     try:
         return args.handler(args) or 0
-    except InputError as error:
-        print(f"vidpred {args.verb}: error: {error}", file=sys.stderr)
+    except (InputError, OSError) as error:
+        text = str(error) if isinstance(error, InputError) else f"{type(error).__name__}: {error}"
+        print(f"vidpred {args.verb}: error: {text}", file=sys.stderr)
+        if created and Path(out).is_dir() and not any(Path(out).iterdir()):
+            Path(out).rmdir()
         return 2
 
 

@@ -113,17 +113,32 @@ def add_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] 
         if f.name in skip or (only is not None and f.name not in only):
             continue
         scalar = _scalar_type(kind)
-        default = "required" if f.default is MISSING else (
-            ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default)
-        text = f"{f.metadata['help']} (default: {default})"
+        text = f.metadata["help"]
+        choices = f.metadata["choices"]
+        if choices:
+            text += f"; one of {', '.join(map(str, choices))}"
+        if f.default is MISSING:
+            text += " (required)"
+        elif f.default is not None and "default:" not in text:  # None: the help says what happens
+            shown = ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+            text += f" (default: {shown})"
         if scalar is bool:
             parser.add_argument(flag_name(f), dest=f.name, action=argparse.BooleanOptionalAction,
                                 default=argparse.SUPPRESS, help=text)
         else:
-            choices = f.metadata["choices"]
+            name = scalar.__name__.upper()
+            metavar = None if choices else (f"{name}[,{name}...]" if typing.get_origin(kind) is tuple else name)
             parser.add_argument(flag_name(f), dest=f.name, type=_parser(kind, scalar), default=argparse.SUPPRESS,
-                                required=f.default is MISSING, metavar=None if choices else scalar.__name__.upper(),
-                                help=text + (f"; one of {', '.join(map(str, choices))}" if choices else ""))
+                                required=f.default is MISSING, metavar=metavar, help=text)
+
+
+def settings_help(cls: type, title: str) -> str:
+    """The options of ``cls`` as a help section (an argparse epilog): name, default, help."""
+    lines = [title]
+    for f, _ in settings(cls):
+        shown = ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+        lines.append(f"  {f.name}={shown!s:<10} {f.metadata['help']}")
+    return "\n".join(lines)
 
 
 def from_flags(cls: type, args: argparse.Namespace, **fixed: Any) -> Any:

@@ -1,7 +1,9 @@
-# The shipped default model: small CDNA trained on simulated seen-object pushes on a 2-core CPU in
-# under an hour. Departs from the paper's defaults only where the CPU budget forces it: 1,200
-# iterations instead of 100k, so scheduled sampling uses k = 90 (ground truth fades out by ~800
-# iterations, as k = 900 does by ~9,850 in the paper's run).
+# The shipped default model's settings: small CDNA on simulated seen-object pushes, 1,200 iterations
+# (under an hour on a 2-core CPU; `vidpred claims` trains each model this far). The shipped model
+# itself was trained on to 2,400 with `--resume iterations=2400` (docs/shipped-model.md). Departs
+# from the paper's defaults only where the CPU budget forces it: 1,200 iterations instead of 100k,
+# so scheduled sampling uses k = 90 (ground truth fades out by ~800 iterations, as k = 900 does by
+# ~9,850 in the paper's run).
 model: cdna
 preset: small
 iterations: 1200

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import statistics
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -426,7 +427,8 @@ class TrainBenchOptions:
         check(self)
 
 
-def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBenchOptions()) -> dict[str, Any]:
+def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBenchOptions(),
+                       overrides: list[str] = (), progress: bool = False) -> dict[str, Any]:
     """The trainer's samples/s against pure forward + backward + Adam steps on one fixed batch, with the
     shards lazy (read from disk, ``workers`` threads ahead) and in memory: what feeding the model costs."""
     import tempfile
@@ -440,7 +442,7 @@ def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBench
         train,
     )
 
-    base = TrainConfig.load(options.config, [f"data={data}"])
+    base = TrainConfig.load(options.config, [*overrides, f"data={data}"])
     n = options.iterations
     rows = {}
     for in_memory in (False, True):
@@ -449,8 +451,11 @@ def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBench
                                         "log_every": 10**9})
         with tempfile.TemporaryDirectory() as folder:
             config = TrainConfig.from_dict({**config.to_dict(), "out": str(Path(folder) / "run")})
+            if progress:
+                print(f"bench-train: the trainer, shards {'in memory' if in_memory else 'lazy'} "
+                      f"({n} timed iterations)", file=sys.stderr, flush=True)
             warm = train(TrainConfig.from_dict({**config.to_dict(), "iterations": 2}), progress=False)
-            timed = train(config, resume=True, progress=False)
+            timed = train(config, resume=True, progress=progress)
         device = resolve_device(config.device)
         dataset = ShardDataset(data, config.sequence_length, "train", config.val_fraction, config.seed,
                                in_memory=True, device=device)
@@ -471,6 +476,9 @@ def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBench
             loss.backward()
             optimizer.step()
 
+        if progress:
+            print(f"bench-train: pure forward + backward + Adam on one batch ({n} iterations)", file=sys.stderr,
+                  flush=True)
         pure = _timer(device)(step, 2, n) * n  # the median step, times n
         pure_rate = n * config.batch_size / pure
         rows["in_memory" if in_memory else "lazy"] = {

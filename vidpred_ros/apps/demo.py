@@ -61,7 +61,7 @@ def run_demo(out: Path, options: DemoOptions = DemoOptions(), progress: bool = F
     shards = out / "shards"
     shutil.rmtree(shards, ignore_errors=True)  # the demo always converts afresh
     convert_all([bag], shards, ConversionOptions(image_size=model.config.image_size), progress=progress)
-    results = evaluate(checkpoint, [shards], EvalOptions(horizon=options.horizon))
+    results = evaluate(checkpoint, [shards], EvalOptions(horizon=options.horizon), progress=progress)
     table = metrics_table(results)
     atomic_write_text(out / "metrics.txt", table + "\n")
     atomic_write_text(out / "metrics.json", json.dumps(dump(results), indent=1) + "\n")
@@ -69,7 +69,7 @@ def run_demo(out: Path, options: DemoOptions = DemoOptions(), progress: bool = F
     episode = load_episode(shards, 0)
     picture = predict_sequences(model, episode.images, episode.states, episode.actions, COUNTERFACTUALS,
                                 options.horizon)
-    write_video(out / "demo.gif", picture.rows)
+    write_video(out / "demo.gif", picture)
     return {"bag": str(bag), "model": str(checkpoint), "table": table, "gif": str(out / "demo.gif"),
             "plot": str(out / "metrics.png"), "metrics": str(out / "metrics.json"),
             "gif_columns": picture.labels, "seconds": time.perf_counter() - start}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw
+from tqdm import tqdm
 
 from vidpred_ros import assets
 from vidpred_ros.data.robot import RobotMapping
@@ -36,7 +38,7 @@ from vidpred_ros.data.tracks import Window
 from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write_text
-from vidpred_ros.infer.viz import tile_rows, write_gif
+from vidpred_ros.infer.viz import GREEN, RED, tile_rows, write_gif
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
 from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
@@ -101,9 +103,9 @@ def annotate(image: np.ndarray, designated: np.ndarray, goal: np.ndarray) -> np.
     canvas = Image.fromarray(image)
     draw = ImageDraw.Draw(canvas)
     (u, v), (gu, gv) = designated, goal
-    draw.ellipse([u - 3, v - 3, u + 3, v + 3], outline=(255, 40, 40))
-    draw.line([gu - 3, gv, gu + 3, gv], fill=(40, 255, 40))
-    draw.line([gu, gv - 3, gu, gv + 3], fill=(40, 255, 40))
+    draw.ellipse([u - 3, v - 3, u + 3, v + 3], outline=RED)
+    draw.line([gu - 3, gv, gu + 3, gv], fill=GREEN)
+    draw.line([gu, gv - 3, gu, gv + 3], fill=GREEN)
     return np.asarray(canvas)
 
 
@@ -151,15 +153,15 @@ class ClosedLoop:
         self.period_ns = round(1e9 / config.frame_rate_hz)
         self.moves = PlanarMoves(WORKSPACE_LOW, WORKSPACE_HIGH, options.planner.max_step)
 
-    def run(self, task: PushTask, policy: str, record: bool = False) -> Trial:
-        """``record`` keeps the annotated camera frames (for the GIF)."""
+    def run(self, task: PushTask, policy: str, record: bool = False, progress: str | None = None) -> Trial:
+        """``record`` keeps the annotated camera frames (for the GIF); ``progress`` labels a bar on stderr."""
         config, o, planner = self.core.config, self.options, self.options.planner
         buffer = new_buffer(self.core, self.period_ns)
         mpc = VisualMPC(self.moves, planner, task.seed)
         queue: list[np.ndarray] = []
         frames, plan_seconds = [], []
         warm_up = config.context_frames - 1  # held steps that fill the model's context
-        for step in range(warm_up + o.steps):
+        for step in tqdm(range(warm_up + o.steps), desc=progress, unit="step", leave=False, disable=progress is None):
             frame, stamp = observe_into(task, buffer)
             commanded = pose_to_vector(task.command_position, task.command_orientation)
             if record and step >= warm_up:
@@ -211,17 +213,21 @@ def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOp
             # The usable set-up found above serves the first policy; the others rebuild the same scene.
             task = first if policy == options.policies[0] else PushTask(seed, task_options)
             try:
-                trials.append(loop.run(task, policy, record=trial == 0))
+                label = f"trial {trial + 1}/{options.trials} {policy}" if progress else None
+                trials.append(loop.run(task, policy, record=trial == 0, progress=label))
             finally:
                 task.close()
             if progress:
                 t = trials[-1]
-                print(f"seed {seed} {policy:9s} {t.initial_distance * 100:5.1f} cm -> {t.final_distance * 100:5.1f} cm",
-                      flush=True)
+                tqdm.write(f"seed {seed} {policy:9s} {t.initial_distance * 100:5.1f} cm -> "
+                           f"{t.final_distance * 100:5.1f} cm", file=sys.stderr)
         seed += 1
     out = Path(out)
     gif = out / "plan_demo.gif"
-    write_gif(gif, tile_rows([t.frames for t in trials[:len(options.policies)]], scale=2))
+    shown = trials[:len(options.policies)]
+    write_gif(gif, tile_rows([t.frames for t in shown], scale=2, labels=list(options.policies),
+                             captions=[f"step {i + 1} of {len(shown[0].frames)}: red ring the object's point, green "
+                                       f"cross its goal" for i in range(len(shown[0].frames))]))
     summary = {
         "model": str(checkpoint), "options": asdict(options), "gif": str(gif), "gif_columns": list(options.policies),
         "policies": {policy: _policy_summary([t for t in trials if t.policy == policy]) for policy in options.policies},

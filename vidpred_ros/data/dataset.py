@@ -29,9 +29,25 @@ def split_key(episode: EpisodeEntry) -> str:
     return f"{shard.rsplit('-', 1)[0]}/{index}"
 
 
-def is_validation(episode_id: str, fraction: float, seed: int = 0) -> bool:
+def split_value(episode_id: str, seed: int = 0) -> float:
+    """Where an episode falls in [0, 1): below the validation fraction, it is held out."""
     digest = hashlib.sha256(f"{seed}:{episode_id}".encode()).digest()
-    return int.from_bytes(digest[:8], "big") / 2.0 ** 64 < fraction
+    return int.from_bytes(digest[:8], "big") / 2.0 ** 64
+
+
+def is_validation(episode_id: str, fraction: float, seed: int = 0) -> bool:
+    return split_value(episode_id, seed) < fraction
+
+
+def validation_keys(episodes: tuple[EpisodeEntry, ...], fraction: float, seed: int, min_length: int) -> set[str]:
+    """The episodes held out (by ``split_key``): those whose value falls below ``fraction``. Where that holds
+    out none long enough for a window (a handful of pushes), the long-enough one of smallest value is, as
+    long as another is left to train on."""
+    eligible = [split_key(e) for e in episodes if e.length >= min_length and fraction > 0]
+    held = {key for key in eligible if is_validation(key, fraction, seed)}
+    if not held and len(set(eligible)) >= 2:
+        held = {min(eligible, key=lambda key: split_value(key, seed))}
+    return held
 
 
 class ShardDataset(torch.utils.data.Dataset):
@@ -55,10 +71,11 @@ class ShardDataset(torch.utils.data.Dataset):
                 raise InputError(f"{self.root} failed verification: " + "; ".join(problems[:5]))
         self.sequence_length = sequence_length
         windows = []
+        held_out = validation_keys(self.manifest.episodes, val_fraction, seed, sequence_length)
         for episode in self.manifest.episodes:
             if objects is not None and episode.object_set != objects:
                 continue
-            if split != "all" and is_validation(split_key(episode), val_fraction, seed) != (split == "val"):
+            if split != "all" and (split_key(episode) in held_out) != (split == "val"):
                 continue
             for offset in range(0, episode.length - sequence_length + 1, stride):
                 windows.append((episode.shard, episode.start + offset))

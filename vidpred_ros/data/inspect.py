@@ -135,7 +135,7 @@ def suggest_mapping(topics: list[TopicSummary]) -> str:
 
     camera, state, command = first("camera"), first("state"), first("command")
     joints, joint_command, tf, events = first("joint state"), first("joint command"), first("tf"), first("events")
-    lines = ["# Suggested by vidpred inspect: check the choices marked TODO before converting."]
+    lines = []
     if camera is None:
         lines.append("camera: {topic: TODO, type: sensor_msgs/msg/Image}   # no image topic found")
     else:
@@ -161,6 +161,10 @@ def suggest_mapping(topics: list[TopicSummary]) -> str:
         lines.append("action: {source: next_state}   # no command stream found: the next measured state")
     if events is not None:
         lines.append(f"events: {events.topic}")
+    todo = any("TODO" in line for line in lines)
+    lines.insert(0, "# Suggested by vidpred inspect: " + ("fill in what is marked TODO, then check the rest"
+                                                           if todo else "check it against your robot") +
+                 " before converting.")
     text = "\n".join(lines) + "\n"
     yaml.safe_load(text)  # what we suggest must at least parse
     return text

@@ -38,11 +38,32 @@ class PredictOptions:
         check(self)
 
 
+def column_label(action_set: str) -> str:
+    """What a prediction column shows, in words."""
+    if action_set == "recorded":
+        return "predicted: recorded actions"
+    if action_set == "zero":
+        return "predicted: holding still"
+    return f"predicted: {action_set.split(':', 1)[1]}x the motion"
+
+
 @dataclass
 class Picture:
     rows: list[np.ndarray]     # (T, S, S, 3) uint8 each, side by side in the picture
     labels: list[str]          # one per row
     prediction: Prediction
+    context: np.ndarray        # (K, S, S, 3) uint8: the frames the model was given
+
+    def frames(self) -> tuple[list[np.ndarray], list[str]]:
+        """The columns with the context first (in every column: what each prediction starts from; masks
+        grey), and a caption per frame."""
+        k, horizon = len(self.context), len(self.rows[0])
+        grey = np.full_like(self.context, 128)
+        rows = [np.concatenate([grey if "mask" in label else self.context, row])
+                for row, label in zip(self.rows, self.labels)]
+        captions = [f"context frame {i + 1} of {k}: the model's input" for i in range(k)]
+        captions += [f"predicted step {t + 1} of {horizon}" for t in range(horizon)]
+        return rows, captions
 
 
 def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
@@ -60,7 +81,7 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
                                torch.from_numpy(candidates.astype(np.float32)))
     rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
                                      for i in range(len(action_sets))]
-    labels = ["ground truth", *action_sets]
+    labels = ["ground truth", *(column_label(kind) for kind in action_sets)]
     if prediction.masks is not None:
         masks = prediction.masks[0].numpy()
         rows.append(to_uint8(masks[:, :1]))
@@ -68,11 +89,13 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
         if masks.shape[1] > 1:
             rows.append(to_uint8(masks[:, 1:].max(axis=1, keepdims=True)))
             labels.append("top mask")
-    return Picture(rows, labels, prediction)
+    return Picture(rows, labels, prediction, to_uint8(frames[:k]))
 
 
-def write_video(path: Path, rows: list[np.ndarray], fps: float = 5.0) -> None:
-    canvas = tile_rows(rows, scale=3)
+def write_video(path: Path, picture: Picture, fps: float = 5.0) -> None:
+    """The picture, labelled, as a GIF or MP4 (context frames first)."""
+    rows, captions = picture.frames()
+    canvas = tile_rows(rows, scale=3, labels=picture.labels, captions=captions)
     if path.suffix.lower() == ".gif":
         write_gif(path, canvas, fps=fps)
     elif path.suffix.lower() == ".mp4":

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -116,6 +117,7 @@ class Predictor(nn.Module):
                 chunk_size: int | None = None, pixel_maps: torch.Tensor | None = None) -> Prediction:
         """Imagine N candidate futures of T steps from one shared context of K frames.
 
+        Tensors or NumPy arrays (float64 is taken as float32, on the model's device):
         context_frames (K, C, H, W) in [0, 1], K >= context_frames of the config;
         context_states (K, S), of which the first is read; context_actions (K-1, A),
         the recorded actions between the context frames; actions (N, T, A), the
@@ -125,6 +127,9 @@ class Predictor(nn.Module):
         candidates are imagined that many at a time. ``pixel_maps`` (D, H, W):
         see ``imagine``.
         """
+        device = next(self.parameters(), torch.zeros(0)).device
+        context_frames, context_states, context_actions, actions = (
+            _as_tensor(v, device) for v in (context_frames, context_states, context_actions, actions))
         context = self.encode_context(context_frames, context_states, context_actions)
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if chunk_size is not None and chunk_size <= 0:
@@ -480,6 +485,14 @@ def _scheduled_input(truth: torch.Tensor, predicted: torch.Tensor, num_ground_tr
 
 def _expand(tensor: torch.Tensor, batch: int) -> torch.Tensor:
     return tensor.expand(batch, *tensor.shape[1:])
+
+
+def _as_tensor(value: object, device: torch.device) -> object:
+    """A NumPy array as a float32 tensor on ``device``; anything else as it is (``_check_tensor`` names it)."""
+    if isinstance(value, np.ndarray) and (np.issubdtype(value.dtype, np.floating) or
+                                          np.issubdtype(value.dtype, np.integer)):
+        return torch.from_numpy(np.ascontiguousarray(value, dtype=np.float32)).to(device)
+    return value
 
 
 def _check_tensor(name: str, tensor: object, ndim: int, sizes: dict[int, int] | None = None) -> None:

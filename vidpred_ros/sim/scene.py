@@ -10,18 +10,43 @@ friction are drawn per scene. Everything is a function of the seed.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet
-import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
 
-from vidpred_ros.errors import InputError
-from vidpred_ros.sim.camera import CameraSetup
+
+@contextlib.contextmanager
+def silenced_c_output():
+    """PyBullet's C code prints its build time at import and "argv[0]=" at every connection, to stderr and
+    stdout; a verb's output (JSON, --help) stays clean without them. Flushes both sides of the redirection."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+with silenced_c_output():
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
+
+from vidpred_ros.errors import InputError  # noqa: E402
+from vidpred_ros.sim.camera import CameraSetup  # noqa: E402
 
 FRAME_RATE_HZ = 10.0
 PHYSICS_HZ = 240
@@ -62,19 +87,6 @@ class Frame:
     visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """PyBullet's C code prints on connect; keep stdout clean for JSON output."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 class PushScene:
     """One bin of objects and the arm, advanced in 10 Hz frames."""
 
@@ -83,7 +95,7 @@ class PushScene:
         self.rng = np.random.default_rng(seed)
         self.options = options
         self.physics_steps = 0  # the scene clock, exact: time_s = physics_steps / PHYSICS_HZ
-        with _stdout_to_stderr():
+        with silenced_c_output():
             self.client = BulletClient(connection_mode=pybullet.DIRECT)
         client = self.client
         client.setAdditionalSearchPath(pybullet_data.getDataPath())

@@ -77,7 +77,7 @@ def run_claims(train_data: Path, test_data: list[Path], out: Path, base: TrainCo
                                         "out": str(run.root)})
         if not run.finished(config.iterations):
             train(config, resume=run.latest() is not None, progress=progress)
-        rows[name] = evaluate(run.latest_model(), test_data, EvalOptions(horizon=horizon))
+        rows[name] = evaluate(run.latest_model(), test_data, EvalOptions(horizon=horizon), progress=progress)
     return ClaimsReport(base.iterations, base.preset, horizon, rows, tuple(targets(rows)))
 
 

@@ -16,34 +16,37 @@ import yaml
 
 from vidpred_ros import assets
 from vidpred_ros.errors import InputError
+from vidpred_ros.options import option
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    model: str = "cdna"
-    preset: str = "paper"
-    data: str = ""
-    out: str = "runs/cdna"
-    iterations: int = 100_000
-    batch_size: int = 32
-    lr: float = 1e-3
-    sequence_length: int = 10
-    context_frames: int = 2
-    schedule_k: float = 900.0          # scheduled sampling; <= 0 feeds ground truth always
-    state_loss_weight: float = 1e-4
-    val_fraction: float = 0.05
-    val_every: int = 500
-    val_batches: int = 8
-    checkpoint_every: int = 500
-    log_every: int = 20
-    image_every: int = 2000            # predicted sequences to TensorBoard
-    seed: int = 0
-    device: str = "auto"               # auto: cuda if available, else cpu
-    bf16: bool = True                  # bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)
-    in_memory: bool = True             # hold the shards on the device
-    workers: int = 0                   # threads reading batches ahead from disk (a slow disk, a GPU);
-                                       # on a CPU they compete
-    threads: int = 0                   # torch CPU threads; 0 leaves PyTorch's default
+    """A training run's settings; the help of each is listed by `vidpred train --help` (key=value)."""
+
+    model: str = option("cdna", "model name (cdna, dna, stp, raw, diff, with suffixes: docs/paper.md)")
+    preset: str = option("paper", "layer widths: paper or small")
+    data: str = option("", "shard folder (--data)")
+    out: str = option("runs/cdna", "run folder (--out)")
+    iterations: int = option(100_000, "optimiser steps")
+    batch_size: int = option(32, "sequences per step")
+    lr: float = option(1e-3, "Adam's learning rate")
+    sequence_length: int = option(10, "frames per training sequence")
+    context_frames: int = option(2, "of which ground-truth context")
+    schedule_k: float = option(900.0, "scheduled sampling's k; <= 0 feeds ground truth always")
+    state_loss_weight: float = option(1e-4, "weight of the state loss beside the image loss")
+    val_fraction: float = option(0.05, "share of the episodes held out for validation (at least one)")
+    val_every: int = option(500, "steps between validations")
+    val_batches: int = option(8, "batches per validation")
+    checkpoint_every: int = option(500, "steps between checkpoints")
+    log_every: int = option(20, "steps between TensorBoard scalars")
+    image_every: int = option(2000, "steps between predicted sequences in TensorBoard")
+    seed: int = option(0, "seed of the weights, the split and the sampling")
+    device: str = option("auto", "torch device; auto: cuda if available, else cpu")
+    bf16: bool = option(True, "bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)")
+    in_memory: bool = option(True, "hold the shards on the device")
+    workers: int = option(0, "threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they "
+                             "compete")
+    threads: int = option(0, "torch CPU threads; 0 leaves PyTorch's default")
 
     @classmethod
     def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "TrainConfig":

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.data.shards import load_manifest
@@ -79,11 +80,17 @@ def object_groups(root: Path) -> list[str]:
 
 
 @torch.no_grad()
+def batches(dataset: ShardDataset, batch_size: int, progress: str | None = None):
+    """The dataset's windows in order, a batch at a time; ``progress`` labels a progress bar on stderr."""
+    starts = range(0, len(dataset), batch_size)
+    for start in tqdm(starts, desc=progress, unit="batch", leave=False, disable=progress is None):
+        yield dataset.batch(np.arange(start, min(len(dataset), start + batch_size)))
+
+
 def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
-                     device: torch.device) -> StepMetrics:
+                     device: torch.device, progress: str | None = None) -> StepMetrics:
     psnrs, ssims = [], []
-    for start in range(0, len(dataset), batch_size):
-        batch = dataset.batch(np.arange(start, min(len(dataset), start + batch_size)))
+    for batch in batches(dataset, batch_size, progress):
         frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
         predicted = model(frames, states, actions).frames[:, context - 1:].float().clamp(0, 1)
         psnrs.append(psnr(predicted, frames[:, context:]).cpu())
@@ -111,13 +118,12 @@ def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Te
 
 @torch.no_grad()
 def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
-             device: torch.device) -> Fidelity:
+             device: torch.device, progress: str | None = None) -> Fidelity:
     """Counterfactual motion and PSNR, and where the masks copy, over the dataset's windows."""
     energy = {kind: [] for kind in ACTION_SETS}
     action_psnr = {kind: [] for kind in ACTION_SETS}
     static, changing, copy, nyquist = [], [], [], []
-    for start in range(0, len(dataset), batch_size):
-        batch = dataset.batch(np.arange(start, min(len(dataset), start + batch_size)))
+    for batch in batches(dataset, batch_size, progress):
         frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
         last = frames[:, context - 1:context]
         origin = counterfactual_origin(states.cpu().numpy(), actions.cpu().numpy(), context)
@@ -162,7 +168,10 @@ class EvalOptions:
         check(self)
 
 
-def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOptions()) -> EvalReport:
+def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOptions(),
+             progress: bool = False) -> EvalReport:
+    """Per-step metrics of the model and copy-last-frame, and the fidelity figures, per object set; ``progress``
+    shows a bar per pass on stderr."""
     horizon, batch_size, device = options.horizon, options.batch_size, options.device
     model = load_model(checkpoint, device)
     config = model.config
@@ -179,10 +188,13 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
                 continue
             key = group if group not in groups else f"{group}:{root.name}"
             dev = torch.device(device)
+            label = (lambda what: f"{key}: {what}") if progress else (lambda what: None)  # noqa: E731
             groups[key] = GroupResult(
-                str(root), len(dataset), per_step_metrics(model, dataset, config.context_frames, batch_size, dev),
-                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev),
-                fidelity(model, dataset, config.context_frames, batch_size, dev) if config.kind != "copy" else None)
+                str(root), len(dataset),
+                per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label("model")),
+                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label("copy")),
+                fidelity(model, dataset, config.context_frames, batch_size, dev, label("counterfactuals"))
+                if config.kind != "copy" else None)
     if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
                          f"horizon {horizon}) in {[str(d) for d in data]}")

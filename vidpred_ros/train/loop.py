@@ -238,11 +238,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     if not config.data:
         raise InputError("no training data: set data=DIR (a shard folder) or pass --data")
     run = RunFolder(config.out)
-    if rank == 0:
-        run.root.mkdir(parents=True, exist_ok=True)
-        if not resume and run.latest() is not None:
-            raise InputError(f"run folder {run.root} already holds checkpoints: pass --resume or choose another --out")
-        atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
+    if not resume and run.latest() is not None:
+        raise InputError(f"run folder {run.root} already holds checkpoints: pass --resume or choose another --out")
 
     data_device = device if config.in_memory else torch.device("cpu")
     train_set = ShardDataset(config.data, config.sequence_length, "train", config.val_fraction, config.seed,
@@ -251,7 +248,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
                            in_memory=config.in_memory, device=data_device, check=False)
     if len(train_set) == 0 or len(val_set) == 0:
         raise InputError(f"{config.data}: {len(train_set)} training and {len(val_set)} validation windows of "
-                         f"{config.sequence_length} frames; need both")
+                         f"{config.sequence_length} frames; need both (at least two episodes of "
+                         f"sequence_length={config.sequence_length} frames or more)")
+    if rank == 0:  # only once the data is known to train on: a failed start leaves no run folder behind
+        run.root.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
 
     torch.manual_seed(config.seed)
     model = build_model(model_config_for(config, train_set)).to(device)

@@ -1,0 +1,40 @@
+"""Pictures read without the terminal: labels and captions drawn into the frames, marker colours kept."""
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from vidpred_ros.infer.viz import GREEN, LABEL_HEIGHT, RED, tile_rows, write_gif
+
+
+def test_columns_are_labelled_and_every_frame_says_what_it_is() -> None:
+    rows = [np.full((3, 8, 8, 3), 90, np.uint8) for _ in range(2)]
+    plain = tile_rows(rows, scale=4)
+    canvas = tile_rows(rows, scale=4, labels=["ground truth", "predicted"], captions=["context", "step 1", "step 2"])
+    assert canvas.shape[1] == plain.shape[1] + 2 * LABEL_HEIGHT and canvas.shape[2] == plain.shape[2]
+    column = plain.shape[2] // 2
+    header = canvas[0, :LABEL_HEIGHT]
+    for i in range(2):  # ink in each column's label
+        assert (header[:, i * column:(i + 1) * column] < 128).any()
+    np.testing.assert_array_equal(canvas[:, LABEL_HEIGHT:-LABEL_HEIGHT], plain)
+    footers = canvas[:, -LABEL_HEIGHT:]
+    assert not np.array_equal(footers[1], footers[2]) and (footers[0] < 128).any()
+
+
+def test_a_gif_keeps_the_marker_colours_exactly(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (2, 64, 64, 3), dtype=np.uint8)  # far more than 256 colours
+    marked = []
+    for frame in frames:
+        image = Image.fromarray(frame)
+        draw = ImageDraw.Draw(image)
+        draw.line([10, 20, 16, 20], fill=GREEN)
+        draw.ellipse([30, 30, 36, 36], outline=RED)
+        marked.append(np.asarray(image))
+    write_gif(tmp_path / "marks.gif", np.stack(marked))
+    gif = Image.open(tmp_path / "marks.gif")
+    for index in range(2):
+        gif.seek(index)
+        decoded = np.asarray(gif.convert("RGB"))
+        assert (decoded[20, 10:17] == GREEN).all() and (decoded[30:37, 30:37] == RED).all(axis=-1).any()
