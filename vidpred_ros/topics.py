@@ -22,6 +22,8 @@ class Topics:
     pose: str = option("/gripper/pose", "measured gripper pose (geometry_msgs/PoseStamped)")
     command: str = option("/gripper/commanded_pose", "commanded gripper pose (geometry_msgs/PoseStamped)")
     events: str = option("/push/event", "push boundaries (std_msgs/String, JSON)")
+    joints: str = option("/joint_states", "measured joint angles (sensor_msgs/JointState; simulate --joint-states)")
+    joint_command: str = option("/joint_commands", "commanded joint angles (sensor_msgs/JointState)")
     target: str = option("/gripper/target_pose", "where the planner sends the tool (geometry_msgs/PoseStamped)")
     goal: str = option("/planner/goal", "the planner's goal (vidpred_ros/PixelGoal)")
     predict: str = option("/predictor/predict", "the predictor's service (vidpred_ros/PredictActions)")

@@ -1,5 +1,11 @@
 """Bags written the way real robots record them, for the converter and inspect tests.
 
+``write_arm_bag``: an arm recorded as such a driver stack does, pushes without markers: /tf_static
+(world -> base_link, tool0 -> tcp), /tf at 100 Hz (base_link -> tool0), 200 Hz joint states, a 30 Hz
+PNG CompressedImage camera, and /target_pose (PoseStamped, in base_link) only while pushing, 1 cm
+ahead of the tcp along x. Optionally a camera that loses frames, or alternates between two image
+sizes. The other writers:
+
 A TF arm: /tf_static (base_link -> shoulder, fixed) and /tf (shoulder -> tool0 at 100 Hz); a joint
 arm: JointState at 500 Hz (names in the driver's order, not the mapping's) and commanded joint
 positions at 100 Hz. Both: a 30 Hz CompressedImage camera (PNG), no push markers, header stamps
@@ -87,6 +93,19 @@ def _camera(t: float, ns: int):
                                                 data=np.frombuffer(buffer.getvalue(), dtype=np.uint8))
 
 
+def _write(path: Path, storage: str, messages: list) -> Path:
+    """(receive ns, topic, type, message) rows into a bag, in receive order, as a recorder writes them."""
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        connections = {}
+        for _, topic, msgtype, _ in messages:
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=TS)
+        for receive, topic, msgtype, message in sorted(messages, key=lambda m: m[0]):
+            writer.write(connections[topic], receive, TS.serialize_cdr(message, msgtype))
+    return path
+
+
 def write_robot_bag(path: Path, kind: str, seconds: float = 4.0, storage: str = "mcap", seed: int = 0,
                     camera_gap: tuple[float, float] | None = None) -> Path:
     """kind "tf" or "joints"; ``camera_gap`` (s) drops the camera frames in that span."""
@@ -126,15 +145,72 @@ def write_robot_bag(path: Path, kind: str, seconds: float = 4.0, storage: str = 
             add("/joint_commands", "sensor_msgs/msg/JointState", ns, T["sensor_msgs/msg/JointState"](
                 header=_header(ns, ""), name=names, position=joint_values(t + 0.1, names),
                 velocity=np.zeros(0), effort=np.zeros(0)))
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    with Writer(path, version=9, storage_plugin=plugin) as writer:
-        connections = {}
-        for _, topic, msgtype, _ in messages:
-            if topic not in connections:
-                connections[topic] = writer.add_connection(topic, msgtype, typestore=TS)
-        for receive, topic, msgtype, message in sorted(messages, key=lambda m: m[0]):
-            writer.write(connections[topic], receive, TS.serialize_cdr(message, msgtype))
-    return path
+    return _write(path, storage, messages)
+
+
+WORLD_TO_BASE = np.array([0.1, 0.0, 0.0])
+TOOL_TO_TCP = np.array([0.0, 0.0, 0.05])         # along the tool's z, which points down: tcp is 5 cm below
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])
+PUSHES = ((0.5, 2.5), (4.0, 6.0))                 # seconds; the arm holds still between them
+LEAD = 0.01                                       # the target leads the tcp along x, metres
+
+
+def pushed_seconds(t: np.ndarray) -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    return sum(np.clip(t - a, 0.0, b - a) for a, b in PUSHES)
+
+
+def tcp_in_base(t: np.ndarray) -> np.ndarray:
+    """The tcp's position in base_link at time t: along x at 5 cm/s while pushing."""
+    u = pushed_seconds(t)
+    return np.stack([0.4 + 0.05 * u, np.zeros_like(u), np.full_like(u, 0.2) - TOOL_TO_TCP[2]], axis=-1)
+
+
+def write_arm_bag(path: Path, seconds: float = 6.5, storage: str = "mcap", seed: int = 0, drop: float = 0.0,
+                  odd_sizes: bool = False, target_frame: str = "base_link") -> Path:
+    """The arm of the module docstring. ``drop``: the fraction of camera frames lost (seeded); ``odd_sizes``:
+    every second image is 120x96 instead of 160x128; ``target_frame``: what /target_pose says it is in."""
+    rng = np.random.default_rng(seed)
+    messages = []
+
+    def add(topic: str, msgtype: str, ns: int, message) -> None:
+        messages.append((ns + int(rng.uniform(3e6, 20e6)), topic, msgtype, message))
+
+    statics = [_transform(START, "tool0", "tcp", TOOL_TO_TCP, [0.0, 0.0, 0.0, 1.0]),
+               _transform(START, "world", "base_link", WORLD_TO_BASE, [0.0, 0.0, 0.0, 1.0])]
+    messages.append((START, "/tf_static", "tf2_msgs/msg/TFMessage", T["tf2_msgs/msg/TFMessage"](transforms=statics)))
+    for k in range(int(seconds * 30) + 1):
+        ns = START + round((k / 30 + rng.uniform(-0.002, 0.002)) * 1e9) if k else START
+        if rng.random() < drop:
+            continue
+        size = (96, 120) if odd_sizes and k % 2 else (128, 160)
+        buffer = io.BytesIO()
+        Image.fromarray(time_image(round((ns - START) / 1e6), size)).save(buffer, format="PNG")
+        add("/camera/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage", ns, T[
+            "sensor_msgs/msg/CompressedImage"](header=_header(ns, "camera_color_optical_frame"), format="png",
+                                              data=np.frombuffer(buffer.getvalue(), dtype=np.uint8)))
+    for k in range(int(seconds * 100) + 1):
+        ns = START + round(k / 100 * 1e9)
+        t = (ns - START) / 1e9
+        add("/tf", "tf2_msgs/msg/TFMessage", ns, T["tf2_msgs/msg/TFMessage"](
+            transforms=[_transform(ns, "base_link", "tool0", tcp_in_base(t) + TOOL_TO_TCP, DOWN)]))  # tcp 5 cm below
+    names = [f"joint_{i}" for i in range(1, 7)]
+    for k in range(int(seconds * 200) + 1):
+        ns = START + round(k / 200 * 1e9)
+        u = pushed_seconds((ns - START) / 1e9)
+        add("/joint_states", "sensor_msgs/msg/JointState", ns, T["sensor_msgs/msg/JointState"](
+            header=_header(ns, ""), name=names, position=0.1 * np.arange(6) + 0.02 * u, velocity=np.zeros(0),
+            effort=np.zeros(0)))
+    for a, b in PUSHES:
+        for k in range(int((b - a) * 30) + 1):
+            ns = START + round((a + k / 30) * 1e9)
+            t = (ns - START) / 1e9
+            position = tcp_in_base(t) + [LEAD, 0.0, 0.0]
+            add("/target_pose", "geometry_msgs/msg/PoseStamped", ns, T["geometry_msgs/msg/PoseStamped"](
+                header=_header(ns, target_frame), pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=position[0], y=position[1], z=position[2]),
+                    orientation=T["geometry_msgs/msg/Quaternion"](*DOWN))))
+    return _write(path, storage, messages)
 
 
 def mapping_file(path: Path, kind: str) -> Path:
@@ -150,10 +226,11 @@ def mapping_file(path: Path, kind: str) -> Path:
 
 
 def rerecord(bag: Path, out: Path, storage: str, delay_ns: int = 3_000_000_000, seed: int = 1,
-             strip_event_stamps: bool = False) -> Path:
+             strip_event_stamps: bool = False, drop_images: float = 0.0) -> Path:
     """What `ros2 bag play` + `ros2 bag record` do: the same serialised messages (header stamps kept), new
     receive times (a later wall clock, with delivery jitter). ``strip_event_stamps`` makes the events look
-    like those of recorders that do not stamp them."""
+    like those of recorders that do not stamp them; ``drop_images``, the fraction of camera messages a lossy
+    transport loses on the way to the recorder."""
     import json
 
     from rosbags.highlevel import AnyReader
@@ -167,6 +244,8 @@ def rerecord(bag: Path, out: Path, storage: str, delay_ns: int = 3_000_000_000, 
         connections = {topic: writer.add_connection(topic, msgtype, typestore=TS) for topic, msgtype in types.items()}
         received = []
         for topic, msgtype, t, raw in rows:
+            if "Image" in msgtype and rng.random() < drop_images:
+                continue
             if strip_event_stamps and msgtype == "std_msgs/msg/String":
                 event = json.loads(TS.deserialize_cdr(raw, msgtype).data)
                 event.pop("stamp_ns", None)

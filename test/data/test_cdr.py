@@ -27,8 +27,8 @@ def test_pose_stamped_reads_what_rosbags_wrote(frame: str, little_endian: bool) 
         "geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=position[0], y=position[1], z=position[2]),
                                   orientation=T["geometry_msgs/msg/Quaternion"](*quaternion)))
     raw = TS.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped", little_endian=little_endian)
-    stamp, got_position, got_quaternion = pose_stamped(raw)
-    assert stamp == 1_767_225_600_123_456_789 == header_stamp_ns(raw)
+    stamp, got_position, got_quaternion, got_frame = pose_stamped(raw)
+    assert stamp == 1_767_225_600_123_456_789 == header_stamp_ns(raw) and got_frame == frame
     assert np.array_equal(got_position, position) and np.array_equal(got_quaternion, quaternion)
 
 

@@ -130,9 +130,13 @@ def test_bad_mappings_are_named(tmp_path: Path, text: str, message: str) -> None
 def test_bags_without_push_events_convert_and_say_how(write_bag) -> None:
     bag = write_bag(events=False)  # the simulator's topics, without its event topic
     episodes, report = read_episodes(bag, ConversionOptions(image_size=16, window=10))
-    assert report.segment == "window" and len(episodes) == 4  # two windows of 10 from each 21-frame push
-    episodes, report = read_episodes(bag, ConversionOptions(image_size=16, segment="gaps"))
+    # auto: the pauses of the commanded stream between the pushes
     assert report.segment == "gaps" and [len(e.images) for e in episodes] == [21, 21]
+    assert report.lost_frames == {} and report.lost_seconds["outside the pushes"] == pytest.approx(1.5, abs=0.15)
+    episodes, report = read_episodes(bag, ConversionOptions(image_size=16, segment="window", window=10))
+    assert report.segment == "window" and len(episodes) == 4  # two windows of 10 from each 21-frame push
+    assert report.lost_frames == {"past a piece's last full window": 2,  # 21 = 2 x 10 + 1, twice
+                                  "no image within the tolerance (or one camera period)": 14}  # the pause
     with pytest.raises(InputError, match="no push events .* use --segment gaps or window"):
         read_episodes(bag, ConversionOptions(image_size=16, segment="events"))
 

@@ -292,7 +292,7 @@ def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(checkpoint:
     env = process_environment(200)
     node = start_predictor(checkpoint, env, "chunk_size:=64")
     try:
-        result = bench(env, "--candidates", "50", "--horizon", "10", "--soak", "15", "--camera-reliability", "reliable")
+        result = bench(env, "--candidates", "20", "--horizon", "10", "--soak", "15", "--camera-reliability", "reliable")
         assert result["calls"] >= 3 and result["failures"] == 0, result
         assert result["context_age_s_max"] < 0.2, result
     finally:

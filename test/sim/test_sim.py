@@ -210,7 +210,7 @@ def test_bag_has_documented_topics_types_rates_and_counts(tmp_path: Path, storag
         data = bytearray(path.read_bytes())
         data[len(data) // 2] ^= 0x01
         path.write_bytes(bytes(data))
-        with pytest.raises(InputError, match="cannot be read: .*([Cc]hecksum|CRC|corrupt)"):
+        with pytest.raises(InputError, match="cannot be read .*([Cc]hecksum|CRC|corrupt)"):
             read_episodes(bag, ConversionOptions(image_size=16))
 
 

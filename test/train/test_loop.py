@@ -177,3 +177,51 @@ def test_lazy_shards_read_ahead_train_exactly_like_shards_in_memory(tmp_path: Pa
     b = load_model(Path(memory.run) / "checkpoints" / "step-00000003" / "model.safetensors").state_dict()
     for name in a:
         torch.testing.assert_close(a[name], b[name], rtol=0, atol=0)
+
+
+def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout(tmp_path: Path) -> None:
+    """The shipped model (a 5-D pose layout) onto an arm's 6 joint angles: the trunk, heads and the image
+    channels of the layer that joins the vectors to the features are taken; the rest of that layer and the
+    next-state predictor start fresh."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
+    from robot_bags import write_arm_bag
+
+    from vidpred_ros import assets
+    from vidpred_ros.data.bags import ConversionOptions
+    from vidpred_ros.data.convert import convert_all
+    from vidpred_ros.train.loop import initialise_from
+
+    mapping = tmp_path / "joints.yaml"
+    mapping.write_text("camera: {topic: /camera/color/image_raw/compressed, type: sensor_msgs/msg/CompressedImage}\n"
+                       "state: {source: joints, topic: /joint_states, joints: [joint_1, joint_2, joint_3, joint_4, "
+                       "joint_5, joint_6]}\naction: {source: next_state}\n")
+    shards = tmp_path / "shards"
+    convert_all([write_arm_bag(tmp_path / "arm", seconds=13.0)], shards,
+                ConversionOptions(robot=str(mapping), image_size=64, segment="window", window=12), progress=False)
+    shipped = load_model(assets.DEFAULT_MODEL)
+    run = config(tmp_path, shards, init=str(assets.DEFAULT_MODEL), iterations=1, val_every=1, checkpoint_every=1)
+    report = train(run, progress=False)
+    init = report.init
+    assert init.layout_changed and init.partly == ("enc3.weight",)
+    assert init.fresh == ("state_pred.weight", "state_pred.bias")
+    assert init.copied == len(shipped.state_dict()) - 3
+
+    from vidpred_ros.data.dataset import ShardDataset
+    from vidpred_ros.model.network import build_model
+    from vidpred_ros.train.loop import model_config_for
+    model = build_model(model_config_for(run, ShardDataset(shards, 10)))
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    initialise_from(model, assets.DEFAULT_MODEL)
+    ours, theirs = model.state_dict(), shipped.state_dict()
+    assert torch.equal(ours["lstm1.gates.weight"], theirs["lstm1.gates.weight"])
+    features = ours["enc3.weight"].shape[0]
+    assert torch.equal(ours["enc3.weight"][:, :features], theirs["enc3.weight"][:, :features])
+    assert torch.equal(ours["enc3.weight"][:, features:], before["enc3.weight"][:, features:])  # 12 joint channels
+    assert torch.equal(ours["state_pred.weight"], before["state_pred.weight"])
+    dna = tmp_path / "dna.safetensors"
+    from vidpred_ros.model import ModelConfig
+    from vidpred_ros.model.checkpoint import save_checkpoint
+    save_checkpoint(dna, build_model(ModelConfig.for_name("dna", "small")))
+    with pytest.raises(InputError, match=r"init=.*dna.safetensors: a dna/small model at 64 px, this run trains "
+                                         r"cdna/small at 64 px"):
+        initialise_from(model, dna)

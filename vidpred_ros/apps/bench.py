@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import statistics
 import sys
 import time
@@ -216,6 +217,9 @@ class BenchOptions(ModelChoice):
     independent: bool = option(True, "also time the same candidates with unshared contexts and as separate calls")
     baseline: bool = option(False, "also time a plain implementation of the same network (same weights), "
                                    "interleaved with the model, and print the speed-up and the largest difference")
+    peer: str | None = option(None, "also time the public PyTorch port of the 2016 code, imported from this "
+                                    "clone of github.com/Xiaohui9607/physical_interaction_video_prediction_pytorch "
+                                    "(its networks.py), on the same inputs, interleaved; paper preset only")
 
 
 def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
@@ -267,7 +271,8 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     executed = (k - 1) * macs["total"] + encoder + candidates * (horizon * macs["total"] - encoder)
     frames_per_s = candidates * horizon / seconds
     result: dict[str, Any] = {
-        "model": config.name, "preset": o.preset, "device": str(dev), "bf16": bf16,
+        "model": config.name, "preset": o.preset, "device": str(dev), "bf16": bf16, **machine(),
+        "precision": "bf16 autocast" if bf16 else "fp32",
         "torch_threads": torch.get_num_threads(), "candidates": candidates, "horizon": horizon,
         "warmup": warmup, "repeats": repeats,
         "rollout_median_s": seconds, "frames_per_s": frames_per_s,
@@ -281,9 +286,9 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                                     torch.bfloat16 if bf16 else torch.float32)
         result.update(reference)
         result["ratio_to_conv5x5"] = result["achieved_gflops"] / reference["conv5x5_gflops"]
-    if o.baseline:
-        result.update(_against_baseline(model, frames, states, context_actions, actions, autocast, dev, warmup,
-                                        repeats))
+    if o.baseline or o.peer:
+        result.update(_against_others(model, frames, states, context_actions, actions, autocast, dev, warmup,
+                                      repeats, o.baseline, o.peer))
     if o.independent:
         unshared = timer(independent, warmup, repeats)
         result["independent_median_s"] = unshared
@@ -294,33 +299,72 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     return result
 
 
-def _against_baseline(model, frames, states, context_actions, actions, autocast, device, warmup: int,
-                      repeats: int) -> dict[str, Any]:
-    """Model and plain implementation timed in turn, repeat by repeat (the machine's noise hits both)."""
-    plain = PlainPredictor(model.config).to(device).eval()
-    plain.load_state_dict(model.state_dict())
-    n = actions.shape[0]
+def load_peer(folder: str | Path) -> type:
+    """The port's ``network`` class, imported from the user's clone (never part of this package)."""
+    import importlib.util
+
+    path = Path(folder) / "networks.py"
+    if not path.is_file():
+        raise InputError(f"--peer {folder}: no networks.py there; clone "
+                         f"https://github.com/Xiaohui9607/physical_interaction_video_prediction_pytorch and give "
+                         f"its folder")
+    spec = importlib.util.spec_from_file_location("vidpred_peer_networks", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.network
+
+
+def _against_others(model, frames, states, context_actions, actions, autocast, device, warmup: int, repeats: int,
+                    baseline: bool, peer: str | None) -> dict[str, Any]:
+    """The model, the plain implementation and the port timed in turn, repeat by repeat (the machine's noise
+    hits all alike). The port has no shared context: each candidate runs the K context steps itself, as the
+    plain implementation does."""
+    config, n = model.config, actions.shape[0]
+    k, horizon = frames.shape[0], actions.shape[1]
+    runs: dict[str, Callable[[], Any]] = {}
+    out: dict[str, Any] = {}
     with torch.inference_mode(), autocast:
-        seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
-        seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
-
-        def run_model() -> torch.Tensor:
-            return model.rollout(frames, states, context_actions, actions, return_masks=False,
-                                 return_transforms=False).frames
-
-        def run_plain() -> torch.Tensor:
-            return plain(seq_frames, states[:1].expand(n, -1), seq_actions)
-
-        difference = float((run_model().float() - run_plain().float()).abs().max())
+        runs["model"] = lambda: model.rollout(frames, states, context_actions, actions, return_masks=False,
+                                              return_transforms=False).frames
+        if baseline:
+            plain = PlainPredictor(config).to(device).eval()
+            plain.load_state_dict(model.state_dict())
+            seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
+            seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
+            runs["plain"] = lambda: plain(seq_frames, states[:1].expand(n, -1), seq_actions)
+            out["baseline_max_abs_difference"] = float((runs["model"]().float() - runs["plain"]().float()).abs().max())
+        if peer:
+            if config.preset != "paper" or config.kind not in ("cdna", "dna", "stp"):
+                raise InputError(f"--peer times the port's paper-size cdna, dna or stp, not {config.name}/"
+                                 f"{config.preset}")
+            network = load_peer(peer)(num_masks=config.num_transforms if config.kind != "dna" else 1,
+                                      cdna=config.kind == "cdna", dna=config.kind == "dna",
+                                      stp=config.kind == "stp", context_frames=k).to(device).eval()
+            # Its inputs: K context frames, then one slot per predicted step (its own predictions fill them).
+            images = [frames[i][None].expand(n, -1, -1, -1).contiguous() for i in range(k)]
+            images += [images[-1]] * horizon
+            steps = [context_actions[i][None].expand(n, -1) for i in range(k - 1)] + list(actions.unbind(1))
+            start_state = states[:1].expand(n, -1).contiguous()
+            runs["peer"] = lambda: network(images, steps + [steps[-1]], start_state)
         for _ in range(warmup):
-            run_model(), run_plain()
-        times: dict[str, list[float]] = {"model": [], "plain": []}
+            for run in runs.values():
+                run()
+        times: dict[str, list[float]] = {name: [] for name in runs}
         for _ in range(repeats):
-            for name, run in (("model", run_model), ("plain", run_plain)):
+            for name, run in runs.items():
                 times[name].append(_seconds(run, device))
-    model_s, plain_s = statistics.median(times["model"]), statistics.median(times["plain"])
-    return {"baseline_median_s": plain_s, "model_interleaved_median_s": model_s,
-            "speedup_over_baseline": plain_s / model_s, "baseline_max_abs_difference": difference}
+    model_s = statistics.median(times["model"])
+    out["model_interleaved_median_s"] = model_s
+    if baseline:
+        out["baseline_median_s"] = statistics.median(times["plain"])
+        out["speedup_over_baseline"] = out["baseline_median_s"] / model_s
+    if peer:
+        out["peer_median_s"] = statistics.median(times["peer"])
+        out["peer_frames_per_s"] = n * horizon / out["peer_median_s"]
+        out["speedup_over_peer"] = out["peer_median_s"] / model_s
+        if baseline:
+            out["baseline_over_peer"] = out["peer_median_s"] / out["baseline_median_s"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -353,7 +397,7 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
     """
     from vidpred_ros.apps.plan_demo import planning_context
     from vidpred_ros.plan.mpc import PlannerOptions, VisualMPC
-    from vidpred_ros.serve.core import PredictorCore, ServeOptions
+    from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
     from vidpred_ros.typed_json import dump
 
     o = options
@@ -364,21 +408,54 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
     core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8, max_request_seconds=1e9))
     core.warm_up()
-    moves, commanded, score = planning_context(core)
+    moves, commanded, score, context = planning_context(core)
     rows = []
     for count in o.samples:
         for distinct, repeat in shapes:
             planner = PlannerOptions(samples=count, iterations=o.iterations, elites=min(10, count),
                                      distinct_actions=distinct, action_repeat=repeat, execute_steps=1)
             mpc = VisualMPC(moves, planner)
+            horizon = distinct * repeat
+            # The reference, timed in turn with the planner: the bare rollout of the same N x T, no scoring.
+            bare = PredictRequest(np.tile(np.float32(config.action_mean), count * horizon), count, horizon,
+                                  return_frames=False)
             mpc.plan(commanded, score)  # warm-up at this batch size
-            seconds = float(np.median([mpc.plan(commanded, score).seconds for _ in range(o.repeats)]))
-            frames = count * o.iterations * distinct * repeat
+            core.predict(context, bare)
+            plans, rollouts = [], []
+            for _ in range(o.repeats):
+                plans.append(mpc.plan(commanded, score).seconds)
+                rollouts.append(core.predict(context, bare).model_seconds)
+            seconds, rollout = float(np.median(plans)), float(np.median(rollouts))
+            frames = count * o.iterations * horizon
             rows.append({"samples": count, "iterations": o.iterations, "distinct_actions": distinct,
-                         "action_repeat": repeat, "horizon": distinct * repeat, "seconds_per_replan": seconds,
-                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds})
+                         "action_repeat": repeat, "horizon": horizon, "seconds_per_replan": seconds,
+                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds,
+                         "bare_rollout_frames_per_s": count * horizon / rollout,
+                         "fraction_of_bare_rollout": (frames / seconds) / (count * horizon / rollout)})
     return {"model": f"{config.name}/{config.preset}", "threads": torch.get_num_threads(), **dump(runtime),
-            "compiled": core.compiled, "results": rows}
+            "compiled": core.compiled, **machine(), "results": rows}
+
+
+def machine() -> dict[str, Any]:
+    """What a figure depends on beside the code: the CPU, the features its kernels may use (AMX and AVX-512
+    BF16 make bf16 fast), and what PyTorch dispatches to."""
+    from vidpred_ros.train.loop import native_bf16
+
+    flags, name = set(), ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags") and not flags:
+                flags = set(line.split(":", 1)[1].split())
+            elif line.startswith("model name") and not name:
+                name = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    wanted = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16")
+    return {"cpu": name, "cpu_features": [f for f in wanted if f in flags],
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "onednn_max_cpu_isa": os.environ.get("ONEDNN_MAX_CPU_ISA", "") or None,
+            "native_bf16": native_bf16(torch.device("cpu")),
+            "cuda_device": torch.cuda.get_device_name() if torch.cuda.is_available() else None}
 
 
 @dataclass(frozen=True)
@@ -487,3 +564,60 @@ def benchmark_training(data: str | Path, options: TrainBenchOptions = TrainBench
             "warm_up_s": warm.seconds}
     return {"data": str(data), "config": options.config, "model": f"{base.model}/{base.preset}",
             "batch_size": base.batch_size, "iterations": n, "threads": torch.get_num_threads(), "results": rows}
+
+
+@dataclass(frozen=True)
+class DeviceBenchOptions:
+    """Everything one device's speed is quoted by, for a GPU lent for minutes: one command, one JSON."""
+
+    device: str = option("cuda", "torch device")
+    model: str = option("cdna", "model name")
+    preset: str = option("paper", "layer widths", choices=tuple(sorted(PRESETS)))
+    candidates: tuple[int, ...] = option((32, 100, 200, 800), "rollout batch sizes (horizon 10)", low=1)
+    samples: int = option(200, "CEM samples of the planning step (3 iterations, 5 distinct actions x 3)", low=1)
+    batch_size: int = option(32, "training batch", low=1)
+    episodes: int = option(16, "synthetic training episodes of 30 frames (speed does not need real data)", low=2)
+    iterations: int = option(8, "timed training iterations", low=1)
+    bf16: bool = option(True, "bf16 autocast where the device has native bf16 (any CUDA GPU; CPUs with AMX "
+                              "or AVX-512 BF16)")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+def benchmark_device(options: DeviceBenchOptions = DeviceBenchOptions()) -> dict[str, Any]:
+    """Rollout frames/s at each batch size, one CEM replanning step, and training samples/s of one model on
+    one device, beside the device's own dense-conv speed."""
+    import tempfile
+
+    from vidpred_ros.data.format import Episode, ShardMeta, SourceId
+    from vidpred_ros.data.shards import write_manifest, write_shard
+    from vidpred_ros.data.vectors import POSE_FIELDS
+    from vidpred_ros.serve.core import torch_device
+    from vidpred_ros.train.loop import native_bf16
+
+    o = options
+    device = torch_device(o.device)
+    bf16 = o.bf16 and native_bf16(device)
+    rollouts = [run_benchmark(BenchOptions(o.model, o.preset, candidates=n, horizon=10, device=o.device, bf16=bf16,
+                                           independent=False)) for n in o.candidates]
+    planning = benchmark_planning(PlanBenchOptions(device=o.device, model=o.model, preset=o.preset,
+                                                   samples=(o.samples,), plans=("5x3",), repeats=2,
+                                                   precision="bf16" if bf16 else "fp32",
+                                                   chunk_size=max(o.candidates) if device.type == "cuda" else 50))
+    rng = np.random.default_rng(0)
+    size = 64
+    with tempfile.TemporaryDirectory() as folder:
+        episodes = [Episode(rng.integers(0, 255, (30, size, size, 3), dtype=np.uint8),
+                            rng.normal(size=(30, 5)).astype(np.float32), rng.normal(size=(30, 5)).astype(np.float32))
+                    for _ in range(o.episodes)]
+        write_shard(Path(folder), "synthetic", episodes, SourceId("synthetic", 0), ShardMeta(size, 10.0, POSE_FIELDS,
+                                                                                               POSE_FIELDS), {})
+        write_manifest(Path(folder))
+        training = benchmark_training(folder, TrainBenchOptions(config=o.model, iterations=o.iterations),
+                                      [f"preset={o.preset}", f"batch_size={o.batch_size}", f"device={o.device}",
+                                       f"bf16={str(bf16).lower()}", "val_fraction=0.1"])
+    return {"device": str(device), **machine(), "model": f"{o.model}/{o.preset}", "bf16": bf16,
+            "rollout": [{k: r[k] for k in ("candidates", "horizon", "frames_per_s", "achieved_gflops",
+                                           "conv5x5_gflops", "ratio_to_conv5x5")} for r in rollouts],
+            "cem_step": planning["results"][0], "training": training}

@@ -259,8 +259,8 @@ def plan_demo_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, ScoreFunction]:
-    """The planner's moves, commanded pose and scorer on the first pushing task's context (for bench-plan)."""
+def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, ScoreFunction, Context]:
+    """The planner's moves, commanded pose, scorer and context on the first pushing task (for bench-plan)."""
     config = core.config
     loop = ClosedLoop(core, PlanDemoOptions())
     task = first_usable_task(PlanDemoOptions().seed)
@@ -271,7 +271,8 @@ def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, Scor
             _, stamp = observe_into(task, buffer)
             command_into(task, buffer, stamp, task.command_position)
             task.step(task.command_position)
-        score = scorer(core, buffer.context(stamp, max_age_ns=10**9), task_goal(task, config.image_size))
+        context = buffer.context(stamp, max_age_ns=10**9)
+        score = scorer(core, context, task_goal(task, config.image_size))
     finally:
         task.close()
-    return loop.moves, commanded, score
+    return loop.moves, commanded, score, context

@@ -20,18 +20,20 @@ selected, in a second pass over the camera topic.
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
+from PIL import Image as PILImage
 from rosbags.highlevel import AnyReader
 
-from vidpred_ros.data.cdr import header_stamp_ns, image_fields, pose_stamped
+from vidpred_ros.data.cdr import compressed_image_fields, image_fields, pose_stamped
 from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
 from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, RobotMapping
+from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, TF_TOPICS, RobotMapping
 from vidpred_ros.data.streams import RobotStreams, isolated_jumps
 from vidpred_ros.data.sync import (
     bridge_option,
@@ -61,8 +63,8 @@ class ConversionOptions:
     tolerance_s: float = tolerance_option()
     bridge_s: float = bridge_option()
     segment: str = option("auto", "how pushes are found: the mapping's push events, pauses of the action stream, "
-                          "or fixed windows; auto: events where the bag has them, else windows",
-                          choices=SEGMENTATIONS)
+                          "or fixed windows; auto: events where the bag has them, else the pauses of a commanded "
+                          "action stream, else windows", choices=SEGMENTATIONS)
     gap_s: float = option(0.25, "--segment gaps: seconds between pushes", above=0.0, flag="gap")
     window: int = option(30, "--segment window: frames per episode", low=1)
     min_frames: int = option(10, "drop shorter episodes (the training length)", low=1)
@@ -138,8 +140,8 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
               gap_stamps: np.ndarray, image_stamps: np.ndarray) -> tuple[str, list[tuple[int, int, dict]]]:
     """The segmentation used and (start_ns, end_ns, push fields) of each push."""
     segment = options.segment
-    if segment == "auto":
-        segment = "events" if events is not None else "window"
+    if segment == "auto":  # markers; else the pauses of a commanded stream; else fixed windows
+        segment = "events" if events is not None else "gaps" if mapping.action.source != "next_state" else "window"
     if segment == "events":
         if events is None:
             raise InputError(f"bag {bag}: no push events (the mapping's events topic {mapping.events!r} has no "
@@ -167,8 +169,9 @@ class _CameraFrames:
     """The camera's messages in bag order: stamps, and model-size frames of raw images made as they are read.
 
     A raw image that cannot be read is kept as its error, raised only if the grid selects it; an image without
-    pixels is left out and counted. Compressed images are all kept (their size is only known once decoded), so
-    their index among the kept messages is their place in the camera topic.
+    pixels, or whose size disagrees with its fields, is left out and counted, and so (``drop_other_formats``)
+    is an image of another size or encoding than most of the camera's. Compressed images are sized from their
+    own headers and decoded later, only those the grid selects, found again by their place in the topic.
     """
 
     def __init__(self, bag: Path, topic: str, msgtype: str, size: int, streams: RobotStreams):
@@ -177,13 +180,22 @@ class _CameraFrames:
         self.headers: list[int] = []
         self.received: list[int] = []
         self.frames: list[np.ndarray | InputError] = []  # raw images: one per kept message
-        self.positions: list[int] = []  # compressed images: each kept message's place in the camera topic
+        self.formats: list[tuple[int, int, str]] = []     # raw images: width, height, encoding
+        self.positions: list[int] = []  # each kept message's place in the camera topic
+        self.count = 0
 
     def add(self, timestamp: int, raw: bytes) -> None:
+        position, self.count = self.count, self.count + 1
         if self.compressed:
-            self.positions.append(len(self.positions))
-            self.headers.append(header_stamp_ns(raw))
-            self.received.append(timestamp)
+            stamp, _, data = compressed_image_fields(raw)
+            try:  # the size from the image's own header (PNG's IHDR, JPEG's SOF): nothing is decoded here
+                with PILImage.open(io.BytesIO(data)) as header:
+                    width, height, kind = *header.size, f"{header.format} {header.mode}"
+            except (OSError, SyntaxError, ValueError):
+                self.streams.drop(self.topic, "not a readable compressed image")
+                return
+            self._keep(position, stamp, timestamp)
+            self.formats.append((width, height, kind))
             return
         image = image_fields(raw)
         if image.width == 0 or image.height == 0:
@@ -193,24 +205,45 @@ class _CameraFrames:
         if len(image.data) != image.step * image.height or image.step < image.width * channels * depth:
             self.streams.drop(self.topic, "a size that disagrees with its fields")
             return
-        self.headers.append(image.stamp_ns)
-        self.received.append(timestamp)
+        self._keep(position, image.stamp_ns, timestamp)
+        self.formats.append((image.width, image.height, image.encoding))
         try:
             self.frames.append(crop_and_resize(image_to_rgb(image), self.size))
         except InputError as error:
             self.frames.append(error)
 
+    def _keep(self, position: int, stamp: int, received: int) -> None:
+        self.positions.append(position)
+        self.headers.append(stamp)
+        self.received.append(received)
+
+    def _leave_out(self, bad: np.ndarray, reason: str) -> None:
+        keep = np.flatnonzero(~bad)
+        for name in ("headers", "received", "positions", "formats", *(() if self.compressed else ("frames",))):
+            setattr(self, name, [getattr(self, name)[i] for i in keep])
+        self.streams.drop(self.topic, reason, int(bad.sum()))
+
     def drop_isolated_jumps(self) -> None:
         """Leave out the images whose header stamp jumps far from both neighbours' and back (``streams``)."""
         bad = isolated_jumps(np.array(self.headers, np.float64)[:, None])
         if bad.any():
-            keep = np.flatnonzero(~bad)
-            self.headers, self.received = [self.headers[i] for i in keep], [self.received[i] for i in keep]
-            if not self.compressed:
-                self.frames = [self.frames[i] for i in keep]
-            else:  # their place in the topic is what a second pass finds them by
-                self.positions = [self.positions[i] for i in keep]
-            self.streams.drop(self.topic, "an isolated jump (a corrupt value or stamp?)", int(bad.sum()))
+            self._leave_out(bad, "an isolated jump (a corrupt value or stamp?)")
+
+    def drop_other_formats(self) -> None:
+        """Leave out the images of another size or encoding than most of the camera's: a model's frames
+        are crops of one camera image, and mixing two would mix two views."""
+        if not self.formats:
+            return
+        names = [f"{w}x{h} {e}" for w, h, e in self.formats]
+        main = max(dict.fromkeys(names), key=names.count)  # the most common; of equals, the first seen
+        bad = np.array([name != main for name in names])
+        if bad.any():
+            self._leave_out(bad, f"another size or encoding than the camera's {main}")
+
+    def period_ns(self) -> int | None:
+        """The camera's period: the median step between its (sorted) stamps."""
+        stamps = np.sort(np.array(self.headers, dtype=np.int64))
+        return int(np.median(np.diff(stamps))) if stamps.size > 2 else None
 
     def select(self, reader: AnyReader, connections: list, picks: list[np.ndarray]) -> list[np.ndarray]:
         """(len(p), size, size, 3) frames for each array p of indices into the kept messages."""
@@ -218,11 +251,12 @@ class _CameraFrames:
             decoded = self._decode(reader, connections, {self.positions[int(i)] for p in picks for i in p})
             chosen = {int(i): decoded[self.positions[int(i)]] for p in picks for i in p}
         else:
-            chosen = {i: self.frames[i] for p in picks for i in p}
-        for frame in chosen.values():
+            chosen = {int(i): self.frames[i] for p in picks for i in p}
+        for index, frame in chosen.items():
             if isinstance(frame, InputError):
-                raise InputError(f"bag {self.bag}: camera topic {self.topic!r}: {frame}") from frame
-        return [np.stack([chosen[i] for i in p]) for p in picks]
+                raise InputError(f"bag {self.bag}: camera topic {self.topic!r}, message {self.positions[index]}: "
+                                 f"{frame}") from frame
+        return [np.stack([chosen[int(i)] for i in p]) for p in picks]
 
     def _decode(self, reader: AnyReader, connections: list, wanted: set[int]) -> dict[int, np.ndarray | InputError]:
         decoded: dict[int, np.ndarray | InputError] = {}
@@ -234,6 +268,26 @@ class _CameraFrames:
                 except InputError as error:
                     decoded[position] = error
         return decoded
+
+
+def _located(bag: Path, messages: Iterator) -> Iterator:
+    """The messages, numbered per topic; a read error names the bag, the topic and the position it reached."""
+    counts: dict[str, int] = {}
+    last = None
+    iterator = iter(messages)
+    while True:
+        try:
+            connection, timestamp, raw = next(iterator)
+        except StopIteration:
+            return
+        except Exception as error:  # rosbags, mcap and sqlite3 raise many types on corrupt or truncated files
+            where = (f"after message {counts[last[0]] - 1} of topic {last[0]!r} (received at {last[1]} ns)"
+                     if last else "before its first message")
+            raise InputError(f"bag {bag} cannot be read {where}: {type(error).__name__}: {error}") from error
+        index = counts.get(connection.topic, 0)
+        counts[connection.topic] = index + 1
+        last = (connection.topic, timestamp)
+        yield connection, timestamp, raw, index
 
 
 def read_episodes(bag: str | Path,
@@ -251,17 +305,28 @@ def read_episodes(bag: str | Path,
         raise InputError(f"bag {bag} cannot be read: {type(error).__name__}: {error}") from error
 
 
+def image_tolerance_ns(options: ConversionOptions, camera_period_ns: int | None) -> int:
+    """How far an image may be from its grid time: the tolerance, or, where that is under the camera's own
+    period (a 30 Hz camera's frames are 33 ms apart), just over one period, so that a frame lost on the way
+    is replaced by its neighbour; never half a grid step, so no image serves two grid times."""
+    tolerance = options.sync_window.tolerance_ns
+    if camera_period_ns is None:
+        return tolerance
+    return max(tolerance, min(round(1.1 * camera_period_ns), options.period_ns // 2 - 1_000_000))
+
+
 def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping) -> tuple[list[Episode],
                                                                                          SourceReport]:
     with AnyReader([bag]) as reader:
         if reader.message_count == 0:
             raise InputError(f"bag {bag} is empty")
         camera = _connections(reader, bag, mapping.camera.topic, (mapping.camera.type,), "camera")
-        streams = RobotStreams(mapping)
+        in_bag = {c.topic for c in reader.connections}
+        streams = RobotStreams(mapping, read_tf=any(topic in in_bag for topic in TF_TOPICS))
         stream_connections = []
         for topic, msgtype in streams.topics().items():
-            if topic == "/tf_static" and not any(c.topic == topic for c in reader.connections):
-                continue  # a chain may be all dynamic
+            if topic in TF_TOPICS and topic not in in_bag and (mapping.state.source != "tf" or topic == "/tf_static"):
+                continue  # a chain may be all dynamic; transforms only where the bag has them
             stream_connections += _connections(reader, bag, topic, (msgtype,), "state/action")
         event_connections = [c for c in reader.connections if c.topic == mapping.events]
         if event_connections and event_connections[0].msgtype != EVENT_TYPE:
@@ -271,7 +336,8 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
         frames = _CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams)
         event_ids = {c.id for c in event_connections}
         received_events = []
-        for connection, timestamp, raw in _messages(reader, camera + stream_connections + event_connections):
+        for connection, timestamp, raw, index in _located(bag, _messages(reader, camera + stream_connections +
+                                                                             event_connections)):
             try:
                 if connection.topic == mapping.camera.topic:
                     frames.add(timestamp, raw)
@@ -282,12 +348,17 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
                 else:
                     streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
             except InputError as error:
-                raise InputError(f"bag {bag}: topic {connection.topic!r} at {timestamp} ns: {error}") from None
+                raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
+                                 f"ns): {error}") from None
+            except Exception as error:  # a message rosbags cannot deserialise
+                raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
+                                 f"ns) cannot be read: {type(error).__name__}: {error}") from error
         streams.drop_isolated_jumps()
         frames.drop_isolated_jumps()
+        frames.drop_other_formats()
         image_stamps, image_receive = np.array(frames.headers, np.int64), np.array(frames.received, np.int64)
         if image_stamps.size == 0:
-            raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no messages")
+            raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no usable messages")
         for role, spec in (("state", mapping.state), ("action", mapping.action)):
             if spec.source != "next_state" and streams.count(spec) == 0:
                 raise InputError(f"bag {bag}: the {role} stream {spec.describe()} has no messages; {INSPECT_HINT}")
@@ -297,14 +368,17 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
         image_order = np.argsort(image_stamps, kind="stable")
         sorted_images = image_stamps[image_order]
         window, period = options.sync_window, options.period_ns
+        image_tolerance = image_tolerance_ns(options, frames.period_ns())
         gap_spec = mapping.action if mapping.action.source != "next_state" else mapping.state
         segment, segments = _segments(bag, options, mapping, events, streams.stamps(gap_spec), sorted_images)
         plans = []  # (grid, image indices, states, actions, errors, push fields) per episode
-        dropped = 0
+        lost = LostCounter(period)
+        covered = 0
         for start, end, meta in segments:
-            times = grid(sorted_images, start, end, period, window.tolerance_ns)
+            times = grid(sorted_images, start, end, period, image_tolerance)
             if times.size == 0:
                 continue
+            covered += times.size
             image_index, image_error = nearest(sorted_images, times)
             states, state_ok = streams.states(times, window)
             actions, action_ok = streams.actions(times, window, period)
@@ -312,12 +386,17 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
             for role, spec in (("state", mapping.state), ("action", mapping.action)):
                 if spec.source != "next_state":
                     errors[role] = nearest(streams.stamps(spec), times)[1]
-            complete = (image_error <= window.tolerance_ns) & state_ok & action_ok
-            runs, lost = complete_runs(complete, options.min_frames)
-            dropped += lost
+            has_image = image_error <= image_tolerance
+            lost.add("no image within the tolerance (or one camera period)", ~has_image)
+            lost.add("no state (a gap in the state stream)", has_image & ~state_ok)
+            lost.add("no action (a gap in the action stream)", has_image & state_ok & ~action_ok)
+            complete = has_image & state_ok & action_ok
+            runs, _ = complete_runs(complete, options.min_frames)
+            lost.count("a piece shorter than min_frames", int(complete.sum()) - sum(len(run) for run in runs))
             for run in runs:
                 pieces = [(run.begin, run.stop)] if segment != "window" else \
                     [(a, a + options.window) for a in range(run.begin, run.stop - options.window + 1, options.window)]
+                lost.count("past a piece's last full window", len(run) - sum(b - a for a, b in pieces))
                 for a, b in pieces:
                     plans.append((times[a:b], image_index[a:b], states[a:b], actions[a:b],
                                   {k: v[a:b] for k, v in errors.items()}, meta))
@@ -331,6 +410,28 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
                            time_range_ns=(int(times[0]), int(times[-1])), sync_error_ms=error_summary_ms(errors),
                            push=meta or None)
         episodes.append(Episode(clip, states.astype(np.float32), actions.astype(np.float32), info))
-    report = SourceReport(str(bag), len(episodes), int(sum(len(e.images) for e in episodes)),
-                          int(image_stamps.size), dropped, segment=segment, dropped_messages=dict(streams.dropped))
+    kept = int(sum(len(e.images) for e in episodes))
+    recorded = (int(sorted_images[-1]) - int(sorted_images[0])) / 1e9 + period / 1e9
+    lost.seconds["outside the pushes"] = max(0.0, recorded - covered * period / 1e9)
+    report = SourceReport(str(bag), len(episodes), kept, int(image_stamps.size), sum(lost.frames.values()),
+                          segment=segment, dropped_messages=dict(streams.dropped), lost_frames=dict(lost.frames),
+                          lost_seconds={k: round(v, 3) for k, v in lost.seconds.items()},
+                          recorded_seconds=round(recorded, 3), kept_seconds=round(kept * period / 1e9, 3))
     return episodes, report
+
+
+class LostCounter:
+    """Grid points of the pushes that reach no shard, and the seconds they stand for, by reason."""
+
+    def __init__(self, period_ns: int):
+        self.period_s = period_ns / 1e9
+        self.frames: dict[str, int] = {}
+        self.seconds: dict[str, float] = {}
+
+    def add(self, reason: str, mask: np.ndarray) -> None:
+        self.count(reason, int(np.count_nonzero(mask)))
+
+    def count(self, reason: str, frames: int) -> None:
+        if frames:
+            self.frames[reason] = self.frames.get(reason, 0) + frames
+            self.seconds[reason] = self.seconds.get(reason, 0.0) + frames * self.period_s

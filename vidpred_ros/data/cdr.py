@@ -64,6 +64,18 @@ class _Cursor:
         self.at += length
         return stamp
 
+    def header_with_frame(self) -> tuple[int, str]:
+        """A std_msgs/Header: its stamp and frame id."""
+        return self.stamp_ns(), self.string()
+
+    def payload(self, what: str) -> memoryview:
+        """A uint8[] sequence as a view of the message's bytes; InputError if fewer bytes are there."""
+        (length,) = self.read("I")
+        data = self.raw[self.at:self.at + length]
+        if len(data) != length:
+            raise InputError(f"{what} is truncated: {length} data bytes announced, {len(data)} present")
+        return data
+
 
 def header_stamp_ns(raw: bytes | memoryview) -> int:
     """The header stamp of a serialised message whose first field is a std_msgs/Header."""
@@ -79,21 +91,31 @@ def image_fields(raw: bytes | memoryview) -> ImageFields:
         encoding = cursor.string()
         (is_bigendian,) = cursor.read("B")
         (step,) = cursor.read("I")
-        (length,) = cursor.read("I")
+        data = cursor.payload("image message")
     except (struct.error, UnicodeDecodeError) as error:
         raise InputError(f"image message is truncated or malformed: {error}") from None
-    data = cursor.raw[cursor.at:cursor.at + length]
-    if len(data) != length:
-        raise InputError(f"image message is truncated: {length} data bytes announced, {len(data)} present")
     return ImageFields(stamp, height, width, encoding, is_bigendian, step, data)
 
 
-def pose_stamped(raw: bytes | memoryview) -> tuple[int, np.ndarray, np.ndarray]:
-    """A serialised geometry_msgs/msg/PoseStamped: (stamp ns, position (3,), quaternion x, y, z, w (4,))."""
+def pose_stamped(raw: bytes | memoryview) -> tuple[int, np.ndarray, np.ndarray, str]:
+    """A serialised geometry_msgs/msg/PoseStamped: (stamp ns, position (3,), quaternion x, y, z, w (4,),
+    frame id)."""
+    try:
+        cursor = _Cursor(raw)
+        stamp, frame = cursor.header_with_frame()
+        values = np.array(cursor.read("d", 7), dtype=np.float64)
+    except (struct.error, UnicodeDecodeError) as error:
+        raise InputError(f"pose message is truncated or malformed: {error}") from None
+    return stamp, values[:3], values[3:], frame
+
+
+def compressed_image_fields(raw: bytes | memoryview) -> tuple[int, str, memoryview]:
+    """A serialised sensor_msgs/msg/CompressedImage: (stamp ns, format, the encoded bytes as a view)."""
     try:
         cursor = _Cursor(raw)
         stamp = cursor.header()
-        values = np.array(cursor.read("d", 7), dtype=np.float64)
-    except struct.error as error:
-        raise InputError(f"pose message is truncated: {error}") from None
-    return stamp, values[:3], values[3:]
+        fmt = cursor.string()
+        data = cursor.payload("compressed image message")
+    except (struct.error, UnicodeDecodeError) as error:
+        raise InputError(f"compressed image message is truncated or malformed: {error}") from None
+    return stamp, fmt, data

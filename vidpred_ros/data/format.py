@@ -153,11 +153,18 @@ class SourceReport:
     episodes: int
     frames: int
     images_in_bag: int
-    dropped_grid_points: int = 0
+    dropped_grid_points: int = 0   # the sum of lost_frames
     segment: str | None = None     # the segmentation used (bags)
     #: By topic and reason: not finite, not a unit quaternion, no pixels, a size that disagrees with the image's
-    #: fields, an isolated jump of a value or stamp (what a flipped bit makes of a recorded number).
+    #: fields, another size or encoding than the camera's, an isolated jump of a value or stamp (what a flipped
+    #: bit makes of a recorded number).
     dropped_messages: dict[str, dict[str, int]] | None = None
+    #: Grid points (frames at the training rate) of the pushes that reached no shard, by reason.
+    lost_frames: dict[str, int] | None = None
+    #: Recorded seconds that reached no shard, by reason ("outside the pushes", and the lost frames' time).
+    lost_seconds: dict[str, float] | None = None
+    recorded_seconds: float | None = None   # the camera's first to last stamp, plus one grid step
+    kept_seconds: float | None = None
     seconds: float = 0.0
 
 

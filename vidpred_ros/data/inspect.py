@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 from rosbags.highlevel import AnyReader
 
-from vidpred_ros.data.cdr import header_stamp_ns
+from vidpred_ros.data.cdr import header_stamp_ns, pose_stamped
 from vidpred_ros.data.robot import (
     EVENT_TYPE,
     IMAGE_TYPES,
@@ -48,6 +48,7 @@ class TopicSummary:
     role: str | None = None                      # camera, state, command, events, tf, joints
     frames: tuple[str, ...] | None = None        # TF: "parent -> child"
     joints: tuple[str, ...] | None = None
+    frame_id: str | None = None                  # PoseStamped: the frame its poses are stamped in
 
 
 @dataclass(frozen=True)
@@ -102,11 +103,13 @@ def _inspect(bag: Path, reader: AnyReader) -> BagSummary:
     summaries = []
     for topic, connections in sorted(by_topic.items()):
         msgtype = connections[0].msgtype
-        received, headers, frames, joints = [], [], set(), None
+        received, headers, frames, joints, frame_ids = [], [], set(), None, set()
         for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
             received.append(timestamp)
             if msgtype in HEADER_TYPES:
                 headers.append(header_stamp_ns(raw))
+            if msgtype == POSE_TYPE and index < DESERIALISED_PER_TOPIC:
+                frame_ids.add(pose_stamped(raw)[3])
             elif msgtype == TF_TYPE and index < DESERIALISED_PER_TOPIC:
                 transforms = tf_transforms(reader.deserialize(raw, msgtype))
                 frames.update(f"{parent} -> {child}" for parent, child, *_ in transforms)
@@ -121,7 +124,8 @@ def _inspect(bag: Path, reader: AnyReader) -> BagSummary:
             offset = {"median": float(np.median(delta)), "min": float(delta.min()), "max": float(delta.max())}
         summaries.append(TopicSummary(topic, msgtype, int(received.size), **_timing(stamps),
                                       receive_minus_header_ms=offset, role=_role(topic, msgtype),
-                                      frames=tuple(sorted(frames)) or None, joints=joints))
+                                      frames=tuple(sorted(frames)) or None, joints=joints,
+                                      frame_id=", ".join(sorted(frame_ids)) or None))
     start, end = reader.start_time, reader.end_time
     return BagSummary(str(bag), int(reader.message_count), (end - start) / 1e9 if reader.message_count else 0.0,
                       tuple(summaries), suggest_mapping(summaries))
@@ -140,15 +144,31 @@ def suggest_mapping(topics: list[TopicSummary]) -> str:
         lines.append("camera: {topic: TODO, type: sensor_msgs/msg/Image}   # no image topic found")
     else:
         lines.append(f"camera: {{topic: {camera.topic}, type: {camera.type}}}")
+    command_frame = command.frame_id if command is not None else None
+    edges = [e.split(" -> ") for t in topics if t.frames for e in t.frames]
+    up = {c: p for p, c in edges}
+
+    def ancestors(frame: str) -> list[str]:
+        out = [frame]
+        while out[-1] in up and len(out) <= 64:
+            out.append(up[out[-1]])
+        return out
+
     if state is not None:
-        lines.append(f"state: {{source: pose, topic: {state.topic}}}")
+        # The vectors in the commands' frame: what a planner sends is then what the robot takes.
+        frame = f", frame: {command_frame}" if command_frame and command_frame != state.frame_id and \
+            (state.frame_id in ancestors(command_frame) or command_frame in ancestors(state.frame_id or "")
+             or set(ancestors(command_frame)) & set(ancestors(state.frame_id or ""))) else ""
+        lines.append(f"state: {{source: pose, topic: {state.topic}{frame}}}")
     elif tf is not None:
-        edges = [e.split(" -> ") for t in topics if t.frames for e in t.frames]
-        children = {c for _, c in edges}
-        parents = {p for p, _ in edges}
+        children, parents = {c for _, c in edges}, {p for p, _ in edges}
         roots, leaves = sorted(parents - children) or ["base_link"], sorted(children - parents) or ["tool0"]
-        lines.append(f"state: {{source: tf, parent: {roots[0]}, child: {leaves[-1]}}}   "
-                     f"# TODO: the tool frame; leaves: {leaves}")
+        tool = leaves[-1]
+        # The commands' frame where it is above the tool: state and actions in one frame without a transform.
+        parent = command_frame if command_frame in ancestors(tool)[1:] else roots[0]
+        why = f"the commands' frame" if parent == command_frame else "the tree's root"
+        lines.append(f"state: {{source: tf, parent: {parent}, child: {tool}}}   "
+                     f"# TODO: the tool frame (leaves: {leaves}); parent: {why}")
     elif joints is not None:
         lines.append(f"state: {{source: joints, topic: {joints.topic}, joints: {list(joints.joints or [])}}}")
     else:

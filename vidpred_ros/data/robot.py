@@ -7,6 +7,7 @@ same vectors from the same streams:
 ```yaml
 camera: {topic: /camera/image_raw, type: sensor_msgs/msg/Image}     # or .../CompressedImage
 state:  {source: pose, topic: /gripper/pose}                        # a geometry_msgs/PoseStamped
+#       {source: pose, topic: /gripper/pose, frame: world}          # vectors in this frame (through /tf)
 #       {source: tf, parent: base_link, child: tool0}               # /tf + /tf_static, composed
 #       {source: joints, topic: /joint_states, joints: [j1, j2]}    # sensor_msgs/JointState, by name
 action: {source: pose, topic: /gripper/commanded_pose}              # or joints (topic, the state's joints),
@@ -18,6 +19,11 @@ Vectors: ``pose`` and ``tf`` sources give the 5-D ``[x, y, z, pitch, yaw]`` of
 ``vidpred_ros.data.vectors`` (metres, radians); ``joints`` gives the named joints'
 positions in the listed order (radians, or metres for joints listed under
 ``prismatic``). The model's state and action dimensions follow.
+
+Frames: state and action poses are vectors in one frame, the state's (its ``parent``
+for ``tf``; for ``pose`` its ``frame``, or the frame its messages are stamped in).
+A PoseStamped stream stamped in another frame is transformed into it through the
+bag's (or the robot's) /tf and /tf_static, or refused naming both frames.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ class StreamSpec:
     child: str | None = None            # tf
     joints: tuple[str, ...] | None = None
     prismatic: tuple[str, ...] = ()     # joints measured in metres
+    frame: str | None = None            # pose: the frame its vectors are in (the state's: for both streams)
 
     def check(self, role: str, sources: tuple[str, ...]) -> None:
         if self.source not in sources:
@@ -67,6 +74,9 @@ class StreamSpec:
         for name in needs[self.source]:
             if not getattr(self, name):
                 raise InputError(f"{role}.{name} is needed with source {self.source!r}")
+        if self.frame is not None and self.source != "pose":
+            raise InputError(f"{role}.frame is for a pose source (a tf source is in its parent frame), "
+                             f"got source {self.source!r}")
         unknown = sorted(set(self.prismatic) - set(self.joints or ()))
         if unknown:
             raise InputError(f"{role}.prismatic names joints that are not in {role}.joints: {unknown}")
@@ -100,9 +110,18 @@ class RobotMapping:
         self.action.check("action", ACTION_SOURCES)
         if self.action.source == "joints" and self.state.source != "joints":
             raise InputError("action.source joints needs state.source joints (the same joints, commanded)")
+        if self.action.frame is not None and self.action.frame != self.reference_frame:
+            raise InputError(f"action.frame {self.action.frame!r} must be the state's frame "
+                             f"{self.reference_frame!r}: both are vectors in one frame (action poses in another "
+                             f"are transformed into it)")
         if self.action.source == "joints" and self.action.joints not in (None, self.state.joints):
             raise InputError(f"action.joints must be the state's joints {list(self.state.joints)}, "
                              f"got {list(self.action.joints)}")
+
+    @property
+    def reference_frame(self) -> str | None:
+        """The frame state and action vectors are in, where the mapping says; None: the state messages'."""
+        return self.state.parent if self.state.source == "tf" else self.state.frame
 
     @property
     def state_fields(self) -> tuple[VectorField, ...]:

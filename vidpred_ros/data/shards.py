@@ -131,7 +131,8 @@ def load_manifest(out: Path) -> ShardManifest:
     manifest = typed_json.load(ShardManifest, raw, str(path))
     broken = [p for p in structure_problems(Path(out), manifest) if "does not list (a stale" not in p]
     if broken:
-        raise InputError(broken[0] + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""))  # each names its file
+        # Each problem names its own file.
+        raise InputError(broken[0] + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""))
     return manifest
 
 
@@ -200,9 +201,10 @@ def content_problems(out: Path, manifest: ShardManifest) -> list[str]:
         except (InputError, OSError) as error:
             problems.append(str(error))
             continue
-        if [(e.start, e.length) for e in record.episodes] != [(e.start, e.length) for e in listed]:
-            problems.append(f"{out / name / SHARD_RECORD}: its episodes {[(e.start, e.length) for e in record.episodes]}"
-                            f"[:8] are not the manifest's {[(e.start, e.length) for e in listed][:8]}")
+        recorded, listed_rows = [(e.start, e.length) for e in record.episodes], [(e.start, e.length) for e in listed]
+        if recorded != listed_rows:
+            problems.append(f"{out / name / SHARD_RECORD}: its episodes {recorded[:8]} are not the manifest's "
+                            f"{listed_rows[:8]}")
         if {f"{name}/{f}": entry for f, entry in record.files.items()} != shard.files:
             problems.append(f"{out / name / SHARD_RECORD}: its files' hashes are not the manifest's")
         try:

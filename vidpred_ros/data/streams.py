@@ -14,7 +14,14 @@ from collections import deque
 import numpy as np
 
 from vidpred_ros.data.robot import TF_TOPICS, TF_TYPE, RobotMapping, StreamSpec
-from vidpred_ros.data.tracks import PoseTrack, TransformTree, VectorTrack, Window
+from vidpred_ros.data.tracks import (
+    PoseTrack,
+    TransformTree,
+    VectorTrack,
+    Window,
+    quaternion_multiply,
+    rotate,
+)
 from vidpred_ros.data.vectors import next_state_actions, pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import (
@@ -52,30 +59,39 @@ class _Samples:
 
 
 def isolated_jumps(values: np.ndarray, factor: float = 50.0) -> np.ndarray:
-    """Rows (of a series in recorded order) that leave both neighbours by more than ``factor`` times the
-    series' usual step, while the neighbours agree with each other: isolated spikes. A component's usual
-    step is its median step, at least a thousandth of its typical magnitude (a stream at rest steps by 0)."""
+    """Rows (of a series in recorded order) that a flipped bit made: they leave both neighbours by more than
+    ``factor`` times the series' usual step while the neighbours agree with each other, and they lie far
+    outside the series' own range (beyond its 1st to 99th percentile by that span again), so that a robot
+    that really goes somewhere and back (out of view between pushes) is not one. A component's usual step
+    is its median step, at least a thousandth of its typical magnitude (a stream at rest steps by 0)."""
     values = np.asarray(values, dtype=np.float64)
     bad = np.zeros(len(values), dtype=bool)
     if len(values) < 3:
         return bad
     steps = np.abs(np.diff(values, axis=0))
-    scale = np.maximum(np.median(steps, axis=0), 1e-3 * np.maximum(1.0, np.median(np.abs(values), axis=0)))
+    floor = 1e-3 * np.maximum(1.0, np.median(np.abs(values), axis=0))
+    scale = np.maximum(np.median(steps, axis=0), floor)
     left, right = steps[:-1], steps[1:]
     across = np.abs(values[2:] - values[:-2])
     spike = (left > factor * scale) & (right > factor * scale) & (across < 0.25 * np.minimum(left, right))
-    bad[1:-1] = spike.any(axis=1)
+    low, high = np.percentile(values, [1, 99], axis=0)
+    span = np.maximum(high - low, floor)
+    outside = (values[1:-1] < low - span) | (values[1:-1] > high + span)
+    bad[1:-1] = (spike & outside).any(axis=1)
     return bad
 
 
 class RobotStreams:
     """Feed it messages by topic (``add``); sample state and action vectors at grid times."""
 
-    def __init__(self, mapping: RobotMapping, history_ns: int | None = None):
-        self.mapping, self.history_ns = mapping, history_ns
+    def __init__(self, mapping: RobotMapping, history_ns: int | None = None, read_tf: bool = False):
+        """``read_tf``: take /tf and /tf_static whatever the mapping (a bag's, to place poses in one frame)."""
+        self.mapping, self.history_ns, self.read_tf = mapping, history_ns, read_tf
         self.samples: dict[str, _Samples] = {}
         self.tf_dynamic: dict[tuple[str, str], _Samples] = {}
         self.tree = TransformTree()
+        #: The frame each pose stream is stamped in.
+        self.frames: dict[str, str] = {}
         #: Messages left out, by topic and reason (``drop``).
         self.dropped: dict[str, dict[str, int]] = {}
 
@@ -105,14 +121,20 @@ class RobotStreams:
                 self.drop(name, "an isolated jump (a corrupt value or stamp?)", int(bad.sum()))
 
     def topics(self) -> dict[str, str]:
-        """Topic -> message type of every state and action stream the mapping reads."""
+        """Topic -> message type of every state and action stream the mapping reads (and /tf, /tf_static
+        where a transform may be needed: a tf state, a pose frame the mapping names, ``read_tf``)."""
         out = {}
-        for spec in (self.mapping.state, self.mapping.action):
-            if spec.source == "tf":
-                out.update({topic: TF_TYPE for topic in TF_TOPICS})
-            elif spec.topic:
+        specs = (self.mapping.state, self.mapping.action)
+        if self.read_tf or any(spec.source == "tf" or spec.frame for spec in specs):
+            out.update({topic: TF_TYPE for topic in TF_TOPICS})
+        for spec in specs:
+            if spec.topic:
                 out[spec.topic] = spec.message_type
         return out
+
+    def reference_frame(self) -> str | None:
+        """The frame the vectors are in: the mapping's, else the state poses'; None for joints."""
+        return self.mapping.reference_frame or self.frames.get(self.mapping.state.topic or "")
 
     def add(self, topic: str, msg) -> None:
         """One deserialised message (rosbags' or rclpy's class) of a topic in ``topics()``."""
@@ -129,15 +151,19 @@ class RobotStreams:
         stamp = stamp_to_ns(msg.header.stamp)
         source = next((spec.source for spec in (self.mapping.state, self.mapping.action) if spec.topic == topic), None)
         if source == "pose":
-            self.add_pose(topic, stamp, *pose_to_arrays(msg))
+            self.add_pose(topic, stamp, *pose_to_arrays(msg), frame=msg.header.frame_id)
         elif source == "joints":
             try:
                 self.add_values(topic, stamp, joint_positions(msg, self.mapping.state.joints))
             except InputError as error:
                 raise InputError(f"{topic}: {error}") from None
 
-    def add_pose(self, topic: str, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> None:
-        """A pose of a pose stream, e.g. from a simulator that has no messages."""
+    def add_pose(self, topic: str, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray,
+                 frame: str = "") -> None:
+        """A pose of a pose stream (stamped in ``frame``; "" where unknown, e.g. from a simulator)."""
+        if frame and self.frames.setdefault(topic, frame) != frame:
+            raise InputError(f"{topic}: poses stamped in frame {frame!r} after {self.frames[topic]!r}: a stream "
+                             f"must keep one frame")
         row = np.concatenate([position, quaternion]).astype(np.float64)
         if self._usable(topic, row, pose=True):
             self.samples.setdefault(topic, _Samples(self.history_ns)).add(stamp_ns, row)
@@ -161,11 +187,29 @@ class RobotStreams:
         samples = self.samples.get(spec.topic)
         return np.sort(samples.arrays()[0]) if samples else np.zeros(0, dtype=np.int64)
 
-    def _chain(self, spec: StreamSpec) -> list[tuple[str, str]]:
+    def _refresh_tree(self) -> None:
         for edge, samples in self.tf_dynamic.items():
             stamps, rows = samples.arrays()
             self.tree.set_dynamic(*edge, PoseTrack(stamps, rows[:, :3], rows[:, 3:], f"/tf {edge[0]} -> {edge[1]}"))
+
+    def _chain(self, spec: StreamSpec) -> list[tuple[str, str]]:
+        self._refresh_tree()
         return self.tree.chain(spec.parent, spec.child)
+
+    def _in_reference_frame(self, spec: StreamSpec, grid: np.ndarray, window: Window, position: np.ndarray,
+                            quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses of a pose stream moved from the frame they are stamped in into the vectors' frame."""
+        frame, reference = self.frames.get(spec.topic), self.reference_frame()
+        if not frame or not reference or frame == reference:
+            return position, quaternion, np.ones(len(grid), dtype=bool)
+        self._refresh_tree()
+        try:
+            p, q, valid = self.tree.between(reference, frame, grid, window)
+        except InputError as error:
+            raise InputError(f"{spec.topic} is stamped in frame {frame!r}, the vectors are in {reference!r} (the "
+                             f"state's): {error}; give the mapping a state frame the poses share, or record "
+                             f"/tf") from None
+        return p + rotate(q, position), quaternion_multiply(q, quaternion), valid
 
     def _sample(self, spec: StreamSpec, grid: np.ndarray, window: Window) -> tuple[np.ndarray, np.ndarray]:
         if spec.source == "tf":
@@ -178,7 +222,8 @@ class RobotStreams:
         stamps, rows = samples.arrays()
         if spec.source == "pose":
             position, quaternion, valid = PoseTrack(stamps, rows[:, :3], rows[:, 3:], spec.topic).sample(grid, window)
-            return pose_to_vector(position, quaternion), valid
+            position, quaternion, placed = self._in_reference_frame(spec, grid, window, position, quaternion)
+            return pose_to_vector(position, quaternion), valid & placed
         values, valid = VectorTrack(stamps, rows, spec.topic).sample(grid, window)
         return values.astype(np.float32), valid
 

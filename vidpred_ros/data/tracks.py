@@ -164,6 +164,31 @@ class TransformTree:
                 raise InputError(f"the transform tree has a cycle through {frame!r}")
         return path[::-1]
 
+    def ancestors(self, frame: str) -> list[str]:
+        """``frame``, its parent, its parent's parent, ... up to a root."""
+        up = {c: p for p, c in [*self.dynamic, *self.static]}
+        out = [frame]
+        while out[-1] in up and len(out) <= 64:
+            out.append(up[out[-1]])
+        return out
+
+    def frames(self) -> list[str]:
+        return sorted({f for edge in [*self.dynamic, *self.static] for f in edge})
+
+    def between(self, target: str, source: str, grid: np.ndarray,
+                window: Window) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pose of frame ``source`` in frame ``target`` at each grid time, through their nearest common
+        ancestor (static and dynamic edges); InputError naming both frames if they share none."""
+        common = next((f for f in self.ancestors(source) if f in set(self.ancestors(target))), None)
+        if common is None:
+            raise InputError(f"no transform between frames {target!r} and {source!r} in /tf and /tf_static "
+                             f"(frames there: {self.frames() or 'none'})")
+        p_source, q_source, ok_source = self.sample(common, source, grid, window)
+        p_target, q_target, ok_target = self.sample(common, target, grid, window)
+        inverse = q_target * np.array([-1.0, -1.0, -1.0, 1.0])
+        return (rotate(inverse, p_source - p_target), quaternion_multiply(inverse, q_source),
+                ok_source & ok_target)
+
     def sample(self, parent: str, child: str, grid: np.ndarray,
                window: Window) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The pose of ``child`` in ``parent`` at each grid time: positions, quaternions, validity."""

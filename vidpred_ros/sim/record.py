@@ -9,6 +9,7 @@ Topics (names configurable through ``Topics``):
 | /gripper/pose | geometry_msgs/msg/PoseStamped, measured | with every image |
 | /gripper/commanded_pose | geometry_msgs/msg/PoseStamped, commanded | with every motion image |
 | /push/event | std_msgs/msg/String, JSON | at each still, motion start and end |
+| /joint_states, /joint_commands | sensor_msgs/msg/JointState | ``--joint-states``: as the two poses |
 
 Push boundaries: ``{"event": "still" | "start" | "end", "stamp_ns": t, "push": i,
 "motion": "push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped
@@ -38,7 +39,7 @@ from vidpred_ros.messages import rgb_to_image_fields
 from vidpred_ros.options import check, option
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
-from vidpred_ros.sim.scene import OBJECT_SETS, Frame, PushScene, SceneOptions
+from vidpred_ros.sim.scene import JOINT_NAMES, OBJECT_SETS, Frame, PushScene, SceneOptions
 from vidpred_ros.topics import Topics
 
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
@@ -177,15 +178,24 @@ def pose_message(position: np.ndarray, orientation: np.ndarray, ns: int, frame_i
                                                               z=float(orientation[2]), w=float(orientation[3]))))
 
 
+def joint_message(positions: np.ndarray, ns: int, frame_id: str) -> Any:
+    return TYPESTORE.types["sensor_msgs/msg/JointState"](
+        header=_header(ns, frame_id), name=list(JOINT_NAMES), position=np.asarray(positions, np.float64),
+        velocity=np.zeros(0), effort=np.zeros(0))
+
+
 class BagRecorder:
     """Writes PushRecords in order; scenes follow each other on one clock."""
 
-    def __init__(self, writer: Writer, topics: Topics, camera: CameraSetup, objects: str):
-        self.writer, self.topics, self.camera, self.objects = writer, topics, camera, objects
+    def __init__(self, writer: Writer, topics: Topics, camera: CameraSetup, objects: str, joints: bool = False):
+        self.writer, self.topics, self.camera, self.objects, self.joints = writer, topics, camera, objects, joints
         types = {topics.image: "sensor_msgs/msg/Image", topics.camera_info: "sensor_msgs/msg/CameraInfo",
                  topics.pose: "geometry_msgs/msg/PoseStamped", topics.command: "geometry_msgs/msg/PoseStamped",
                  topics.events: "std_msgs/msg/String"}
-        if len(types) != 5:
+        if joints:
+            types.update({topics.joints: "sensor_msgs/msg/JointState",
+                          topics.joint_command: "sensor_msgs/msg/JointState"})
+        if len(types) != (7 if joints else 5):
             raise InputError(f"topic names must differ, got {topics}")
         self.connections = {topic: writer.add_connection(topic, msgtype, typestore=TYPESTORE)
                             for topic, msgtype in types.items()}
@@ -211,6 +221,10 @@ class BagRecorder:
         if commanded:
             self._write(t.command, ns, pose_message(frame.command_position, frame.command_orientation, ns,
                                                     t.base_frame))
+        if self.joints:
+            self._write(t.joints, ns, joint_message(frame.joint_positions, ns, t.base_frame))
+            if commanded:
+                self._write(t.joint_command, ns, joint_message(frame.command_joints, ns, t.base_frame))
         self.frames_written += 1
 
     def write_scene(self, records: list[PushRecord]) -> None:
@@ -246,6 +260,8 @@ class SimulationOptions:
     hover_waits: float = option(0.0, f"fraction of motions that wait 1-{MAX_HOVER_WAIT} frames at the hover "
                                      "point before descending, so that the commands, not the first frames, say "
                                      "when the arm goes down", low=0.0, high=1.0)
+    joint_states: bool = option(False, "also record the arm's 7 joint angles, measured and commanded "
+                                       "(sensor_msgs/JointState; the sim_joints robot mapping reads them)")
 
     def __post_init__(self) -> None:
         check(self)
@@ -298,7 +314,7 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
             mode = CompressionMode.STORAGE if o.storage == "mcap" else CompressionMode.MESSAGE
             writer.set_compression(mode, CompressionFormat.ZSTD)
         with writer:
-            recorder = BagRecorder(writer, topics, camera, o.objects)
+            recorder = BagRecorder(writer, topics, camera, o.objects, o.joint_states)
             for records in map_in_order(simulate_scene, jobs, o.workers):
                 recorder.write_scene(records)
                 bar.update(len(records))

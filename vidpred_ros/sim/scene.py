@@ -64,6 +64,7 @@ RETRACT_POSITION = np.array([0.15, 0.62, 0.45])
 DOWN = (math.pi, 0.0, 0.0)    # tool pointing down, its x axis along +x (roll, pitch, yaw)
 ARM_LINKS = 7
 TOOL_LINK = 6
+JOINT_NAMES = tuple(f"lbr_iiwa_joint_{i}" for i in range(1, ARM_LINKS + 1))  # the KUKA iiwa URDF's
 
 
 @dataclass
@@ -83,6 +84,8 @@ class Frame:
     tool_orientation: np.ndarray           # quaternion x, y, z, w
     command_position: np.ndarray           # commanded gripper pose
     command_orientation: np.ndarray
+    joint_positions: np.ndarray            # (7,) the arm's measured joint angles, radians
+    command_joints: np.ndarray             # (7,) the joint targets its servos track (the command's IK)
     object_positions: np.ndarray           # (num_objects, 3), ground truth, not recorded
     visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
 
@@ -210,6 +213,7 @@ class PushScene:
             upperLimits=[2.9, 2.0, 2.9, 2.0, 2.9, 2.0, 3.0],
             jointRanges=[5.8, 4.0, 5.8, 4.0, 5.8, 4.0, 6.0], restPoses=self.home_joints,
             maxNumIterations=60)
+        self.command_joints = np.array(joints[:ARM_LINKS], dtype=float)
         for joint, target in enumerate(joints):
             # A joint speed limit keeps contacts gentle, like a real arm's safety limits.
             self.client.setJointMotorControl2(self.arm, joint, pybullet.POSITION_CONTROL, targetPosition=target,
@@ -256,6 +260,8 @@ class PushScene:
             time_s=self.physics_steps / PHYSICS_HZ, image=image,
             tool_position=np.array(tool[4]), tool_orientation=np.array(tool[5]),
             command_position=self.command_position.copy(), command_orientation=self.command_orientation.copy(),
+            joint_positions=np.array([state[0] for state in client.getJointStates(self.arm, range(ARM_LINKS))]),
+            command_joints=self.command_joints.copy(),
             object_positions=np.array([client.getBasePositionAndOrientation(b)[0] for b in self.object_ids]),
             visible_pixels={int(b): int(c) for b, c in zip(bodies, counts)})
 

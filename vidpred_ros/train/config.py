@@ -47,6 +47,8 @@ class TrainConfig:
     workers: int = option(0, "threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they "
                              "compete")
     threads: int = option(0, "torch CPU threads; 0 leaves PyTorch's default")
+    init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
+                           "vector layout start fresh)")
 
     @classmethod
     def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "TrainConfig":

@@ -64,6 +64,18 @@ class TrainReport:
     world_size: int
     samples_per_s: float          # over the iterations proper, without validation, pictures and checkpoints
     last_val: Validation | None
+    init: Initialisation | None = None   # where a fine-tuning run's weights came from
+
+
+@dataclass(frozen=True)
+class Initialisation:
+    """A run started from another model's weights (``init=CKPT``): what was taken, and what starts fresh."""
+
+    checkpoint: str
+    copied: int                   # parameter tensors taken whole
+    partly: tuple[str, ...]       # taken in part: the image channels of the layer that also reads the vectors
+    fresh: tuple[str, ...]        # initialised anew: the layers that read another vector layout
+    layout_changed: bool
 
 
 class TrainingError(RuntimeError):
@@ -117,6 +129,42 @@ def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
                                 action_std=normalisation_scale(stats.action_std, meta.action_fields),
                                 state_names=tuple(f.name for f in meta.state_fields),
                                 action_names=tuple(f.name for f in meta.action_fields))
+
+
+#: The parameters that read the state and action vectors: the layer joining them to the image features
+#: (its first ``image_channels`` inputs are the features) and the next-state predictor.
+VECTOR_LAYERS = ("enc3.weight", "state_pred.weight", "state_pred.bias")
+
+
+def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
+    """Copy a trained model's weights into ``model`` (fine-tuning). Where the vector layouts differ (other
+    state or action names or sizes), the layers that read the vectors start fresh, but for the image
+    channels of the one that joins them to the features; every other tensor must match, else InputError."""
+    source = load_model(checkpoint)
+    ours, theirs = model.config, source.config
+    layout_changed = (ours.state_names, ours.action_names, ours.state_dim, ours.action_dim) != \
+        (theirs.state_names, theirs.action_names, theirs.state_dim, theirs.action_dim)
+    weights, copied, partly, fresh = source.state_dict(), 0, [], []
+    mismatched = []
+    with torch.no_grad():
+        for name, tensor in model.state_dict().items():
+            given = weights.get(name)
+            if name in VECTOR_LAYERS and layout_changed:
+                if name == "enc3.weight" and given is not None and given.shape[0] == tensor.shape[0]:
+                    tensor[:, :tensor.shape[0]] = given[:, :tensor.shape[0]]  # the image features' channels
+                    partly.append(name)
+                else:
+                    fresh.append(name)
+            elif given is not None and given.shape == tensor.shape:
+                tensor.copy_(given)
+                copied += 1
+            else:
+                mismatched.append(f"{name} {tuple(tensor.shape)} vs {None if given is None else tuple(given.shape)}")
+    if mismatched:
+        raise InputError(f"init={checkpoint}: a {theirs.name}/{theirs.preset} model at {theirs.image_size} px, "
+                         f"this run trains {ours.name}/{ours.preset} at {ours.image_size} px: "
+                         f"{', '.join(mismatched[:3])}" + (" ..." if len(mismatched) > 3 else ""))
+    return Initialisation(str(checkpoint), copied, tuple(partly), tuple(fresh), layout_changed)
 
 
 def _get_batch(dataset: ShardDataset, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
@@ -258,6 +306,8 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     model = build_model(model_config_for(config, train_set)).to(device)
     if not any(True for _ in model.parameters()):
         raise InputError(f"model {config.model!r} has no parameters to train")
+    # A fine-tuning run starts from the given weights; resumed, from its own checkpoint.
+    init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
     if rank == 0 and run.checkpoints.is_dir():
@@ -328,7 +378,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         dist.barrier()
     return TrainReport(str(run.root), model.config.name, model.config.preset, step, step - start_step, seconds,
                        str(device), world, (step - start_step) * config.batch_size / iterating if iterating else 0.0,
-                       last_val)
+                       last_val, init)
 
 
 @torch.no_grad()
