@@ -13,7 +13,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from vidpred_ros.model.layers import ResizeConv
+from vidpred_ros.model.layers import ConvLSTMCell, ResizeConv
 from vidpred_ros.model.network import Predictor, VideoPredictor
 
 #: Layers below the action input (``VideoPredictor._encode``): the part of a step
@@ -26,8 +26,11 @@ def count_parameters(model: nn.Module) -> int:
 
 
 def _layer_macs(layer: nn.Module, inputs: tuple[torch.Tensor, ...], output: torch.Tensor) -> int:
-    if isinstance(layer, ResizeConv):  # computed as a 4x4 stride-2 transposed convolution
+    if isinstance(layer, ResizeConv):  # four 2x2 convolutions at the input's size
         return inputs[0].numel() * layer.conv.out_channels * 16
+    if isinstance(layer, ConvLSTMCell):  # its gates' convolution (called functionally, with the forget bias)
+        kh, kw = layer.gates.kernel_size
+        return output[0].numel() * 4 * layer.gates.in_channels * kh * kw
     if isinstance(layer, nn.Conv2d):
         kh, kw = layer.kernel_size
         return output.numel() * (layer.in_channels // layer.groups) * kh * kw
@@ -56,8 +59,10 @@ def macs_per_frame(model: Predictor) -> dict[str, int]:
     by_layer: dict[str, int] = {}
     hooks = []
     for name, layer in model.named_modules():
-        if isinstance(layer, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear, ResizeConv)) and \
-                not name.endswith(".conv"):
+        if isinstance(layer, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear, ResizeConv, ConvLSTMCell)) and \
+                not name.endswith((".conv", ".gates")):
+            name = f"{name}.gates" if isinstance(layer, ConvLSTMCell) else name
+
             def hook(layer, inputs, output, name=name):
                 by_layer[name] = by_layer.get(name, 0) + _layer_macs(layer, inputs, output)
             hooks.append(layer.register_forward_hook(hook))

@@ -28,6 +28,7 @@ from vidpred_ros.model.layers import (
     LSTMState,
     init_xavier,
     layer_norm,
+    memory_format,
     upsample,
 )
 from vidpred_ros.model.transforms import (
@@ -292,6 +293,7 @@ class VideoPredictor(Predictor):
     # -- one time step, split where the actions enter ------------------------------------------
     def _encode(self, image: torch.Tensor, lstm: list[LSTMState | None]) -> tuple[torch.Tensor, ...]:
         """Layers below the action input; they see only the image, so a shared image runs once."""
+        image = image.contiguous(memory_format=memory_format(self.enc0.weight))  # every layer follows the input's
         enc0 = F.relu(self.enc0_norm(self.enc0(image)))
         hidden1, lstm[0] = self.lstm1(enc0, lstm[0])
         hidden2, lstm[1] = self.lstm2(self.norm1(hidden1), lstm[1])
@@ -449,6 +451,26 @@ class CopyLastFrame(Predictor):
         maps = None if pixel_maps is None else pixel_maps.to(frame.dtype)[None, None].expand(
             count, horizon, *pixel_maps.shape)
         return Prediction(frames=predicted, states=states, pixel_maps=maps)
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether bf16 matrix work is fast here: any CUDA GPU, or a CPU with AMX or AVX-512 BF16, where
+    bf16 autocast trains the small preset 1.75x faster (oneDNN's bf16 convolutions)."""
+    if device.type == "cuda":
+        return True
+    cpu = getattr(torch, "cpu", None)
+    return device.type == "cpu" and any(getattr(cpu, probe, lambda: False)()
+                                        for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+
+
+def inference_layout(model: Predictor, device: torch.device, precision: str = "fp32") -> Predictor:
+    """The model's weights in the memory layout inference runs fastest in: channels last for fp32 on a CPU
+    (oneDNN's convolutions take it without reordering: 1.16x for the paper size at 32 x 10; the layers keep
+    the layout of their inputs, ``layers.memory_format``). Under bf16 autocast the small preset ran 1.18x
+    slower in it (docs/benchmarks.md), so it stays NCHW there, as everywhere else. The values are the same."""
+    if device.type == "cpu" and precision == "fp32":
+        model.to(memory_format=torch.channels_last)
+    return model
 
 
 def build_model(config: ModelConfig) -> Predictor:

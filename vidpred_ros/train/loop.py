@@ -36,7 +36,7 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_staging
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
-from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
+from vidpred_ros.model.network import Predictor, build_model, native_bf16, scheduled_sampling_count
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
 from vidpred_ros.train.run_folder import MODEL_FILE, TRAINER_FILE, RunFolder
@@ -80,16 +80,6 @@ class Initialisation:
 
 class TrainingError(RuntimeError):
     """Training cannot go on (the loss diverged); the message says which checkpoint is good."""
-
-
-def native_bf16(device: torch.device) -> bool:
-    """Whether bf16 matrix work is fast here: any CUDA GPU, or a CPU with AMX or AVX-512 BF16, where
-    bf16 autocast trains the small preset 1.75x faster (oneDNN's bf16 convolutions)."""
-    if device.type == "cuda":
-        return True
-    cpu = getattr(torch, "cpu", None)
-    return device.type == "cpu" and any(getattr(cpu, probe, lambda: False)()
-                                        for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
