@@ -175,6 +175,19 @@ def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> Non
     assert core.warm_up() > 0
 
 
+def test_bf16_only_where_the_cpu_has_it(monkeypatch) -> None:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    monkeypatch.setattr("vidpred_ros.serve.core.native_bf16", lambda device: False)  # a CPU without AMX/BF16
+    warnings: list[str] = []
+    emulated = PredictorCore(model, ServeOptions(precision="bf16"), warn=warnings.append)
+    assert emulated.precision == "fp32" and "no native bf16" in warnings[0]
+    assert emulated.model.enc0.weight.is_contiguous(memory_format=torch.channels_last)  # fp32's layout on a CPU
+    monkeypatch.setattr("vidpred_ros.serve.core.native_bf16", lambda device: True)
+    native = PredictorCore(build_model(model.config), ServeOptions(precision="bf16"), warn=warnings.append)
+    assert native.precision == "bf16" and len(warnings) == 1
+    assert native.model.enc0.weight.is_contiguous()
+
+
 @pytest.mark.parametrize("request_,message", [
     (PredictRequest(np.zeros(10, np.float32), 2, 2), "actions has 10 values; num_candidates x horizon x action_dim"),
     (PredictRequest(np.zeros(0, np.float32), 0, 2), r"num_candidates must be in \[1, 100\], got 0"),

@@ -30,9 +30,10 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import PRESETS, ModelChoice
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
-from vidpred_ros.model.network import build_model
+from vidpred_ros.model.layers import memory_format
+from vidpred_ros.model.network import build_model, inference_layout, native_bf16
 from vidpred_ros.options import check, option
-from vidpred_ros.serve.core import RuntimeOptions
+from vidpred_ros.serve.core import RuntimeOptions, retain_freed_memory
 
 
 def _seconds(run: Callable[[], Any], device: torch.device) -> float:
@@ -55,18 +56,21 @@ def _timer(device: torch.device) -> Callable[[Callable[[], Any], int, int], floa
 
 
 def dense_reference(batch: int, channels_in: int, channels_out: int, size: int, device: torch.device,
-                    dtype: torch.dtype, warmup: int = 2, repeats: int = 5) -> dict[str, float]:
-    """GFLOP/s of one 5x5 convolution and one square matmul on this device."""
+                    dtype: torch.dtype, layout: torch.memory_format = torch.contiguous_format, warmup: int = 2,
+                    repeats: int = 5) -> dict[str, Any]:
+    """GFLOP/s of one 5x5 convolution (in the model's memory layout: the roofline it can reach) and one
+    square matmul on this device."""
     timer = _timer(device)
-    x = torch.randn(batch, channels_in, size, size, device=device, dtype=dtype)
-    w = torch.randn(channels_out, channels_in, 5, 5, device=device, dtype=dtype)
+    x = torch.randn(batch, channels_in, size, size, device=device, dtype=dtype).contiguous(memory_format=layout)
+    w = torch.randn(channels_out, channels_in, 5, 5, device=device, dtype=dtype).contiguous(memory_format=layout)
     conv_s = timer(lambda: F.conv2d(x, w, padding=2), warmup, repeats)
     conv_flop = 2 * batch * channels_out * channels_in * 25 * size * size
     n = 2048
     a = torch.randn(n, n, device=device, dtype=dtype)
     mm_s = timer(lambda: a @ a, warmup, repeats)
     return {"conv5x5_gflops": conv_flop / conv_s / 1e9, "matmul_gflops": 2 * n ** 3 / mm_s / 1e9,
-            "conv_shape": [batch, channels_in, size, size, channels_out]}
+            "conv_shape": [batch, channels_in, size, size, channels_out],
+            "conv_layout": "channels_last" if layout == torch.channels_last else "nchw"}
 
 
 class _PlainLSTM(nn.Module):
@@ -83,19 +87,28 @@ class _PlainLSTM(nn.Module):
         return h, (h, c)
 
 
+#: A 3x3 kernel after nearest x2, as the taps of one 4x4 stride-2 transposed convolution (row i of the 3x3
+#: kernel lands on taps where this is 1): the textbook way to upsample and convolve in one standard op.
+_RESIZE_TAPS = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
 class _PlainResize(nn.Module):
     def __init__(self, channels: int, bias: bool):
         super().__init__()
         self.conv = nn.Conv2d(channels, channels, 3, padding=1, bias=bias)
 
     def forward(self, x):
-        return self.conv(nn.functional.interpolate(x, scale_factor=2, mode="nearest"))
+        kernel = torch.einsum("ai,bj,ocij->coab", _RESIZE_TAPS, _RESIZE_TAPS, self.conv.weight)
+        return nn.functional.conv_transpose2d(x, kernel, self.conv.bias, stride=2, padding=1)
 
 
 class PlainPredictor(nn.Module):
     """The same network written the straightforward way: standard modules, one loop over every step of
-    every candidate's whole sequence (context included), no sharing. ``vidpred bench --baseline`` times
-    it beside the model; parameter names match, so it loads the model's weights. CDNA, DNA and STP."""
+    every candidate's whole sequence (context included), no sharing; upsampling and CDNA each one standard
+    op, as the public port of the 2016 code does them. ``vidpred bench --baseline`` times it beside the
+    model, in the model's memory layout (channels last for fp32 on a CPU, as PyTorch's performance guide
+    advises for convolutions: one line any user would write); parameter names match, so it loads the
+    model's weights."""
 
     def __init__(self, config):
         super().__init__()
@@ -171,11 +184,12 @@ class PlainPredictor(nn.Module):
             kernel = self._kernels(e7[:, gen:], 1)
             patches = nn.functional.unfold(image, 5, padding=2).view(n, 3, 25, height, width)
             warped = [(patches * kernel.flip(1)[:, None]).sum(2)]
-        elif c.kind == "cdna":
+        elif c.kind == "cdna":  # each sample's K kernels as a grouped convolution, colours as the batch
             kernels = self._kernels(self.cdna_kernels(h5.flatten(1)).view(n, -1, 5, 5), (2, 3))
-            patches = nn.functional.unfold(image, 5, padding=2).view(n, 3, 25, height * width)
-            out = torch.einsum("bkp,bcpx->bkcx", kernels.flip(-1, -2).reshape(n, -1, 25), patches)
-            warped = list(out.view(n, -1, 3, height, width).unbind(1))
+            count = kernels.shape[1]
+            out = nn.functional.conv2d(image.transpose(0, 1), kernels.flip(-1, -2).reshape(n * count, 1, 5, 5),
+                                       padding=2, groups=n)
+            warped = list(out.view(3, n, count, height, width).permute(1, 2, 0, 3, 4).unbind(1))
         else:
             theta = self.stp_affine(torch.relu(self.stp_hidden(h5.flatten(1)))).view(-1, 2, 3)
             count = theta.shape[0] // n
@@ -213,7 +227,8 @@ class BenchOptions(ModelChoice):
     device: str = option("cpu", "torch device")
     warmup: int = option(1, "untimed runs first", low=0)
     repeats: int = option(3, "timed runs (the median is reported)", low=1)
-    bf16: bool = option(False, "bf16 autocast")
+    bf16: bool = option(False, "bf16 autocast where the device has native bf16 (any CUDA GPU; CPUs with AMX or "
+                               "AVX-512 BF16); fp32 elsewhere, as the output's precision says")
     independent: bool = option(True, "also time the same candidates with unshared contexts and as separate calls")
     baseline: bool = option(False, "also time a plain implementation of the same network (same weights), "
                                    "interleaved with the model, and print the speed-up and the largest difference")
@@ -230,11 +245,13 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     and as N separate one-candidate rollout calls.
     """
     o = options
-    candidates, horizon, warmup, repeats, bf16 = o.candidates, o.horizon, o.warmup, o.repeats, o.bf16
+    candidates, horizon, warmup, repeats = o.candidates, o.horizon, o.warmup, o.repeats
     dev = torch.device(o.device)
+    bf16 = o.bf16 and native_bf16(dev)
+    retained = retain_freed_memory()  # as the predictor serves (process-wide: the references get it too)
     config = o.config()
     torch.manual_seed(seed)
-    model = build_model(config).to(dev).eval()
+    model = inference_layout(build_model(config).to(dev).eval(), dev, "bf16" if bf16 else "fp32")  # as served
     k, size = config.context_frames, config.image_size
     frames = torch.rand(k, config.image_channels, size, size, device=dev)
     states = torch.randn(k, config.state_dim, device=dev)
@@ -273,7 +290,8 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     result: dict[str, Any] = {
         "model": config.name, "preset": o.preset, "device": str(dev), "bf16": bf16, **machine(),
         "precision": "bf16 autocast" if bf16 else "fp32",
-        "torch_threads": torch.get_num_threads(), "candidates": candidates, "horizon": horizon,
+        "torch_threads": torch.get_num_threads(), "retained_freed_memory": retained,
+        "candidates": candidates, "horizon": horizon,
         "warmup": warmup, "repeats": repeats,
         "rollout_median_s": seconds, "frames_per_s": frames_per_s,
         "gmac_per_frame": macs["total"] / 1e9,
@@ -283,7 +301,7 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
         s = config.lstm_sizes
         lstm7_in = s[6] + s[5] + (s[1] if config.skips else 0)
         reference = dense_reference(candidates, lstm7_in, 4 * s[6], size // 2, dev,
-                                    torch.bfloat16 if bf16 else torch.float32)
+                                    torch.bfloat16 if bf16 else torch.float32, memory_format(model.enc0.weight))
         result.update(reference)
         result["ratio_to_conv5x5"] = result["achieved_gflops"] / reference["conv5x5_gflops"]
     if o.baseline or o.peer:
@@ -329,6 +347,7 @@ def _against_others(model, frames, states, context_actions, actions, autocast, d
         if baseline:
             plain = PlainPredictor(config).to(device).eval()
             plain.load_state_dict(model.state_dict())
+            plain.to(memory_format=memory_format(model.enc0.weight))  # the layout PyTorch's guide advises
             seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
             seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
             runs["plain"] = lambda: plain(seq_frames, states[:1].expand(n, -1), seq_actions)
@@ -433,14 +452,12 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
                          "bare_rollout_frames_per_s": count * horizon / rollout,
                          "fraction_of_bare_rollout": (frames / seconds) / (count * horizon / rollout)})
     return {"model": f"{config.name}/{config.preset}", "threads": torch.get_num_threads(), **dump(runtime),
-            "compiled": core.compiled, **machine(), "results": rows}
+            "precision_used": core.precision, "compiled": core.compiled, **machine(), "results": rows}
 
 
 def machine() -> dict[str, Any]:
     """What a figure depends on beside the code: the CPU, the features its kernels may use (AMX and AVX-512
     BF16 make bf16 fast), and what PyTorch dispatches to."""
-    from vidpred_ros.train.loop import native_bf16
-
     flags, name = set(), ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -594,8 +611,6 @@ def benchmark_device(options: DeviceBenchOptions = DeviceBenchOptions()) -> dict
     from vidpred_ros.data.shards import write_manifest, write_shard
     from vidpred_ros.data.vectors import POSE_FIELDS
     from vidpred_ros.serve.core import torch_device
-    from vidpred_ros.train.loop import native_bf16
-
     o = options
     device = torch_device(o.device)
     bf16 = o.bf16 and native_bf16(device)

@@ -98,7 +98,7 @@ class PredictorNode(Node):
         self.calls = CallStats()
         warm = self.core.warm_up()
         self.served = {"model": f"{config.name}/{config.preset} ({checkpoint})", "device": options.device,
-                       "precision": options.precision}
+                       "precision": self.core.precision}
 
         camera = self.mapping.camera
         self.camera = MatchedSubscription(self, MESSAGE_TYPES[camera.type], camera.topic, self.on_image, None,

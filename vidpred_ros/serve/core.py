@@ -24,7 +24,7 @@ from vidpred_ros.data.preprocess import (
 from vidpred_ros.data.sync import bridge_option, tolerance_option
 from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.network import Prediction, Predictor
+from vidpred_ros.model.network import Prediction, Predictor, inference_layout, native_bf16
 from vidpred_ros.options import check, option
 from vidpred_ros.serve.context import Context
 from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
@@ -97,8 +97,9 @@ class RuntimeOptions:
                                  "raise it on a GPU", low=1)
     torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
                                    "core to the sensor callbacks)", low=0)
-    precision: str = option("fp32", "fp32, or bf16 autocast: 4x faster for the paper preset on CPUs with AMX, "
-                                    "and on GPUs; frames differ by ~1e-3", choices=("fp32", "bf16"))
+    precision: str = option("fp32", "fp32, or bf16 autocast where the device has native bf16 (GPUs; CPUs with "
+                                    "AMX or AVX-512 BF16: 2-3x faster there, frames differ by ~1e-3); elsewhere "
+                                    "fp32, with a warning", choices=("fp32", "bf16"))
     compile: bool = option(False, "torch.compile the model's step (a minute or more of compiling at the first "
                                   "request of each chunk shape; chunks are padded to one shape; eager if it fails)")
 
@@ -292,7 +293,11 @@ class PredictorCore:
             torch.set_num_threads(options.torch_threads)
         if self.device.type == "cpu":
             retain_freed_memory()
-        self.model = model.to(self.device).eval()
+        #: The precision actually used: emulated bf16 would be slower than fp32.
+        self.precision = "bf16" if options.precision == "bf16" and native_bf16(self.device) else "fp32"
+        if self.precision != options.precision:
+            warn(f"precision bf16: {self.device} has no native bf16 (AMX or AVX-512 BF16); running fp32")
+        self.model = inference_layout(model.to(self.device).eval(), self.device, self.precision)
         self.cost = RolloutCost()  # measured by warm_up; until then nothing is refused for its time
         self.compiled = options.compile and hasattr(self.model, "_step")
         if self.compiled:
@@ -303,7 +308,7 @@ class PredictorCore:
             self.model._step = torch.compile(self.model._step, dynamic=False)
 
     def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.options.precision == "bf16")
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
     @property
     def config(self):
