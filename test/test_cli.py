@@ -34,6 +34,19 @@ def test_bench_prints_throughput_and_reference(capsys) -> None:
         assert result[key] > 0, key
 
 
+def test_bench_against_the_plain_implementation_and_the_port_by_name(capsys, tmp_path: Path) -> None:
+    result = run_json(capsys, "bench", "--model", "cdna", "--preset", "small", "--candidates", "2", "--horizon", "2",
+                      "--warmup", "0", "--repeats", "1", "--baseline", "--no-independent")
+    assert result["baseline_max_abs_difference"] < 1e-5 and result["speedup_over_baseline"] > 0
+    assert result["ratio_to_conv5x5"] > 0 and result["conv_layout"] == "channels_last"  # fp32 on a CPU
+    # The port is the user's clone: a folder without its networks.py, or a preset it lacks, is named.
+    assert main(["bench", "--preset", "paper", "--peer", str(tmp_path), "--no-independent"]) == 2
+    assert f"--peer {tmp_path}: no networks.py there" in capsys.readouterr().err
+    (tmp_path / "networks.py").write_text("network = None\n")
+    assert main(["bench", "--preset", "small", "--peer", str(tmp_path), "--no-independent"]) == 2
+    assert "--peer times the port's paper-size cdna, dna or stp, not cdna/small" in capsys.readouterr().err
+
+
 def test_demo_end_to_end(capsys, tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = run_json(capsys, "demo", "--out", str(out), "--horizon", "6")

@@ -33,7 +33,7 @@ def test_paper_preset_cost_and_small_preset_at_most_a_sixteenth() -> None:
     assert original["macs_per_frame"] == pytest.approx(1.75e9, rel=0.02)
     assert original["macs_by_layer"]["lstm7.gates"] == pytest.approx(0.42e9, rel=0.01)
     assert original["convlstm_share"] > 0.94
-    # Resize-convolutions, computed as four 2x2 convolutions at the input's size: 16/9 of the 2016 layers' cost.
+    # Resize-convolutions, computed as 4x4 stride-2 transposed convolutions: 16/9 of the 2016 layers' cost.
     paper = model_info(build_model(ModelConfig.for_name("cdna", "paper")))
     upsampling = sum(original["macs_by_layer"][f"enc{i}"] for i in (4, 5, 6))
     assert paper["macs_per_frame"] == original["macs_per_frame"] + upsampling * 7 // 9
@@ -273,26 +273,6 @@ def test_resize_convolution_is_nearest_upsampling_then_a_3x3_convolution() -> No
     torch.testing.assert_close(last, reference, rtol=0, atol=1e-5)
     layer(x).square().sum().backward()  # the 3x3 kernel is what trains
     assert layer.conv.weight.grad is not None and layer.conv.weight.grad.abs().sum() > 0
-
-
-def test_the_parity_transposed_convolution_is_pytorchs_transposed_convolution() -> None:
-    """The 2016 layers' upsampling as four forward convolutions: values and gradients of nn.ConvTranspose2d."""
-    from vidpred_ros.model.layers import ParityTransposed
-
-    torch.manual_seed(0)
-    layer = ParityTransposed(6)
-    reference = torch.nn.ConvTranspose2d(6, 6, 3, stride=2, padding=1, output_padding=1)
-    reference.load_state_dict(layer.state_dict())
-    x = torch.randn(2, 6, 5, 7, requires_grad=True)
-    expected = reference(x)
-    for layout in (torch.contiguous_format, torch.channels_last):
-        out = layer(x.contiguous(memory_format=layout))
-        assert out.shape == (2, 6, 10, 14) and out.is_contiguous(memory_format=layout)
-        torch.testing.assert_close(out, expected, rtol=0, atol=1e-5)
-    grads = torch.autograd.grad(layer(x).square().sum(), [x, layer.weight])
-    expected_grads = torch.autograd.grad(expected.square().sum(), [x, reference.weight])
-    for grad, expected_grad in zip(grads, expected_grads):
-        torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-4)
 
 
 @pytest.mark.parametrize("name", ["cdna", "dna", "stp", "cdna-deconv"])

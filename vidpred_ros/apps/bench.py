@@ -30,7 +30,7 @@ from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import PRESETS, ModelChoice
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
-from vidpred_ros.model.layers import memory_format
+from vidpred_ros.model.layers import memory_format, upsample
 from vidpred_ros.model.network import build_model, inference_layout, native_bf16
 from vidpred_ros.options import check, option
 from vidpred_ros.serve.core import RuntimeOptions, retain_freed_memory
@@ -55,22 +55,38 @@ def _timer(device: torch.device) -> Callable[[Callable[[], Any], int, int], floa
     return median_seconds
 
 
-def dense_reference(batch: int, channels_in: int, channels_out: int, size: int, device: torch.device,
-                    dtype: torch.dtype, layout: torch.memory_format = torch.contiguous_format, warmup: int = 2,
-                    repeats: int = 5) -> dict[str, Any]:
-    """GFLOP/s of one 5x5 convolution (in the model's memory layout: the roofline it can reach) and one
-    square matmul on this device."""
-    timer = _timer(device)
+def _interleaved(runs: dict[str, Callable[[], Any]], device: torch.device, warmup: int,
+                 repeats: int) -> dict[str, list[float]]:
+    """Seconds of each run, timed in turn repeat by repeat: the machine's noise hits all of them alike."""
+    for _ in range(warmup):
+        for run in runs.values():
+            run()
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            times[name].append(_seconds(run, device))
+    return times
+
+
+def conv5x5_reference(batch: int, channels_in: int, channels_out: int, size: int, device: torch.device,
+                      dtype: torch.dtype, layout: torch.memory_format,
+                      calls: int = 4) -> tuple[Callable[[], Any], float, dict[str, Any]]:
+    """The roofline the rollout can reach: ``calls`` 5x5 convolutions of the model's heaviest gate shape, in
+    its memory layout, as a run to time beside it; returns the run, its FLOPs and what it is."""
     x = torch.randn(batch, channels_in, size, size, device=device, dtype=dtype).contiguous(memory_format=layout)
     w = torch.randn(channels_out, channels_in, 5, 5, device=device, dtype=dtype).contiguous(memory_format=layout)
-    conv_s = timer(lambda: F.conv2d(x, w, padding=2), warmup, repeats)
-    conv_flop = 2 * batch * channels_out * channels_in * 25 * size * size
-    n = 2048
+
+    def run() -> None:
+        for _ in range(calls):
+            F.conv2d(x, w, padding=2)
+    flop = calls * 2 * batch * channels_out * channels_in * 25 * size * size
+    return run, flop, {"conv_shape": [batch, channels_in, size, size, channels_out],
+                       "conv_layout": "channels_last" if layout == torch.channels_last else "nchw"}
+
+
+def matmul_gflops(device: torch.device, dtype: torch.dtype, n: int = 2048) -> float:
     a = torch.randn(n, n, device=device, dtype=dtype)
-    mm_s = timer(lambda: a @ a, warmup, repeats)
-    return {"conv5x5_gflops": conv_flop / conv_s / 1e9, "matmul_gflops": 2 * n ** 3 / mm_s / 1e9,
-            "conv_shape": [batch, channels_in, size, size, channels_out],
-            "conv_layout": "channels_last" if layout == torch.channels_last else "nchw"}
+    return 2 * n ** 3 / _timer(device)(lambda: a @ a, 2, 5) / 1e9
 
 
 class _PlainLSTM(nn.Module):
@@ -85,21 +101,6 @@ class _PlainLSTM(nn.Module):
         c = c * torch.sigmoid(f + 1.0) + torch.sigmoid(i) * torch.tanh(j)
         h = torch.tanh(c) * torch.sigmoid(o)
         return h, (h, c)
-
-
-#: A 3x3 kernel after nearest x2, as the taps of one 4x4 stride-2 transposed convolution (row i of the 3x3
-#: kernel lands on taps where this is 1): the textbook way to upsample and convolve in one standard op.
-_RESIZE_TAPS = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-
-
-class _PlainResize(nn.Module):
-    def __init__(self, channels: int, bias: bool):
-        super().__init__()
-        self.conv = nn.Conv2d(channels, channels, 3, padding=1, bias=bias)
-
-    def forward(self, x):
-        kernel = torch.einsum("ai,bj,ocij->coab", _RESIZE_TAPS, _RESIZE_TAPS, self.conv.weight)
-        return nn.functional.conv_transpose2d(x, kernel, self.conv.bias, stride=2, padding=1)
 
 
 class PlainPredictor(nn.Module):
@@ -117,8 +118,7 @@ class PlainPredictor(nn.Module):
         self.config = config
         s, up = config.lstm_sizes, config.upsample
         norm = lambda c: nn.GroupNorm(1, c, eps=1e-12)  # noqa: E731
-        deconv = lambda c, bias=True: nn.ConvTranspose2d(c, c, 3, 2, 1, output_padding=1, bias=bias) \
-            if up == "transposed" else _PlainResize(c, bias)  # noqa: E731
+        deconv = lambda c, bias=True: upsample(c, up, bias)  # noqa: E731  (each one standard transposed conv)
         self.enc0, self.enc0_norm = nn.Conv2d(3, s[0], 5, 2, 2, bias=False), norm(s[0])
         self.lstm1, self.norm1 = _PlainLSTM(s[0], s[0]), norm(s[0])
         self.lstm2, self.norm2 = _PlainLSTM(s[0], s[1]), norm(s[1])
@@ -280,8 +280,18 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                 model.rollout(frames, states, context_actions, actions[n:n + 1],
                               return_masks=False, return_transforms=False)
 
-    seconds = timer(shared, warmup, repeats)
     macs = macs_per_frame(model)
+    runs: dict[str, Callable[[], Any]] = {"rollout": shared}
+    if macs["total"]:
+        s = config.lstm_sizes
+        lstm7_in = s[6] + s[5] + (s[1] if config.skips else 0)
+        dtype = torch.bfloat16 if bf16 else torch.float32
+        runs["conv"], conv_flop, reference = conv5x5_reference(candidates, lstm7_in, 4 * s[6], size // 2, dev, dtype,
+                                                                memory_format(model.enc0.weight))
+    others, compared = _others(model, frames, states, context_actions, actions, autocast, dev, o.baseline, o.peer) \
+        if o.baseline or o.peer else ({}, {})
+    times = _interleaved(runs | others, dev, warmup, repeats)
+    seconds = statistics.median(times["rollout"])
     encoder = sum(v for name, v in macs.items() if name.split(".")[0] in ENCODER_LAYERS)
     # What the shared rollout actually executes: K-1 context steps and the first
     # step's encoder at batch 1, everything else at batch N.
@@ -298,15 +308,22 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
         "achieved_gflops": 2 * executed / seconds / 1e9 if macs["total"] else 0.0,
     }
     if macs["total"]:
-        s = config.lstm_sizes
-        lstm7_in = s[6] + s[5] + (s[1] if config.skips else 0)
-        reference = dense_reference(candidates, lstm7_in, 4 * s[6], size // 2, dev,
-                                    torch.bfloat16 if bf16 else torch.float32, memory_format(model.enc0.weight))
-        result.update(reference)
-        result["ratio_to_conv5x5"] = result["achieved_gflops"] / reference["conv5x5_gflops"]
-    if o.baseline or o.peer:
-        result.update(_against_others(model, frames, states, context_actions, actions, autocast, dev, warmup,
-                                      repeats, o.baseline, o.peer))
+        # Each repeat's rollout against the convolution timed right after it, so that a noisy
+        # neighbour cannot move one without the other.
+        ratios = [(2 * executed / rollout) / (conv_flop / conv)
+                  for rollout, conv in zip(times["rollout"], times["conv"])]
+        result.update(reference, conv5x5_gflops=conv_flop / statistics.median(times["conv"]) / 1e9,
+                      matmul_gflops=matmul_gflops(dev, dtype), ratio_to_conv5x5=statistics.median(ratios))
+    result.update(compared)
+    if "plain" in times:
+        result["baseline_median_s"] = statistics.median(times["plain"])
+        result["speedup_over_baseline"] = result["baseline_median_s"] / seconds
+    if "peer" in times:
+        result["peer_median_s"] = statistics.median(times["peer"])
+        result["peer_frames_per_s"] = candidates * horizon / result["peer_median_s"]
+        result["speedup_over_peer"] = result["peer_median_s"] / seconds
+        if "plain" in times:
+            result["baseline_over_peer"] = result["peer_median_s"] / result["baseline_median_s"]
     if o.independent:
         unshared = timer(independent, warmup, repeats)
         result["independent_median_s"] = unshared
@@ -332,58 +349,46 @@ def load_peer(folder: str | Path) -> type:
     return module.network
 
 
-def _against_others(model, frames, states, context_actions, actions, autocast, device, warmup: int, repeats: int,
-                    baseline: bool, peer: str | None) -> dict[str, Any]:
-    """The model, the plain implementation and the port timed in turn, repeat by repeat (the machine's noise
-    hits all alike). The port has no shared context: each candidate runs the K context steps itself, as the
-    plain implementation does."""
+def _others(model, frames, states, context_actions, actions, autocast, device, baseline: bool,
+            peer: str | None) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
+    """The plain implementation and the port as runs to time beside the model, and the largest difference
+    between the model's and the plain outputs. The port has no shared context: each candidate runs the K
+    context steps itself, as the plain implementation does."""
     config, n = model.config, actions.shape[0]
     k, horizon = frames.shape[0], actions.shape[1]
     runs: dict[str, Callable[[], Any]] = {}
     out: dict[str, Any] = {}
-    with torch.inference_mode(), autocast:
-        runs["model"] = lambda: model.rollout(frames, states, context_actions, actions, return_masks=False,
-                                              return_transforms=False).frames
-        if baseline:
-            plain = PlainPredictor(config).to(device).eval()
-            plain.load_state_dict(model.state_dict())
-            plain.to(memory_format=memory_format(model.enc0.weight))  # the layout PyTorch's guide advises
-            seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
-            seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
-            runs["plain"] = lambda: plain(seq_frames, states[:1].expand(n, -1), seq_actions)
-            out["baseline_max_abs_difference"] = float((runs["model"]().float() - runs["plain"]().float()).abs().max())
-        if peer:
-            if config.preset != "paper" or config.kind not in ("cdna", "dna", "stp"):
-                raise InputError(f"--peer times the port's paper-size cdna, dna or stp, not {config.name}/"
-                                 f"{config.preset}")
-            network = load_peer(peer)(num_masks=config.num_transforms if config.kind != "dna" else 1,
-                                      cdna=config.kind == "cdna", dna=config.kind == "dna",
-                                      stp=config.kind == "stp", context_frames=k).to(device).eval()
-            # Its inputs: K context frames, then one slot per predicted step (its own predictions fill them).
-            images = [frames[i][None].expand(n, -1, -1, -1).contiguous() for i in range(k)]
-            images += [images[-1]] * horizon
-            steps = [context_actions[i][None].expand(n, -1) for i in range(k - 1)] + list(actions.unbind(1))
-            start_state = states[:1].expand(n, -1).contiguous()
-            runs["peer"] = lambda: network(images, steps + [steps[-1]], start_state)
-        for _ in range(warmup):
-            for run in runs.values():
-                run()
-        times: dict[str, list[float]] = {name: [] for name in runs}
-        for _ in range(repeats):
-            for name, run in runs.items():
-                times[name].append(_seconds(run, device))
-    model_s = statistics.median(times["model"])
-    out["model_interleaved_median_s"] = model_s
+
+    def inference(run: Callable[[], Any]) -> Callable[[], Any]:
+        def under_autocast() -> Any:
+            with torch.inference_mode(), autocast:
+                return run()
+        return under_autocast
+
     if baseline:
-        out["baseline_median_s"] = statistics.median(times["plain"])
-        out["speedup_over_baseline"] = out["baseline_median_s"] / model_s
+        plain = PlainPredictor(config).to(device).eval()
+        plain.load_state_dict(model.state_dict())
+        plain.to(memory_format=memory_format(model.enc0.weight))  # the layout PyTorch's guide advises
+        seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
+        seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
+        runs["plain"] = inference(lambda: plain(seq_frames, states[:1].expand(n, -1), seq_actions))
+        ours = inference(lambda: model.rollout(frames, states, context_actions, actions, return_masks=False,
+                                               return_transforms=False).frames)
+        out["baseline_max_abs_difference"] = float((ours().float() - runs["plain"]().float()).abs().max())
     if peer:
-        out["peer_median_s"] = statistics.median(times["peer"])
-        out["peer_frames_per_s"] = n * horizon / out["peer_median_s"]
-        out["speedup_over_peer"] = out["peer_median_s"] / model_s
-        if baseline:
-            out["baseline_over_peer"] = out["peer_median_s"] / out["baseline_median_s"]
-    return out
+        if config.preset != "paper" or config.kind not in ("cdna", "dna", "stp"):
+            raise InputError(f"--peer times the port's paper-size cdna, dna or stp, not {config.name}/"
+                             f"{config.preset}")
+        network = load_peer(peer)(num_masks=config.num_transforms if config.kind != "dna" else 1,
+                                  cdna=config.kind == "cdna", dna=config.kind == "dna",
+                                  stp=config.kind == "stp", context_frames=k).to(device).eval()
+        # Its inputs: K context frames, then one slot per predicted step (its own predictions fill them).
+        images = [frames[i][None].expand(n, -1, -1, -1).contiguous() for i in range(k)]
+        images += [images[-1]] * horizon
+        steps = [context_actions[i][None].expand(n, -1) for i in range(k - 1)] + list(actions.unbind(1))
+        start_state = states[:1].expand(n, -1).contiguous()
+        runs["peer"] = inference(lambda: network(images, steps + [steps[-1]], start_state))
+    return runs, out
 
 
 @dataclass(frozen=True)

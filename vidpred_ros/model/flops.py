@@ -26,7 +26,7 @@ def count_parameters(model: nn.Module) -> int:
 
 
 def _layer_macs(layer: nn.Module, inputs: tuple[torch.Tensor, ...], output: torch.Tensor) -> int:
-    if isinstance(layer, ResizeConv):  # four 2x2 convolutions at the input's size
+    if isinstance(layer, ResizeConv):  # computed as a 4x4 stride-2 transposed convolution
         return inputs[0].numel() * layer.conv.out_channels * 16
     if isinstance(layer, ConvLSTMCell):  # its gates' convolution (called functionally, with the forget bias)
         kh, kw = layer.gates.kernel_size

@@ -68,21 +68,22 @@ class ConvLSTMCell(nn.Module):
         return hidden, (hidden, cell)
 
 
-#: Which rows i of a 3x3 kernel applied after nearest-neighbour x2 reach the two input rows an output row
-#: 2p + a sees (a = 0: rows p - 1 and p; a = 1: p and p + 1): _TAPS[a, tap, i] (see ResizeConv).
-_TAPS = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]], [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])
+#: Row i of a 3x3 kernel applied after nearest-neighbour x2 reaches input row p - 1, p or p + 1 of an
+#: output row 2p + a; as a 4-tap stride-2 transposed kernel (taps 0..3, see ResizeConv) the weights add.
+_PHASES = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 
 
 class ResizeConv(nn.Module):
     """Nearest-neighbour x2, then a 3x3 convolution: every output pixel gets the same nine taps, so no
     parity pattern is built in (unlike the 2016 code's 3x3 stride-2 transposed convolution).
 
-    Computed without the upsampled intermediate, as 2x2 convolutions at the input's size, one per
-    output phase (stacked as one convolution's outputs), interleaved into one buffer: output row 2p
-    takes input row p - 1 with row 0 of the kernel and p with rows 1 + 2; row 2p + 1 takes p with
-    rows 0 + 1 and p + 1 with row 2 (and so for columns). 2.25x fewer multiply-adds than upsampling
-    first; on a CPU 1.5x faster than the same function as one 4x4 stride-2 transposed convolution
-    (oneDNN's forward convolutions are its fastest). The parameter stays the 3x3 kernel.
+    Computed without the upsampled intermediate: the same function is a 4x4 stride-2 transposed
+    convolution whose taps are sums of the 3x3 weights (output row 2p takes input row p - 1 with
+    row 0 of the kernel and p with rows 1 + 2; row 2p + 1 takes p with rows 0 + 1 and p + 1 with
+    row 2): 2.25x fewer multiply-adds, 3.6x faster on a CPU. The parameter stays the 3x3 kernel.
+    Four 2x2 convolutions, one per output phase, interleaved into one buffer, do the same multiply-adds
+    and were slower: 1.2-1.5x in channels-last fp32, 2-2.7x under bf16, 1.3-3.3x for training (the
+    interleave is one more pass over the output; docs/benchmarks.md).
     """
 
     def __init__(self, channels: int, bias: bool = True):
@@ -90,58 +91,15 @@ class ResizeConv(nn.Module):
         self.conv = nn.Conv2d(channels, channels, 3, padding=1, bias=bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        taps = _TAPS.to(self.conv.weight.device, self.conv.weight.dtype)
-        channels, h, w = x.shape[1:]
-        # The four phases' 2x2 kernels stacked as one convolution's outputs, phase (a, b) in block 2a + b;
-        # over the input padded by one, phase (a, b)'s output (p, q) sits at (p + a, q + b).
-        kernels = torch.einsum("aui,bvj,ocij->abocuv", taps, taps, self.conv.weight).reshape(4 * channels, -1, 2, 2)
-        bias = None if self.conv.bias is None else self.conv.bias.repeat(4).to(x.dtype)
-        stacked = F.conv2d(x, kernels.to(x.dtype), bias, padding=1).unflatten(1, (2, 2, channels))
-        return interleave(x, [[stacked[:, a, b, :, a:a + h, b:b + w] for b in (0, 1)] for a in (0, 1)])
-
-
-def interleave(x: torch.Tensor, phases: list[list[torch.Tensor]]) -> torch.Tensor:
-    """Output pixel (2p + a, 2q + b) from phases[a][b] (n, C, h, w), in ``x``'s layout: one buffer, each
-    phase written once (how both upsampling layers run their stride-2 work as forward convolutions)."""
-    n, channels, h, w = phases[0][0].shape
-    channels_last = memory_format(x) == torch.channels_last
-    # The output's memory, phases interleaved: (n, C, h, 2, w, 2), or (n, h, 2, w, 2, C) channels last.
-    out = x.new_empty((n, h, 2, w, 2, channels) if channels_last else (n, channels, h, 2, w, 2))
-    for a in (0, 1):
-        for b in (0, 1):
-            if channels_last:
-                out[:, :, a, :, b] = phases[a][b].permute(0, 2, 3, 1)
-            else:
-                out[:, :, :, a, :, b] = phases[a][b]
-    if channels_last:
-        return out.view(n, 2 * h, 2 * w, channels).permute(0, 3, 1, 2)
-    return out.view(n, channels, 2 * h, 2 * w)
-
-
-class ParityTransposed(nn.ConvTranspose2d):
-    """The 2016 code's 3x3 stride-2 transposed convolution ("SAME", output padding 1), computed as four
-    forward convolutions, one per output parity: pixel (2p, 2q) takes input (p, q) through the kernel's
-    centre; odd rows (columns) take rows p and p + 1 through kernel rows 2 and 0. The same function and
-    parameters as ``nn.ConvTranspose2d``; on a CPU in channels-last memory PyTorch's own runs off oneDNN."""
-
-    def __init__(self, channels: int, bias: bool = True):
-        super().__init__(channels, channels, 3, stride=2, padding=1, output_padding=1, bias=bias)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        kernel = self.weight.transpose(0, 1).to(x.dtype)  # (out, in, 3, 3), for correlations
-        bias = None if self.bias is None else self.bias.to(x.dtype)
-        h, w = x.shape[2:]
-        # Per parity: the kernel taps, and the padding whose output, from the offset on, lines up with
-        # input rows p (and p + 1): even rows read the centre tap, odd rows taps 2 and 0 (padding 1, offset 1).
-        taps, padding = ([1], [2, 0]), (0, 1)
-        phases = [[F.conv2d(x, kernel[:, :, taps[a]][:, :, :, taps[b]], bias, padding=(padding[a], padding[b]))
-                   [:, :, a:a + h, b:b + w] for b in (0, 1)] for a in (0, 1)]
-        return interleave(x, phases)
+        phases = _PHASES.to(self.conv.weight.device, self.conv.weight.dtype)
+        kernel = torch.einsum("ai,bj,ocij->coab", phases, phases, self.conv.weight)
+        return F.conv_transpose2d(x, kernel.to(x.dtype).contiguous(memory_format=memory_format(x)),
+                                  None if self.conv.bias is None else self.conv.bias.to(x.dtype), stride=2, padding=1)
 
 
 def upsample(channels: int, mode: str, bias: bool = True) -> nn.Module:
     """A layer that doubles H and W keeping the channel count: ``resize`` or the 2016 code's
     ``transposed`` 3x3 stride-2 convolution ("SAME")."""
     if mode == "transposed":
-        return ParityTransposed(channels, bias)
+        return nn.ConvTranspose2d(channels, channels, 3, stride=2, padding=1, output_padding=1, bias=bias)
     return ResizeConv(channels, bias)
