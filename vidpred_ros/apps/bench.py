@@ -261,9 +261,10 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                 else contextlib.nullcontext())
     timer = _timer(dev)
 
-    def shared() -> None:
+    def shared() -> torch.Tensor:
         with torch.inference_mode(), autocast:
-            model.rollout(frames, states, context_actions, actions, return_masks=False, return_transforms=False)
+            return model.rollout(frames, states, context_actions, actions, return_masks=False,
+                                 return_transforms=False).frames
 
     def independent() -> None:
         # The same work without sharing: every candidate carries its own copy of the context.
@@ -288,8 +289,8 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
         dtype = torch.bfloat16 if bf16 else torch.float32
         runs["conv"], conv_flop, reference = conv5x5_reference(candidates, lstm7_in, 4 * s[6], size // 2, dev, dtype,
                                                                 memory_format(model.enc0.weight))
-    others, compared = _others(model, frames, states, context_actions, actions, autocast, dev, o.baseline, o.peer) \
-        if o.baseline or o.peer else ({}, {})
+    others, compared = _others(model, shared, frames, states, context_actions, actions, autocast, dev, o.baseline,
+                               o.peer) if o.baseline or o.peer else ({}, {})
     times = _interleaved(runs | others, dev, warmup, repeats)
     seconds = statistics.median(times["rollout"])
     encoder = sum(v for name, v in macs.items() if name.split(".")[0] in ENCODER_LAYERS)
@@ -349,11 +350,11 @@ def load_peer(folder: str | Path) -> type:
     return module.network
 
 
-def _others(model, frames, states, context_actions, actions, autocast, device, baseline: bool,
-            peer: str | None) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
-    """The plain implementation and the port as runs to time beside the model, and the largest difference
-    between the model's and the plain outputs. The port has no shared context: each candidate runs the K
-    context steps itself, as the plain implementation does."""
+def _others(model, rollout: Callable[[], torch.Tensor], frames, states, context_actions, actions, autocast, device,
+            baseline: bool, peer: str | None) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
+    """The plain implementation and the port as runs to time beside the model's ``rollout``, and the largest
+    difference between its frames and the plain implementation's. The port has no shared context: each
+    candidate runs the K context steps itself, as the plain implementation does."""
     config, n = model.config, actions.shape[0]
     k, horizon = frames.shape[0], actions.shape[1]
     runs: dict[str, Callable[[], Any]] = {}
@@ -372,9 +373,7 @@ def _others(model, frames, states, context_actions, actions, autocast, device, b
         seq_frames = frames[None].expand(n, -1, -1, -1, -1).contiguous()
         seq_actions = torch.cat([context_actions[None].expand(n, -1, -1), actions], dim=1)
         runs["plain"] = inference(lambda: plain(seq_frames, states[:1].expand(n, -1), seq_actions))
-        ours = inference(lambda: model.rollout(frames, states, context_actions, actions, return_masks=False,
-                                               return_transforms=False).frames)
-        out["baseline_max_abs_difference"] = float((ours().float() - runs["plain"]().float()).abs().max())
+        out["baseline_max_abs_difference"] = float((rollout().float() - runs["plain"]().float()).abs().max())
     if peer:
         if config.preset != "paper" or config.kind not in ("cdna", "dna", "stp"):
             raise InputError(f"--peer times the port's paper-size cdna, dna or stp, not {config.name}/"

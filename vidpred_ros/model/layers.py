@@ -13,8 +13,8 @@ LSTMState = tuple[torch.Tensor, torch.Tensor]
 
 
 def memory_format(x: torch.Tensor) -> torch.memory_format:
-    """channels_last where ``x`` is laid out so (the layout oneDNN's CPU convolutions run fastest in, 1.2-1.5x
-    for these shapes), else contiguous: the layer outputs keep the input's layout."""
+    """channels_last where ``x`` is laid out so (the layout oneDNN's CPU convolutions run fastest in:
+    ``network.inference_layout``), else contiguous: the layer outputs keep the input's layout."""
     return torch.channels_last if x.dim() == 4 and not x.is_contiguous() and \
         x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
 
@@ -43,7 +43,6 @@ class ConvLSTMCell(nn.Module):
     def __init__(self, in_channels: int, channels: int, kernel_size: int = 5, forget_bias: float = 1.0):
         super().__init__()
         self.channels = channels
-        self.forget_bias = forget_bias
         self.gates = nn.Conv2d(in_channels + channels, 4 * channels, kernel_size, padding=kernel_size // 2)
         # The forget bias rides in the convolution's bias, so one sigmoid covers all four gates.
         offset = torch.zeros(4 * channels)
