@@ -34,6 +34,7 @@ if(VIDPRED_PYTHON_PACKAGE)
   )
 endif()
 install(PROGRAMS scripts/predictor scripts/planner scripts/sim_robot scripts/bag2shards scripts/bench_service
+  scripts/bench_mpc
   DESTINATION lib/${PROJECT_NAME}
 )
 install(DIRECTORY launch models config bags DESTINATION share/${PROJECT_NAME})

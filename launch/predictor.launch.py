@@ -19,7 +19,8 @@ def generate_launch_description() -> LaunchDescription:
     arguments = [
         DeclareLaunchArgument("robot", default_value="sim",
                               description="robot mapping: a shipped name or a YAML file"),
-        DeclareLaunchArgument("params", default_value=str(share / "config" / "predictor.yaml")),
+        DeclareLaunchArgument("params", default_value=str(share / "config" / "predictor.yaml"),
+                              description="the predictor's parameter file (every parameter: docs/ros.md)"),
     ]
     predictor = Node(package="vidpred_ros", executable="predictor", name="predictor", output="screen",
                      parameters=[LaunchConfiguration("params"), {"robot": LaunchConfiguration("robot")}])

@@ -190,3 +190,13 @@ def test_the_device_benchmark_runs_on_a_cpu(capsys) -> None:
     assert rollout["candidates"] == 2 and rollout["frames_per_s"] > 0 and rollout["ratio_to_conv5x5"] > 0
     assert result["cem_step"]["seconds_per_replan"] > 0 and 0 < result["cem_step"]["fraction_of_bare_rollout"]
     assert result["training"]["results"]["in_memory"]["trainer_samples_per_s"] > 0
+
+
+def test_the_budget_benchmark_sends_requests_through_a_load_that_comes_and_goes(capsys) -> None:
+    result = run_json(capsys, "bench-budget", "--candidates", "4", "--horizon", "2", "--seconds", "4",
+                      "--load-from", "1.5", "--load-until", "3", "--hogs", "1")
+    phases = result["phases"]
+    assert set(phases) == {"quiet_before", "loaded", "quiet_after"} and result["designated_pixels"] == 1
+    assert all(phase["requests"] > 0 for phase in phases.values()) and result["omp_wait_policy"] == "PASSIVE"
+    assert all(r["estimate_s"] > 0 and r["actual_s"] > 0 for r in result["requests"])
+    assert phases["quiet_after"]["answered_again_after_s"] is not None

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 #: Flags of other tools the docs quote (pip, colcon, rosdep, ros2, torchrun).
 OTHER_TOOLS = {"--symlink-install", "--system-site-packages", "--ros-args", "--params-file", "--index-url",
-               "--from-paths", "--ignore-src", "--help", "--nproc_per_node", "--base-paths"}
+               "--from-paths", "--ignore-src", "--help", "--nproc_per_node", "--base-paths", "--no-daemon",
+               "--spin-time", "--truncate-length", "--full-length"}
 
 
 def verb_flags() -> dict[str, set[str]]:
@@ -72,3 +73,22 @@ def test_the_docs_speak_of_the_project_alone() -> None:
     offenders = [f"{path.name}:{n}: {line.strip()[:90]}" for path in DOCS
                  for n, line in enumerate(path.read_text().splitlines(), 1) if process.search(line)]
     assert offenders == []
+
+
+def test_the_ros_parameter_tables_list_every_parameter_with_its_default() -> None:
+    from dataclasses import MISSING
+
+    from vidpred_ros.options import settings
+    from vidpred_ros.plan.mpc import ControlOptions, PlannerOptions
+    from vidpred_ros.serve.core import ServeOptions
+    from vidpred_ros.sim.task import PushTaskOptions, SimRobotOptions
+
+    text = (ROOT / "docs" / "ros.md").read_text()
+    rows = dict(re.findall(r"^\| `(\w+)` \| `([^`]*)` \|", text, flags=re.M))
+    for cls in (ServeOptions, PlannerOptions, ControlOptions, SimRobotOptions, PushTaskOptions):
+        for field, _ in settings(cls):
+            default = field.default
+            shown = ("required" if default is MISSING else "[" + ", ".join(map(str, default)) + "]"
+                     if isinstance(default, tuple) else '""' if default == "" else
+                     str(default).lower() if isinstance(default, bool) else str(default))
+            assert rows.get(field.name) == shown, (cls.__name__, field.name, rows.get(field.name), shown)

@@ -13,7 +13,18 @@ import vidpred_ros
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "vidpred_ros"
 ROS_MODULES = {"rclpy", "sensor_msgs", "geometry_msgs", "std_msgs", "std_srvs", "builtin_interfaces",
-               "rcl_interfaces", "tf2_msgs", "ament_index_python"}
+               "rcl_interfaces", "tf2_msgs", "ament_index_python", "diagnostic_msgs", "launch", "launch_ros"}
+
+
+def imported(path: Path) -> set[str]:
+    """The top-level modules a file imports."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
 
 
 def tracked_files() -> list[Path]:
@@ -34,6 +45,14 @@ def test_no_ros_imports_outside_the_ros_layer() -> None:
                    n.startswith("vidpred_ros.msg") for n in names):
                 offenders.append(f"{path.relative_to(PACKAGE)}: {names}")
     assert not offenders
+
+
+def test_package_xml_declares_every_ros_package_the_nodes_and_launch_files_import() -> None:
+    """rosdep installs what package.xml names: a ROS package imported but not declared is missing on a
+    robot that installed this one from source."""
+    declared = set(re.findall(r"<(?:exec_)?depend>([\w-]+)</", (ROOT / "package.xml").read_text()))
+    used = set().union(*(imported(p) for p in [*(PACKAGE / "ros").glob("*.py"), *(ROOT / "launch").glob("*.py")]))
+    assert sorted((used & ROS_MODULES) - declared) == []
 
 
 def test_the_module_map_lists_every_module_and_nothing_else() -> None:

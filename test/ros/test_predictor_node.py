@@ -27,7 +27,7 @@ srv = pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not buil
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
 from vidpred_ros import assets  # noqa: E402
@@ -84,6 +84,43 @@ def pose_msg(t_ns: int) -> PoseStamped:
     return msg
 
 
+class Camera:
+    """A 30 Hz camera with measured and commanded poses, stamped with the node's clock, in a thread for as long
+    as the test runs (a context must stay fresh however long the calls take on a busy machine)."""
+
+    def __init__(self, node, peer, reliability=ReliabilityPolicy.BEST_EFFORT):
+        self.node, self.stop = node, threading.Event()
+        self.images = peer.create_publisher(Image, TOPICS.image, QoSProfile(depth=5, reliability=reliability))
+        self.poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
+        self.commands = peer.create_publisher(PoseStamped, TOPICS.command, 10)
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.frames = 0
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            t = self.node.get_clock().now().nanoseconds
+            self.images.publish(image_msg(t, (10 * self.frames) % 256))
+            self.poses.publish(pose_msg(t))
+            self.commands.publish(pose_msg(t))
+            self.frames += 1
+            self.stop.wait(1 / 30)
+
+    def __enter__(self) -> "Camera":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+def wait_until(condition, seconds: float = 30.0) -> bool:
+    deadline = time.time() + seconds
+    while not condition() and time.time() < deadline:
+        time.sleep(0.05)
+    return bool(condition())
+
+
 def call(peer, request, timeout: float = 60.0):
     client = peer.create_client(srv.PredictActions, TOPICS.predict)
     assert client.wait_for_service(timeout_sec=20.0)
@@ -97,20 +134,13 @@ def call(peer, request, timeout: float = 60.0):
 
 def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_graph) -> None:
     node, peer = ros_graph
-    images = peer.create_publisher(Image, TOPICS.image, qos_profile_sensor_data)
-    poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
-    commands = peer.create_publisher(PoseStamped, TOPICS.command, 10)
-    mosaics = []
-    peer.create_subscription(Image, "/predictor/prediction/mosaic", mosaics.append, 10)
-    frames_seen = []
-    peer.create_subscription(Image, "/predictor/prediction/frames", frames_seen.append, 10)
-
+    camera = Camera(node, peer)
     # The node's defaults are the package's topic names, the ones the launch files remap.
     for topic in (TOPICS.image, TOPICS.pose, TOPICS.command):
         assert [i.node_name for i in peer.get_subscriptions_info_by_topic(topic)] == ["predictor"], topic
     # Parameters carry the options' help and bounds, and are read-only (a later set would change nothing).
     described = node.describe_parameter("max_candidate_steps")
-    assert described.read_only and described.integer_range[0].from_value == 1
+    assert described.read_only and described.additional_constraints == "at least 1" and not described.integer_range
     assert "num_candidates x horizon" in described.description
 
     empty = srv.PredictActions.Request()
@@ -118,14 +148,18 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     answer = call(peer, empty)
     assert not answer.success and "no context yet" in answer.message
 
-    start = node.get_clock().now().nanoseconds
-    for k in range(20):  # a 30 Hz camera, measured and commanded poses, stamped with the node's clock
-        t = start + k * 33_333_333
-        images.publish(image_msg(t, 10 * k))
-        poses.publish(pose_msg(t))
-        commands.publish(pose_msg(t))
-        time.sleep(0.033)
+    with camera:
+        check_answers(node, peer)
 
+
+def check_answers(node, peer) -> None:
+    """The predictions, costs and refusals of a node whose camera runs."""
+    empty = srv.PredictActions.Request()
+    empty.actions, empty.num_candidates, empty.horizon = [0.0] * 5, 1, 1
+    assert wait_until(lambda: call(peer, empty).success), call(peer, empty).message
+    mosaics, frames_seen = [], []
+    peer.create_subscription(Image, "/predictor/prediction/mosaic", mosaics.append, 10)
+    peer.create_subscription(Image, "/predictor/prediction/frames", frames_seen.append, 10)
     request = srv.PredictActions.Request()
     n, horizon = 3, 4
     request.actions = np.random.default_rng(0).normal(size=n * horizon * 5).astype(np.float32).tolist()
@@ -137,10 +171,8 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert len(answer.frames) == n * horizon * 64 * 64 * 3
     assert len(answer.masks) == n * horizon * 12 * 64 * 64 and len(answer.states) == n * horizon * 5
     assert 0 < answer.model_seconds <= answer.total_seconds
-    deadline = time.time() + 10
-    while (not mosaics or len(frames_seen) < horizon) and time.time() < deadline:
-        time.sleep(0.05)
-    assert mosaics and mosaics[0].width == 64 * horizon and mosaics[0].height == 128
+    assert wait_until(lambda: mosaics and len(frames_seen) >= horizon)
+    assert mosaics[0].width == 64 * horizon and mosaics[0].height == 128
     assert len(frames_seen) == horizon and frames_seen[0].encoding == "rgb8"
 
     # A planner's request: a goal, costs back, no frames.
@@ -157,12 +189,22 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     assert np.all(np.abs(positions[:, 0, 0] - [30.0, 20.0]) < 8.0)  # one step moves the map only a little
     goal_image = srv.PredictActions.Request()
     goal_image.actions, goal_image.num_candidates, goal_image.horizon = request.actions, n, horizon
-    goal_image.goal_image = image_msg(start, 100)
+    goal_image.goal_image = image_msg(0, 100)
     answer = call(peer, goal_image)
     assert answer.success and len(answer.costs) == n and len(answer.pixel_positions) == 0
     scored.designated_pixels = [30.0]
     answer = call(peer, scored)
     assert not answer.success and "designated_pixels has 1 values" in answer.message
+    # A planner asks first what its request would take: the node's estimate and budget, nothing imagined.
+    estimate = srv.PredictActions.Request()
+    estimate.num_candidates, estimate.horizon, estimate.estimate_only = 100, 8, True
+    estimate.designated_pixels, estimate.goal_pixels = [30.0, 20.0], [40.0, 30.0]
+    answer = call(peer, estimate)
+    assert answer.success and answer.estimated_seconds > 0 and answer.max_request_seconds == 30.0
+    assert len(answer.states) == 0 and len(answer.costs) == 0
+    cheaper = srv.PredictActions.Request()
+    cheaper.num_candidates, cheaper.horizon, cheaper.estimate_only = 10, 8, True
+    assert 0 < call(peer, cheaper).estimated_seconds < answer.estimated_seconds
 
     bad = srv.PredictActions.Request()
     bad.actions, bad.num_candidates, bad.horizon = [0.0] * 7, 1, 1
@@ -203,7 +245,7 @@ def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
 def test_bad_parameters_exit_2_with_a_fatal_line_and_set_parameters_is_refused(checkpoint: Path) -> None:
     env = process_environment(170)
     for argument, message in (("device:=cuda9", "device 'cuda9'"),
-                              ("chunk_size:=-5", "parameter chunk_size: Invalid parameter value (-5)"),
+                              ("chunk_size:=-5", "parameter chunk_size must be at least 1, got -5"),
                               ("camera_reliability:=loud", "camera_reliability must be one of"),
                               ("robot:=forklift", "no shipped robots config 'forklift'")):
         result = subprocess.run([*node_command("predictor"), "--ros-args", "-p", argument], env=env,
@@ -235,25 +277,23 @@ def test_diagnostics_and_a_camera_subscription_that_follows_its_publisher(ros_gr
     statuses = []
     peer.create_subscription(DiagnosticArray, "/diagnostics", statuses.append, 10)
     assert node.camera.describe() == "best effort"  # no publisher yet: hears any
-    reliable = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-    images = peer.create_publisher(Image, TOPICS.image, reliable)
-    poses = peer.create_publisher(PoseStamped, TOPICS.pose, 10)
-    commands = peer.create_publisher(PoseStamped, TOPICS.command, 10)
-    deadline = time.time() + 10
-    while node.camera.describe() != "reliable" and time.time() < deadline:
-        time.sleep(0.05)
-    assert node.camera.describe() == "reliable"  # rechecked every second
-    start = node.get_clock().now().nanoseconds
-    for k in range(105):  # 3.5 s: the rates' 2 s window is full for the last statuses
-        t = start + k * 33_333_333
-        images.publish(image_msg(t, k))
-        poses.publish(pose_msg(t))
-        commands.publish(pose_msg(t))
-        time.sleep(0.033)
+    peer.create_publisher(Image, TOPICS.image, QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_until(lambda: node.camera.describe() == "reliable")  # rechecked every second
+
+    def values(status) -> dict[str, str]:
+        return {v.key: v.value for v in status.values}
+
+    def healthy() -> bool:  # the rates' 2 s window full of a 30 Hz camera, a context formed
+        last = values(statuses[-1].status[0]) if statuses else {}
+        return statuses[-1].status[0].level == bytes([0]) and 20 < float(last.get("camera received Hz", 0)) < 40 \
+            and last.get("context") == "ok"
+
+    with Camera(node, peer, ReliabilityPolicy.RELIABLE):
+        assert wait_until(healthy), [(s.status[0].message, values(s.status[0])) for s in statuses[-3:]]
     status = statuses[-1].status[0]
-    values = {v.key: v.value for v in status.values}
-    assert status.name == "/predictor: prediction service" and status.level == bytes([0]), (status.message, values)
-    assert 20 < float(values["camera received Hz"]) < 40 and 25 < float(values["camera stamped Hz"]) < 35, values
+    values = values(status)
+    assert status.name == "/predictor: prediction service"
+    assert 25 < float(values["camera stamped Hz"]) < 35, values
     assert float(values["/gripper/pose received Hz"]) > 10 and values["camera subscription"] == "reliable"
     assert float(values["context age s"]) < 1.0 and float(values["sync error ms"]) <= 30
     assert values["model"].startswith("cdna/small") and values["device"] == "cpu"
@@ -288,12 +328,15 @@ def bench(env: dict[str, str], *arguments: str) -> dict:
 
 
 def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(checkpoint: Path) -> None:
-    """A 30 Hz camera and poses while back-to-back requests run: no stale context, then a quiet Ctrl-C."""
+    """A 30 Hz 640x480 camera and poses while a planner's requests (100 x 8) run back to back, beside a busy
+    process per core (the fixture's): at least 90 % of the frames arrive in every second, no second goes
+    without a context, no call is refused; then a quiet Ctrl-C."""
     env = process_environment(200)
-    node = start_predictor(checkpoint, env, "chunk_size:=64")
+    node = start_predictor(checkpoint, env)
     try:
-        result = bench(env, "--candidates", "20", "--horizon", "10", "--soak", "15", "--camera-reliability", "reliable")
-        assert result["calls"] >= 3 and result["failures"] == 0, result
+        result = bench(env, "--candidates", "100", "--horizon", "8", "--soak", "15")
+        assert result["calls"] >= 2 and result["failures"] == 0, result
+        assert result["received_share_min"] >= 0.9 and result["seconds_without_a_context"] == 0, result
         assert result["context_age_s_max"] < 0.2, result
     finally:
         stop_cleanly(node)

@@ -3,7 +3,6 @@ every answer finite, and a fuzz test of 1,500 bad requests interleaved with vali
 
 import dataclasses
 import resource
-import time
 import tracemalloc
 
 import numpy as np
@@ -17,7 +16,6 @@ from vidpred_ros.serve.core import (
     NotFinite,
     PredictorCore,
     PredictRequest,
-    RolloutCost,
     ServeOptions,
     camera_goal,
     torch_device,
@@ -211,25 +209,6 @@ def test_a_model_whose_answer_is_not_finite_refuses_to_serve_and_no_such_answer_
     core.model.imagine = poisoned
     with pytest.raises(NotFinite, match=r"non-finite states \(candidate 1\): the model's answer is not a number"):
         core.predict(context(), PredictRequest(np.zeros(3 * 2 * 5, np.float32), 3, 2))
-
-
-def test_a_time_budget_refuses_before_work_and_stops_between_chunks() -> None:
-    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
-    core = PredictorCore(model, ServeOptions(chunk_size=4, max_request_seconds=0.5, max_candidate_steps=10**6))
-    core.warm_up()
-    assert core.cost.per_step > 0 and core.cost.per_pixel_step >= 0
-    n = int(2 / core.cost.per_step) + 1  # ~2 s of work
-    start = time.perf_counter()
-    with pytest.raises(InputError, match=rf"the request would take ~\d+\.\d s \({n} x 1 candidate-steps at .* ms on "
-                                         r"this machine\), over max_request_seconds=0.5"):
-        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
-    assert time.perf_counter() - start < 0.2  # refused before any work
-    core.cost = RolloutCost(per_step=1e-9)  # a machine slower than measured
-    with pytest.raises(InputError, match=r"stopped after 0\.\d s with \d+ of \d+ candidates imagined: over "
-                                         r"max_request_seconds=0.5"):
-        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
-    small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
-    assert small.states.shape == (8, 1, 5)
 
 
 def test_sizes_are_checked_before_the_actions_are_copied(core: PredictorCore) -> None:

@@ -12,7 +12,7 @@ from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import pose_to_arrays, stamp_to_ns
 from vidpred_ros.model import ModelConfig, build_model
-from vidpred_ros.serve.context import Context, ContextBuffer
+from vidpred_ros.serve.context import Context, ContextBuffer, RateMeter
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
 
 MS = 1_000_000
@@ -145,9 +145,35 @@ def test_the_status_on_diagnostics() -> None:
     calls.record(False, 0.01, 0.0, "actions has 7 values")
     assert predictor_status(lossy_buffer(30.0), calls, 3005 * MS, 1000 * MS, {}).level == WARN
     lossy = predictor_status(lossy_buffer(4.0, seed=2), CallStats(), 3005 * MS, 1000 * MS, {})
-    assert lossy.level in (WARN, ERROR) and "received of the camera's 30.0 Hz" in lossy.message
+    assert lossy.level in (WARN, ERROR) and "of 30.0 per second arrive" in lossy.message
     stale = predictor_status(lossy_buffer(30.0), CallStats(), 9000 * MS, 1000 * MS, {})
-    assert stale.level == ERROR and "context is stale" in stale.message and stale.values["context age s"] == "-"
+    assert stale.level == ERROR and stale.message == "context is stale" and stale.values["context age s"] == "-"
+    assert stale.values["context"].startswith("context is stale: the newest image is 6.00 s old")
+    # Short messages that say a thing once (ros2 topic echo cuts long strings); the detail is a value.
+    empty = ContextBuffer(SIM, 2, 16, 100 * MS, Window(30 * MS, 200 * MS))
+    none = predictor_status(empty, CallStats(), 0, 1000 * MS, {})
+    assert none.message == "no context yet" and "no context yet: received 0 image(s)" in none.values["context"]
+    assert none.values["camera stamped Hz"] == "-"
+
+
+@pytest.mark.parametrize("case, expected", [("exact", 30.0), ("jitter", 30.0), ("bursts", 30.0), ("lost 93 %", 30.0),
+                                            ("lost half, jitter", 30.0), ("10 Hz, jitter", 10.0)])
+def test_the_cameras_rate_by_its_stamps(case: str, expected: float) -> None:
+    """Lost frames leave gaps of whole periods, a busy sender's clock jitters, and a late frame sent with the
+    next one leaves a gap of a millisecond: the rate by the stamps is the sender's in each case."""
+    rng = np.random.default_rng(0)
+    period = 1e9 / (10 if case.startswith("10 Hz") else 30)
+    stamps = np.arange(0, 5e9, period)
+    if "jitter" in case:
+        stamps = stamps + rng.uniform(-0.2, 0.2, len(stamps)) * period
+    if case == "bursts":
+        stamps = np.sort(np.concatenate([stamps, stamps[::7] + 1.28e6]))
+    if case.startswith("lost"):
+        stamps = stamps[rng.random(len(stamps)) < (0.07 if "93" in case else 0.5)]
+    meter = RateMeter()
+    for stamp in stamps.astype(np.int64):
+        meter.add(int(stamp) + 5 * MS, int(stamp))
+    assert meter.stamped_hz(int(stamps[-1]) + 10 * MS) == pytest.approx(expected, rel=0.05)
 
 
 @pytest.fixture

@@ -418,7 +418,7 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
     node's context buffer. A preset other than the shipped checkpoint's is timed
     with fresh weights: speed does not need training.
     """
-    from vidpred_ros.apps.plan_demo import planning_context
+    from vidpred_ros.apps.plan_demo import planning_scene
     from vidpred_ros.plan.mpc import PlannerOptions, VisualMPC
     from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
     from vidpred_ros.typed_json import dump
@@ -431,7 +431,8 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
     core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8, max_request_seconds=1e9))
     core.warm_up()
-    moves, commanded, score, context = planning_context(core)
+    scene = planning_scene(core)
+    moves, commanded, score, context = scene.moves, scene.commanded, scene.score, scene.context
     rows = []
     for count in o.samples:
         for distinct, repeat in shapes:
@@ -475,6 +476,7 @@ def machine() -> dict[str, Any]:
     return {"cpu": name, "cpu_features": [f for f in wanted if f in flags],
             "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "onednn_max_cpu_isa": os.environ.get("ONEDNN_MAX_CPU_ISA", "") or None,
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "") or None,
             "native_bf16": native_bf16(torch.device("cpu")),
             "cuda_device": torch.cuda.get_device_name() if torch.cuda.is_available() else None}
 

@@ -259,8 +259,20 @@ def plan_demo_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, ScoreFunction, Context]:
-    """The planner's moves, commanded pose, scorer and context on the first pushing task (for bench-plan)."""
+@dataclass
+class PlanningScene:
+    """The planner's view of the first pushing task, for the benchmarks: moves, the commanded pose, the
+    goal (model pixels), a live context and a scorer through the core."""
+
+    moves: PlanarMoves
+    commanded: np.ndarray
+    goal: Goal
+    context: Context
+    score: ScoreFunction
+
+
+def planning_scene(core: PredictorCore) -> PlanningScene:
+    """The first pushing task observed for a context, as bench-plan and bench-budget plan on it."""
     config = core.config
     loop = ClosedLoop(core, PlanDemoOptions())
     task = first_usable_task(PlanDemoOptions().seed)
@@ -272,7 +284,7 @@ def planning_context(core: PredictorCore) -> tuple[PlanarMoves, np.ndarray, Scor
             command_into(task, buffer, stamp, task.command_position)
             task.step(task.command_position)
         context = buffer.context(stamp, max_age_ns=10**9)
-        score = scorer(core, context, task_goal(task, config.image_size))
+        goal = task_goal(task, config.image_size)
     finally:
         task.close()
-    return loop.moves, commanded, score, context
+    return PlanningScene(loop.moves, commanded, goal, context, scorer(core, context, goal))

@@ -28,7 +28,7 @@ bag's (or the robot's) /tf and /tf_static, or refused naming both frames.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import yaml
@@ -132,10 +132,6 @@ class RobotMapping:
         """The action's layout: the state's, since an action is a commanded (or the next) state."""
         return self.state.fields()
 
-    @property
-    def action_joints(self) -> tuple[str, ...] | None:
-        return self.state.joints if self.action.source == "joints" else None
-
     def check_vectors(self, state_names: tuple[str, ...], action_names: tuple[str, ...], state_dim: int,
                       action_dim: int, what: str) -> None:
         """InputError unless ``what`` (a model) was trained on this mapping's vector layout."""
@@ -145,6 +141,13 @@ class RobotMapping:
             raise InputError(f"{what} takes states {list(state_names) or state_dim} and actions "
                              f"{list(action_names) or action_dim}, but robot mapping {self.name!r} gives states "
                              f"{list(ours[0])} and actions {list(ours[1])}")
+
+    def renamed(self, topics: dict[str, str]) -> "RobotMapping":
+        """The same mapping with its camera, state and action topics renamed (a node's remaps applied), so
+        that everything it says names the topics as subscribed."""
+        def rename(spec):
+            return replace(spec, topic=topics.get(spec.topic, spec.topic)) if spec.topic else spec
+        return replace(self, camera=rename(self.camera), state=rename(self.state), action=rename(self.action))
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> "RobotMapping":

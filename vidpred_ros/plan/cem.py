@@ -2,8 +2,9 @@
 
 A plan is ``distinct_actions`` knots of a P-dimensional action, each held for
 ``action_repeat`` steps. Each iteration samples ``samples`` plans from a
-diagonal Gaussian (clipped to the bounds), scores them all in one call, and
-refits the Gaussian to the ``elites`` cheapest. Plain NumPy: the cost function
+diagonal Gaussian (clipped to the bounds), beside its mean and the bounds'
+centre, scores them all in one call, and refits the Gaussian to the
+``elites`` cheapest. Plain NumPy: the cost function
 may be an in-process model or a ROS service.
 """
 
@@ -19,6 +20,13 @@ from vidpred_ros.errors import InputError
 
 #: Scores (N, T, P) action sequences, returns (N,) costs (lower is better).
 CostFunction = Callable[[np.ndarray], np.ndarray]
+#: Samples to draw at an iteration (its index); 0 ends the search with the best plan so far.
+SampleSchedule = Callable[[int], int]
+
+
+class Interrupted(InputError):
+    """The cost function could not finish an iteration (out of time, or asked to stop): the best plan of the
+    iterations before it stands, if there were any."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +79,8 @@ class CEMResult:
     iteration_costs: list[tuple[float, float]] = field(default_factory=list)  # (best, elite mean) per iteration
     evaluations: int = 0
     seconds: float = 0.0
+    samples: list[int] = field(default_factory=list)  # drawn at each iteration that finished
+    interrupted: str = ""                               # why the search ended early, if it did
 
 
 def expand(knots: np.ndarray, repeat: int) -> np.ndarray:
@@ -89,8 +99,14 @@ def shift_plan(mean: np.ndarray, executed_steps: int, config: CEMConfig) -> np.n
 
 
 def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
-        initial_mean: np.ndarray | None = None) -> CEMResult:
-    """Minimise ``cost_fn`` over action sequences; ``initial_mean`` (K, P) warm-starts the search."""
+        initial_mean: np.ndarray | None = None, schedule: SampleSchedule | None = None) -> CEMResult:
+    """Minimise ``cost_fn`` over action sequences; ``initial_mean`` (K, P) warm-starts the search.
+
+    ``schedule`` sizes each iteration (a time budget: ``plan.budget``); by default every one draws
+    ``config.samples``. The search is anytime: an iteration the schedule gives no samples, or whose cost
+    function raises ``Interrupted``, ends it with the best plan found so far (``Interrupted`` is raised on
+    only when no iteration finished).
+    """
     start = time.perf_counter()
     shape = (config.distinct_actions, config.action_dim)
     low, high = np.asarray(config.low), np.asarray(config.high)
@@ -101,19 +117,35 @@ def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
     std = np.tile(config.initial_std * config.half_range(), (config.distinct_actions, 1))
     floor = config.min_std * config.half_range()
     best_cost, best_knots = np.inf, mean
-    history = []
-    for _ in range(config.iterations):
-        knots = np.clip(mean + std * rng.standard_normal((config.samples, *shape)), low, high)
+    history, drawn, interrupted = [], [], ""
+    for iteration in range(config.iterations):
+        samples = config.samples if schedule is None else int(schedule(iteration))
+        if samples <= 0:
+            if not drawn:
+                raise Interrupted("the schedule gave the first iteration no samples")
+            interrupted = f"no time left for iteration {iteration + 1}"
+            break
+        knots = np.clip(mean + std * rng.standard_normal((samples, *shape)), low, high)
         knots[0] = mean  # the current mean is always a candidate, so a warm start is never lost
-        costs = np.asarray(cost_fn(expand(knots, config.action_repeat)), dtype=float).reshape(-1)
-        if costs.shape != (config.samples,) or not np.all(np.isfinite(costs)):
-            raise InputError(f"the cost function must return {config.samples} finite costs, got shape "
+        if samples > 1:
+            knots[1] = config.centre()  # and so is the centre (for moves: holding still), so pushing on
+            # must beat stopping, and a push never goes past a goal because nothing else was drawn
+        try:
+            costs = np.asarray(cost_fn(expand(knots, config.action_repeat)), dtype=float).reshape(-1)
+        except Interrupted as error:
+            if not drawn:
+                raise
+            interrupted = f"iteration {iteration + 1}: {error}"
+            break
+        if costs.shape != (samples,) or not np.all(np.isfinite(costs)):
+            raise InputError(f"the cost function must return {samples} finite costs, got shape "
                              f"{costs.shape} with {int(np.sum(~np.isfinite(costs)))} non-finite")
         order = np.argsort(costs, kind="stable")
-        elites = knots[order[:config.elites]]
+        elites = knots[order[:min(config.elites, samples)]]
         if costs[order[0]] < best_cost:
             best_cost, best_knots = float(costs[order[0]]), knots[order[0]].copy()
         mean, std = elites.mean(axis=0), np.maximum(elites.std(axis=0), floor)
-        history.append((float(costs[order[0]]), float(costs[order[:config.elites]].mean())))
-    return CEMResult(expand(best_knots, config.action_repeat), best_cost, mean, std, history,
-                     config.samples * config.iterations, time.perf_counter() - start)
+        history.append((float(costs[order[0]]), float(costs[order[:len(elites)]].mean())))
+        drawn.append(samples)
+    return CEMResult(expand(best_knots, config.action_repeat), best_cost, mean, std, history, sum(drawn),
+                     time.perf_counter() - start, drawn, interrupted)

@@ -18,7 +18,7 @@ import numpy as np
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import check, option
-from vidpred_ros.plan.cem import CEMConfig, CEMResult, cem, expand, shift_plan
+from vidpred_ros.plan.cem import CEMConfig, CEMResult, SampleSchedule, cem, expand, shift_plan
 
 #: Scores (N, T, A) candidate action sequences (absolute poses), returns (N,) costs.
 ScoreFunction = Callable[[np.ndarray], np.ndarray]
@@ -94,6 +94,9 @@ class ControlOptions:
     workspace_low: tuple[float, ...] = option(help="x, y lower bounds of the tool (m, base frame)", length=2)
     workspace_high: tuple[float, ...] = option(help="x, y upper bounds of the tool (m, base frame)", length=2)
     rate_hz: float = option(10.0, "control rate: the model's frame rate", above=0.0)
+    plan_seconds: float = option(15.0, "time budget of one plan: CEM iterations are sized to what the predictor "
+                                       "estimates it can do in it (full samples while they fit, then what fits), "
+                                       "and the best plan so far is taken when it is spent", above=0.0)
     service_timeout: float = option(30.0, "seconds to wait for one predictor call", above=0.0)
     seed: int = option(0, "CEM random seed", low=0)
 
@@ -115,10 +118,11 @@ class VisualMPC:
     def horizon(self) -> int:
         return self.config.horizon
 
-    def plan(self, commanded: np.ndarray, score: ScoreFunction) -> PlanStep:
+    def plan(self, commanded: np.ndarray, score: ScoreFunction, schedule: SampleSchedule | None = None) -> PlanStep:
+        """The best plan from ``commanded``; ``schedule`` sizes the CEM iterations (a time budget)."""
         start = time.perf_counter()
         result = cem(lambda moves: score(self.moves.to_actions(commanded, moves)), self.config, self.rng,
-                     self.warm_start)
+                     self.warm_start, schedule)
         self.warm_start = result.mean
         return PlanStep(self.moves.to_actions(commanded, result.actions), result.cost, result,
                         time.perf_counter() - start)

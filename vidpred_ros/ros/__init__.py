@@ -1,1 +1,10 @@
-"""The ROS 2 adapter layer: the only modules that import rclpy or generated interfaces."""
+"""The ROS 2 adapter layer: the only modules that import rclpy or generated interfaces.
+
+A node shares its robot computer with drivers and the other nodes: importing this
+layer (every executable does, before PyTorch) makes OpenMP's idle threads sleep
+instead of spin (``vidpred_ros.threads``).
+"""
+
+from vidpred_ros.threads import wait_passively
+
+wait_passively()

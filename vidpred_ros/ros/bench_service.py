@@ -1,11 +1,13 @@
 """`ros2 run vidpred_ros bench_service`: service latency against the pure model time, as JSON.
 
-Publishes a 30 Hz camera (its size and reliability chosen) and poses to a
+Publishes a camera (its size, reliability and rate chosen; rgb8) and poses to a
 running predictor, then times ``~/predict`` calls from this separate client for
 each candidate count. The overhead is what the call costs beyond the rollout
 itself: messages, validation, conversion and transport. ``--soak SECONDS`` or
 ``--calls N`` instead calls back to back and counts the answers and refusals,
-beside what the predictor's ``/diagnostics`` says it receives.
+beside the camera rate the predictor's ``/diagnostics`` says it receives, second
+by second. ``--hogs N`` runs N busy processes beside both (a robot computer is
+never quiet). Every figure names the camera's size, reliability and rate.
 """
 
 from __future__ import annotations
@@ -16,18 +18,20 @@ import statistics
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseStamped
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import MultiThreadedExecutor
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 
+from vidpred_ros.cpu_load import CPUHogs
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
-from vidpred_ros.ros.runner import drain
+from vidpred_ros.ros.runner import Spinner
 from vidpred_ros.ros.subscriptions import POLICIES
 from vidpred_ros.srv import PredictActions
 from vidpred_ros.topics import Topics
@@ -36,14 +40,76 @@ TOPICS = Topics()
 CALL_TIMEOUT_S = 120.0
 
 
-def back_to_back(client, node, count: int, horizon: int, seconds: float | None = None,
-                 calls: int | None = None) -> dict:
-    """Calls one after the other, for ``seconds`` or ``calls``: how many are answered, what the refusals say,
-    and how old the contexts were when the requests went out."""
+@dataclass(frozen=True)
+class Camera:
+    width: int
+    height: int
+    reliability: str
+    rate_hz: float
+
+    def describe(self) -> dict:
+        return {"camera_size": [self.width, self.height], "camera_reliability": self.reliability,
+                "camera_hz": self.rate_hz}
+
+
+class Sensors:
+    """A camera with the measured and commanded poses, as the simulated robot publishes them, in a thread;
+    and the predictor's /diagnostics as they come."""
+
+    def __init__(self, node: Node, camera: Camera):
+        self.node, self.camera = node, camera
+        self.images = node.create_publisher(Image, TOPICS.image,
+                                            QoSProfile(depth=5, reliability=POLICIES[camera.reliability]))
+        self.poses = node.create_publisher(PoseStamped, TOPICS.pose, qos_profile_sensor_data)
+        self.commands = node.create_publisher(PoseStamped, TOPICS.command, qos_profile_sensor_data)
+        self.diagnostics: list[dict[str, str]] = []
+        node.create_subscription(DiagnosticArray, TOPICS.diagnostics, self.on_diagnostics, 10)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.publish, daemon=True)
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.diagnostics += [{kv.key: kv.value for kv in s.values} for s in msg.status
+                             if s.name.endswith("prediction service")]
+
+    def publish(self) -> None:
+        # Built once; only the stamps change (a 640x480 image is 0.9 MB to fill and copy).
+        image = image_message(np.full((self.camera.height, self.camera.width, 3), 128, dtype=np.uint8), 0,
+                              TOPICS.camera_frame)
+        pose = pose_message(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), 0, TOPICS.base_frame)
+        tick = time.monotonic()
+        while not self.stop.is_set():
+            stamp = self.node.get_clock().now().nanoseconds
+            set_header(image, stamp, TOPICS.camera_frame)
+            set_header(pose, stamp, TOPICS.base_frame)
+            self.images.publish(image)
+            self.poses.publish(pose)
+            self.commands.publish(pose)
+            tick += 1 / self.camera.rate_hz
+            time.sleep(max(0.0, tick - time.monotonic()))
+
+    def received(self, since: int = 0) -> dict:
+        """The camera rate the predictor received, second by second from diagnostics ``since`` on."""
+        rates = [float(d["camera received Hz"]) for d in self.diagnostics[since:] if "camera received Hz" in d]
+        return {"camera_received_hz_min": min(rates, default=None),
+                "camera_received_hz_median": statistics.median(rates) if rates else None,
+                "received_share_min": min(rates) / self.camera.rate_hz if rates else None,
+                "seconds_without_a_context": sum(d.get("context", "ok") != "ok" for d in self.diagnostics[since:])}
+
+
+def request_for(count: int, horizon: int, return_frames: bool = False) -> PredictActions.Request:
     request = PredictActions.Request()
     request.actions = np.zeros(count * horizon * 5, dtype=np.float32).tolist()
-    request.num_candidates, request.horizon = count, horizon
+    request.num_candidates, request.horizon, request.return_frames = count, horizon, return_frames
+    return request
+
+
+def back_to_back(client, node: Node, sensors: Sensors, count: int, horizon: int, seconds: float | None = None,
+                 calls: int | None = None) -> dict:
+    """Calls one after the other, for ``seconds`` or ``calls``: how many are answered, what the refusals say,
+    how old the contexts were when the requests went out, and the camera rate received meanwhile."""
+    request = request_for(count, horizon)
     made, refusals, lags, durations = 0, [], [], []
+    first_diagnostic = len(sensors.diagnostics)
     end = time.monotonic() + (seconds if seconds is not None else float("inf"))
     while time.monotonic() < end and (calls is None or made < calls):
         sent = node.get_clock().now().nanoseconds
@@ -56,113 +122,94 @@ def back_to_back(client, node, count: int, horizon: int, seconds: float | None =
             continue
         stamp = answer.context_stamp.sec * 10**9 + answer.context_stamp.nanosec
         lags.append((sent - stamp) / 1e9)  # how old the context was when the request went out
+    time.sleep(1.1)  # one more /diagnostics of the predictor
     return {"seconds": seconds, "candidates": count, "horizon": horizon, "calls": made,
             "answered": made - len(refusals), "failures": len(refusals), "refusals": refusals[:100],
             "call_s_median": statistics.median(durations),
             "context_age_s_max": max(lags) if lags else None,
-            "context_age_s_median": statistics.median(lags) if lags else None}
+            "context_age_s_median": statistics.median(lags) if lags else None,
+            **sensors.received(first_diagnostic),
+            "predictor_diagnostics": sensors.diagnostics[-1] if sensors.diagnostics else {}}
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--service", default=TOPICS.predict)
-    parser.add_argument("--candidates", default="1,10,100")
-    parser.add_argument("--horizon", type=int, default=10)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--return-frames", action="store_true")
+def latencies(client, count: int, horizon: int, repeats: int, return_frames: bool) -> dict:
+    """Median latency of ``repeats`` calls (after one warm-up call) against the node's own timings."""
+    request = request_for(count, horizon, return_frames)
+    latency, model, inside = [], [], []
+    for repeat in range(repeats + 1):
+        start = time.perf_counter()
+        answer = client.call(request, timeout_sec=CALL_TIMEOUT_S)
+        elapsed = time.perf_counter() - start
+        if answer is None or not answer.success:
+            raise RuntimeError(f"call failed: {'no answer' if answer is None else answer.message}")
+        if repeat:
+            latency.append(elapsed)
+            model.append(answer.model_seconds)
+            inside.append(answer.total_seconds)
+    median, pure = statistics.median(latency), statistics.median(model)
+    return {"candidates": count, "horizon": horizon, "latency_s": median, "model_s": pure,
+            "in_node_s": statistics.median(inside), "overhead_fraction": (median - pure) / pure}
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--service", default=TOPICS.predict, help="the predictor's service")
+    parser.add_argument("--candidates", default="1,10,100", help="candidate counts, comma-separated")
+    parser.add_argument("--horizon", type=int, default=10, help="steps per candidate")
+    parser.add_argument("--repeats", type=int, default=5, help="timed calls per candidate count")
+    parser.add_argument("--return-frames", action="store_true", help="ask for the predicted frames too")
     parser.add_argument("--soak", type=float, default=0.0,
                         help="instead: call back to back for this many seconds with the largest --candidates")
     parser.add_argument("--calls", type=int, default=0,
                         help="instead: this many calls back to back with the largest --candidates")
-    parser.add_argument("--camera-size", default="640x512", help="WIDTHxHEIGHT of the rgb8 camera images")
-    parser.add_argument("--camera-reliability", choices=sorted(POLICIES), default="best_effort",
-                        help="how the camera publishes (drivers differ; sensor data profiles are best effort)")
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
+    parser.add_argument("--camera-size", default="640x480", help="WIDTHxHEIGHT of the rgb8 camera images")
+    parser.add_argument("--camera-reliability", choices=sorted(POLICIES), default="reliable",
+                        help="how the camera publishes (drivers differ; a best-effort 640x480 camera over Fast "
+                             "DDS needs config/fastdds_large_images.xml: docs/ros.md)")
+    parser.add_argument("--camera-rate", type=float, default=30.0, help="camera frames per second")
+    parser.add_argument("--hogs", type=int, default=0, help="busy processes beside the node and this client")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
     width, height = (int(v) for v in args.camera_size.lower().split("x"))
+    camera = Camera(width, height, args.camera_reliability, args.camera_rate)
     # No rclpy signal handler: it would shut the context down under the threads below, leaving a call
     # waiting forever; Ctrl-C raises KeyboardInterrupt here instead, and SIGTERM ends the process.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("predictor_bench")
-    camera_qos = QoSProfile(depth=5, reliability=POLICIES[args.camera_reliability])
-    images = node.create_publisher(Image, TOPICS.image, camera_qos)
-    poses = node.create_publisher(PoseStamped, TOPICS.pose, qos_profile_sensor_data)
-    commands = node.create_publisher(PoseStamped, TOPICS.command, qos_profile_sensor_data)
     client = node.create_client(PredictActions, args.service)
-    diagnostics: dict[str, str] = {}
-    node.create_subscription(DiagnosticArray, TOPICS.diagnostics, lambda m: diagnostics.update(
-        {kv.key: kv.value for s in m.status if "prediction service" in s.name for kv in s.values}), 10)
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
-
-    # Built once; only the stamps change (a 640x512 image is 1 MB to fill and copy).
-    image = image_message(np.full((height, width, 3), 128, dtype=np.uint8), 0, TOPICS.camera_frame)
-    pose = pose_message(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), 0, TOPICS.base_frame)
-
-    def publish_sensors() -> None:
-        """A 30 Hz camera with the measured and commanded poses, as the simulated robot publishes them."""
-        tick = time.monotonic()
-        while not stop.is_set():
-            stamp = node.get_clock().now().nanoseconds
-            set_header(image, stamp, TOPICS.camera_frame)
-            set_header(pose, stamp, TOPICS.base_frame)
-            images.publish(image)
-            poses.publish(pose)
-            commands.publish(pose)
-            tick += 1 / 30
-            time.sleep(max(0.0, tick - time.monotonic()))
-
-    sensors = threading.Thread(target=publish_sensors, daemon=True)
-    sensors.start()
+    sensors = Sensors(node, camera)
+    spinner = Spinner(node)
+    sensors.thread.start()
+    hogs = CPUHogs(args.hogs)
     results = []
     try:
         if not client.wait_for_service(timeout_sec=90.0):
             print(f"no service {args.service}", file=sys.stderr)
             return 1
+        if args.hogs:
+            hogs.start()
         time.sleep(1.0)
         counts = [int(c) for c in args.candidates.split(",")]
         if args.soak or args.calls:
-            results.append(back_to_back(client, node, max(counts), args.horizon, args.soak or None,
+            results.append(back_to_back(client, node, sensors, max(counts), args.horizon, args.soak or None,
                                         args.calls or None))
-            time.sleep(1.1)  # one more /diagnostics of the predictor
-            results[-1]["predictor_diagnostics"] = dict(diagnostics)
-        for count in [] if args.soak or args.calls else counts:
-            request = PredictActions.Request()
-            request.actions = np.zeros(count * args.horizon * 5, dtype=np.float32).tolist()
-            request.num_candidates, request.horizon = count, args.horizon
-            request.return_frames = args.return_frames
-            latencies, model, inside = [], [], []
-            for repeat in range(args.repeats + 1):
-                start = time.perf_counter()
-                answer = client.call(request, timeout_sec=CALL_TIMEOUT_S)
-                elapsed = time.perf_counter() - start
-                if answer is None or not answer.success:
-                    print(f"call failed: {'no answer' if answer is None else answer.message}", file=sys.stderr)
-                    return 1
-                if repeat:  # the first call is warm-up
-                    latencies.append(elapsed)
-                    model.append(answer.model_seconds)
-                    inside.append(answer.total_seconds)
-            latency, pure = statistics.median(latencies), statistics.median(model)
-            results.append({"candidates": count, "horizon": args.horizon, "latency_s": latency,
-                            "model_s": pure, "in_node_s": statistics.median(inside),
-                            "overhead_fraction": (latency - pure) / pure})
+        else:
+            results = [latencies(client, count, args.horizon, args.repeats, args.return_frames) for count in counts]
+    except RuntimeError as error:
+        print(error, file=sys.stderr)
+        return 1
     finally:
+        hogs.stop()
         # Both threads end before the node goes: a publish racing destroy_node aborted the process.
-        stop.set()
-        sensors.join()
-        spinner.join()
-        drain(executor)
-        executor.shutdown()
+        sensors.stop.set()
+        sensors.thread.join()
+        spinner.stop()
         node.destroy_node()
         rclpy.shutdown()
-    print(json.dumps({"service": args.service, "return_frames": args.return_frames, "camera_size": [width, height],
-                      "camera_reliability": args.camera_reliability, "results": results}, indent=2))
+    print(json.dumps({"service": args.service, "return_frames": args.return_frames, **camera.describe(),
+                      "hogs": args.hogs, "results": [{**camera.describe(), **r} for r in results]}, indent=2))
     return 0

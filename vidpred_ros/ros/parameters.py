@@ -1,8 +1,8 @@
 """Node parameters declared from the library's option dataclasses (``vidpred_ros.options``).
 
 Each option becomes a parameter of the same name, with its default, its help as
-the description and its bounds as the declared range, so ``ros2 param
-describe`` shows what the CLI's ``--help`` shows and the two cannot drift.
+the description and its bounds (``descriptor``), so ``ros2 param describe``
+shows what the CLI's ``--help`` shows and the two cannot drift.
 """
 
 from __future__ import annotations
@@ -30,18 +30,22 @@ _ARRAYS = {int: Parameter.Type.INTEGER_ARRAY, float: Parameter.Type.DOUBLE_ARRAY
 
 
 def descriptor(meta: dict[str, Any], scalar: type, read_only: bool) -> ParameterDescriptor:
+    """The option's help as the description; bounds on both sides as the declared range, which ROS enforces,
+    and a one-sided or exclusive bound as a constraint in words (a range would show an end of 2**63 - 1 or
+    1e308, or a minimum that is refused), which the option's own check enforces."""
     text = meta["help"] + (f"; one of {', '.join(map(str, meta['choices']))}" if meta["choices"] else "")
     result = ParameterDescriptor(description=text, read_only=read_only)
-    low = meta["low"] if meta["low"] is not None else meta["above"]
-    if low is not None or meta["high"] is not None:
+    low, high, above = meta["low"], meta["high"], meta["above"]
+    if low is not None and high is not None and scalar in (int, float):
         if scalar is int:
-            result.integer_range = [IntegerRange(from_value=int(low if low is not None else -2**63),
-                                                 to_value=int(meta["high"] if meta["high"] is not None else 2**63 - 1),
-                                                 step=1)]
-        elif scalar is float:
-            result.floating_point_range = [FloatingPointRange(
-                from_value=float(low if low is not None else -1e308),
-                to_value=float(meta["high"] if meta["high"] is not None else 1e308), step=0.0)]
+            result.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        else:
+            result.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
+                                                              step=0.0)]
+    else:
+        words = [f"at least {low:g}" if low is not None else "", f"above {above:g}" if above is not None else "",
+                 f"at most {high:g}" if high is not None else ""]
+        result.additional_constraints = ", ".join(w for w in words if w)
     return result
 
 

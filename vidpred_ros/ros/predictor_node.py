@@ -44,7 +44,8 @@ from tf2_msgs.msg import TFMessage
 
 from vidpred_ros import assets
 from vidpred_ros.data.preprocess import model_to_camera_pixels, unit_to_uint8
-from vidpred_ros.data.robot import RobotMapping
+from vidpred_ros.data.robot import TF_TOPICS, RobotMapping
+from vidpred_ros.data.streams import RobotStreams
 from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.messages import (
@@ -61,6 +62,7 @@ from vidpred_ros.ros.subscriptions import MatchedSubscription
 from vidpred_ros.serve.context import Context, ContextBuffer, explicit_context
 from vidpred_ros.serve.core import (
     CameraGoal,
+    OverBudget,
     PredictorCore,
     PredictRequest,
     ServeOptions,
@@ -90,15 +92,13 @@ class PredictorNode(Node):
                                    f"model {checkpoint}")
         self.core = PredictorCore(model, options)
         self.period_ns = round(1e9 / config.frame_rate_hz)
-        self.buffer = ContextBuffer(self.mapping, config.context_frames, config.image_size, self.period_ns,
-                                    options.window)
         self.max_age_ns = round(options.context_max_age * 1e9)
         self.frame_id = options.frame_id
         self.lock = threading.Lock()
         self.calls = CallStats()
         warm = self.core.warm_up()
         self.served = {"model": f"{config.name}/{config.preset} ({checkpoint})", "device": options.device,
-                       "precision": self.core.precision}
+                       "precision": self.core.precision, "torch threads": str(self.core.threads)}
 
         camera = self.mapping.camera
         self.camera = MatchedSubscription(self, MESSAGE_TYPES[camera.type], camera.topic, self.on_image, None,
@@ -106,9 +106,17 @@ class PredictorNode(Node):
         # /tf_static is latched (transient local): a late subscriber still gets the fixed links.
         latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        for topic, msgtype in self.buffer.streams.topics().items():
-            self.create_subscription(MESSAGE_TYPES[msgtype], topic, functools.partial(self.on_stream, topic),
-                                     latched if topic == "/tf_static" else qos_profile_sensor_data)
+        #: The buffer's name of each stream subscribed to: as subscribed (remaps applied), so that the log,
+        #: /diagnostics and every refusal name it so; the transform tree keeps its own names.
+        self.stream_keys: dict[str, str] = {}
+        for topic, msgtype in RobotStreams(self.mapping).topics().items():
+            subscription = self.create_subscription(
+                MESSAGE_TYPES[msgtype], topic, functools.partial(self.on_stream, topic),
+                latched if topic == "/tf_static" else qos_profile_sensor_data)
+            self.stream_keys[topic] = topic if topic in TF_TOPICS else subscription.topic_name
+        self.mapping = self.mapping.renamed({camera.topic: self.camera.topic, **self.stream_keys})
+        self.buffer = ContextBuffer(self.mapping, config.context_frames, config.image_size, self.period_ns,
+                                    options.window)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.frames_pub = self.create_publisher(Image, "~/prediction/frames", reliable)
         self.masks_pub = self.create_publisher(Image, "~/prediction/masks", reliable)
@@ -120,11 +128,13 @@ class PredictorNode(Node):
                                  context=self.context, use_global_arguments=False, start_parameter_services=False)
         self.service_node.create_service(PredictActions, f"{self.get_fully_qualified_name()}/predict",
                                          self.on_predict)
+        # In the service's thread, between requests: re-measure the machine when the estimate may be stale.
+        self.service_node.create_timer(0.5, self.core.maintain)
         self.get_logger().info(f"serving {config.name}/{config.preset} from {checkpoint} on {options.device} "
-                               f"(warm-up {warm:.2f} s); context {config.context_frames} frames "
-                               f"at {config.frame_rate_hz:g} Hz; robot {self.mapping.name}: camera {self.camera.topic} "
-                               f"({self.camera.describe()}), state {self.mapping.state.describe()}, "
-                               f"action {self.mapping.action.describe()}")
+                               f"({self.core.threads} torch threads; warm-up {warm:.2f} s); context "
+                               f"{config.context_frames} frames at {config.frame_rate_hz:g} Hz; robot "
+                               f"{self.mapping.name}: camera {self.camera.topic} ({self.camera.describe()}), "
+                               f"state {self.mapping.state.describe()}, action {self.mapping.action.describe()}")
 
     # -- sensors -----------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -141,7 +151,7 @@ class PredictorNode(Node):
     def on_stream(self, topic: str, msg) -> None:
         try:
             with self.lock:
-                self.buffer.add_stream(topic, msg, self.now_ns())
+                self.buffer.add_stream(self.stream_keys[topic], msg, self.now_ns())
         except InputError as error:
             self.get_logger().warning(f"{topic} message dropped: {error}", throttle_duration_sec=5.0)
 
@@ -157,7 +167,7 @@ class PredictorNode(Node):
         message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp_fields(now).values()
         message.status = [DiagnosticStatus(
             level=bytes([status.level]), name=f"{self.get_fully_qualified_name()}: prediction service",
-            message=status.message[:500], hardware_id=self.served["device"],
+            message=status.message, hardware_id=self.served["device"],
             values=[KeyValue(key=k, value=v) for k, v in status.values.items()])]
         self.diagnostics_pub.publish(message)
 
@@ -187,8 +197,9 @@ class PredictorNode(Node):
 
     def on_predict(self, request, response):
         start = time.perf_counter()
+        response.num_candidates, response.horizon = request.num_candidates, request.horizon
+        response.max_request_seconds = self.core.options.max_request_seconds
         try:
-            config = self.core.config
             # The request is checked on its own first: a bad one gets its own error whatever the sensors do.
             goal = CameraGoal.parse(np.asarray(request.designated_pixels, np.float32),
                                     np.asarray(request.goal_pixels, np.float32),
@@ -199,45 +210,55 @@ class PredictorNode(Node):
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks,
                 return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8)
-            self.core.validate(predict)
-            context = self._prediction_context(request)
-            if goal is not None:
-                predict = dataclasses.replace(predict, goal=goal.in_model(context.camera_size, config.image_size))
-            result = self.core.predict(context, predict)
-            response.num_candidates, response.horizon = request.num_candidates, request.horizon
-            response.image_size, response.state_dim = config.image_size, config.state_dim
-            response.num_masks = int(getattr(self.core.model, "num_masks", 0))
-            if request.return_frames:
-                response.frames = result.frames.tobytes()
-            if result.masks is not None and request.masks_uint8:
-                response.masks_uint8 = result.masks.tobytes()
-            elif result.masks is not None:
-                response.masks = array.array("f", result.masks.tobytes())
-            response.states = array.array("f", result.states.tobytes())
-            if result.costs is not None:
-                response.costs = array.array("f", result.costs.tobytes())
-                response.best_candidate = int(np.argmin(result.costs))
-            if result.step_costs is not None:
-                response.step_costs = array.array("f", result.step_costs.tobytes())
-            if result.pixel_positions is not None:
-                camera = model_to_camera_pixels(result.pixel_positions, *context.camera_size, config.image_size)
-                response.num_designated = int(result.pixel_positions.shape[2])
-                response.pixel_positions = array.array("f", camera.astype(np.float32).tobytes())
-            response.context_stamp.sec, response.context_stamp.nanosec = ns_to_stamp_fields(context.stamp_ns).values()
-            response.sync_error_ms = float(context.sync_error_ms)
-            response.model_seconds = result.model_seconds
-            if request.publish:
-                self._publish(result, context.stamp_ns)
+            pixels = len(goal.designated_pixels) if goal is not None else 0
+            response.estimated_seconds = self.core.estimate(predict, pixels)
+            if not request.estimate_only:
+                self.core.validate(predict, pixels=pixels)
+                self._answer(request, response, predict, goal)
             response.success, response.message = True, ""
         except InputError as error:
             response.success, response.message = False, str(error)
+            response.over_budget = isinstance(error, OverBudget)
         except Exception as error:  # the node stays up whatever a request does
             self.get_logger().error(f"prediction failed: {type(error).__name__}: {error}")
             response.success, response.message = False, f"internal error: {type(error).__name__}: {error}"
         response.total_seconds = time.perf_counter() - start
-        with self.lock:
-            self.calls.record(response.success, response.total_seconds, response.model_seconds, response.message)
+        if not (request.estimate_only and response.success):  # an estimate is not a call to count
+            with self.lock:
+                self.calls.record(response.success, response.total_seconds, response.model_seconds,
+                                  response.message)
         return response
+
+    def _answer(self, request, response, predict: PredictRequest, goal: CameraGoal | None) -> None:
+        """Imagine the request from its context and fill the response."""
+        config = self.core.config
+        context = self._prediction_context(request)
+        if goal is not None:
+            predict = dataclasses.replace(predict, goal=goal.in_model(context.camera_size, config.image_size))
+        result = self.core.predict(context, predict)
+        response.image_size, response.state_dim = config.image_size, config.state_dim
+        response.num_masks = int(getattr(self.core.model, "num_masks", 0))
+        if request.return_frames:
+            response.frames = result.frames.tobytes()
+        if result.masks is not None and request.masks_uint8:
+            response.masks_uint8 = result.masks.tobytes()
+        elif result.masks is not None:
+            response.masks = array.array("f", result.masks.tobytes())
+        response.states = array.array("f", result.states.tobytes())
+        if result.costs is not None:
+            response.costs = array.array("f", result.costs.tobytes())
+            response.best_candidate = int(np.argmin(result.costs))
+        if result.step_costs is not None:
+            response.step_costs = array.array("f", result.step_costs.tobytes())
+        if result.pixel_positions is not None:
+            camera = model_to_camera_pixels(result.pixel_positions, *context.camera_size, config.image_size)
+            response.num_designated = int(result.pixel_positions.shape[2])
+            response.pixel_positions = array.array("f", camera.astype(np.float32).tobytes())
+        response.context_stamp.sec, response.context_stamp.nanosec = ns_to_stamp_fields(context.stamp_ns).values()
+        response.sync_error_ms = float(context.sync_error_ms)
+        response.model_seconds = result.model_seconds
+        if request.publish:
+            self._publish(result, context.stamp_ns)
 
     def destroy_node(self) -> None:
         self.service_node.destroy_node()

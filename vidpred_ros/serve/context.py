@@ -58,16 +58,25 @@ class RateMeter:
         return len(self._since(now_ns - self.window_ns)) / (self.window_ns / 1e9)
 
     def stamped_hz(self, now_ns: int, slack: float = 0.15) -> float | None:
-        """The sender's rate by the stamps that arrived: the longest period of which every gap between them is
-        a whole multiple (within ``slack`` of a period); None with fewer than three, or no such period."""
+        """The sender's rate by the stamps that arrived: the longest period of which the gaps between them are
+        whole multiples, within ``slack`` of a period (all of them, or 80 % of ten or more: a jittery clock);
+        else the median of the shorter gaps (one period apart, with jitter). Gaps under half the median (a late frame, then one on time) say nothing of
+        the period and are left out. None with fewer than three stamps."""
         gaps = np.diff(np.unique(self._since(now_ns - self.history_ns)[:, 1])).astype(np.float64)
         if gaps.size < 2:
             return None
-        for k in range(1, min(50, int(gaps.min() // 1e6)) + 1):  # periods of at least 1 ms
-            multiples = gaps / (gaps.min() / k)
-            if np.all(np.abs(multiples - np.round(multiples)) <= slack):
-                return float(1e9 * k / gaps.min())
-        return None
+        quartile = np.percentile(gaps, 25)
+        gaps = gaps[gaps >= 0.3 * quartile]
+        shortest = float(gaps.min())
+        for k in range(1, 51):  # the sender's period divides the shortest gap, when frames are lost
+            period = shortest / k
+            if period < 1e6:
+                break
+            multiples = gaps / period
+            near = np.abs(multiples - np.round(multiples)) <= slack
+            if near.all() or (near.size >= 10 and near.mean() >= 0.8):  # the period from all the gaps that fit it, not just the shortest
+                return float(1e9 * np.round(multiples[near]).sum() / gaps[near].sum())
+        return float(1e9 / np.median(gaps[gaps <= 1.5 * quartile]))  # one period apart: the shorter gaps
 
     def describe(self, now_ns: int) -> str:
         received, stamped = self.received_hz(now_ns), self.stamped_hz(now_ns)

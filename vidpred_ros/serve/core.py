@@ -69,22 +69,68 @@ class PredictResult:
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
+#: Steps of the warm-up's and the idle probes' rollouts: the served chunk's width, a few steps.
+PROBE_STEPS = 4
+#: Seconds without work before an idle probe runs, and between probes while requests are refused for time.
+PROBE_IDLE_S, PROBE_RETRY_S, PROBE_RETRY_MAX_S = 1.0, 2.0, 30.0
+#: Seconds after which an estimate is re-measured at the next idle moment even without refusals.
+PROBE_STALE_S = 60.0
+
+
 @dataclass
 class RolloutCost:
-    """Seconds a rollout takes on this machine, measured: per candidate-step, and per designated pixel and
-    candidate-step. Calibrated at warm-up, then kept near what requests really take (the machine's load)."""
+    """Seconds a rollout takes on this machine now, for any request shape.
 
+    A request costs the context's encoding, then for each chunk of ``width``
+    candidates ``steps x (per_step + width x (per_candidate_step + pixels x
+    per_pixel_step))``: the fixed part of a step is the operators' dispatch, which
+    a wide chunk shares, so a one-candidate call says little about a planner's
+    hundred. That shape is calibrated at warm-up; ``load``, how much slower than
+    then the machine runs now, follows every chunk that runs (requests stopped at
+    their deadline included) and the probes run when the node is idle, half the
+    way (in log) per observation, so a hog that starts or stops is followed
+    within a few chunks.
+    """
+
+    encode: float = 0.0
     per_step: float = 0.0
+    per_candidate_step: float = 0.0
     per_pixel_step: float = 0.0
+    load: float = 1.0
+    updated: float = float("-inf")   # time.monotonic() of the last observation
 
-    def estimate(self, candidates: int, horizon: int, pixels: int) -> float:
-        return candidates * horizon * (self.per_step + pixels * self.per_pixel_step)
+    def chunk_seconds(self, width: int, steps: int, pixels: int) -> float:
+        """One chunk at the calibrated load."""
+        return steps * (self.per_step + width * (self.per_candidate_step + pixels * self.per_pixel_step))
 
-    def update(self, candidates: int, horizon: int, pixels: int, seconds: float) -> None:
-        predicted = self.estimate(candidates, horizon, pixels)
-        if predicted > 0 and seconds > 0:
-            factor = float(np.clip((seconds / predicted) ** 0.3, 0.5, 2.0))  # a third of the way per request
-            self.per_step, self.per_pixel_step = self.per_step * factor, self.per_pixel_step * factor
+    def estimate(self, candidates: int, horizon: int, pixels: int, chunk: int) -> float:
+        """A whole request: the encoding and every chunk, at the current load."""
+        full, rest = divmod(candidates, chunk)
+        work = self.encode + full * self.chunk_seconds(chunk, horizon, pixels)
+        return self.load * (work + (self.chunk_seconds(rest, horizon, pixels) if rest else 0.0))
+
+    def observe(self, seconds: float, width: int, steps: int, pixels: int, now: float | None = None) -> None:
+        """A chunk that took ``seconds``: the load moves half the way (in log) to what it says."""
+        expected = self.chunk_seconds(width, steps, pixels)
+        if expected > 0 and seconds > 0:
+            ratio = float(np.clip(seconds / expected, 0.05, 20.0))
+            self.load = float(np.exp(0.5 * np.log(self.load) + 0.5 * np.log(ratio)))
+            self.updated = time.monotonic() if now is None else now
+
+    @classmethod
+    def calibrated(cls, encode: float, wide: tuple[int, float], narrow: tuple[int, float], pixels: tuple[int, float],
+                   steps: int, now: float | None = None) -> "RolloutCost":
+        """From the warm-up's timings: the encoding alone, then chunks of (width, seconds) over ``steps`` steps,
+        ``wide`` and ``narrow`` without pixels and ``pixels`` (count, seconds) as wide as ``wide``."""
+        (width, wide_s), (small, narrow_s) = wide, narrow
+        per_wide, per_narrow = wide_s / steps, narrow_s / steps
+        slope = (per_wide - per_narrow) / (width - small) if width > small else 0.0
+        if slope <= 0 or slope * width > per_wide:  # noise: charge it all per candidate
+            slope = per_wide / width
+        count, pixels_s = pixels
+        per_pixel = max(0.0, pixels_s - wide_s) / (steps * width * count) if count else 0.0
+        return cls(encode=encode, per_step=per_wide - slope * width, per_candidate_step=slope,
+                   per_pixel_step=per_pixel, updated=time.monotonic() if now is None else now)
 
 
 @dataclass(frozen=True)
@@ -95,8 +141,9 @@ class RuntimeOptions:
     chunk_size: int = option(50, "candidates imagined at once: bounds memory; 50 is fastest for the shipped "
                                  "model on a 2-core CPU (fewer per-step overheads, activations still in cache), "
                                  "raise it on a GPU", low=1)
-    torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (on a node, leave a "
-                                   "core to the sensor callbacks)", low=0)
+    torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (one per core); the "
+                                   "nodes and the vidpred command let idle threads sleep, so they share busy "
+                                   "cores (docs/ros.md, Threads)", low=0)
     precision: str = option("fp32", "fp32, or bf16 autocast where the device has native bf16 (GPUs; CPUs with "
                                     "AMX or AVX-512 BF16: 2-3x faster there, frames differ by ~1e-3); elsewhere "
                                     "fp32, with a warning", choices=("fp32", "bf16"))
@@ -130,10 +177,11 @@ class ServeOptions(RuntimeOptions):
     max_input_deviation: float = option(100.0, "farthest a context state or an action may lie from the training "
                                                "data's mean, in its standard deviations; farther is refused",
                                         above=0.0)
-    max_request_seconds: float = option(30.0, "time budget of one request: refused beforehand when the measured "
-                                              "cost per candidate-step and designated pixel says it would take "
-                                              "longer, stopped between chunks when it does (the shipped model's "
-                                              "largest CEM step takes ~3 s on a 2-core CPU)", above=0.0)
+    max_request_seconds: float = option(30.0, "time budget of one request: refused beforehand when the estimate "
+                                              "(this request's shape, measured on this machine and following its "
+                                              "load) says it would take longer, stopped between chunks when it "
+                                              "does (the shipped model's 100 x 8 planning request takes 2-4 s on "
+                                              "a busy 2-core CPU)", above=0.0)
 
     @property
     def window(self) -> Window:
@@ -291,6 +339,7 @@ class PredictorCore:
         self.device = torch_device(options.device)
         if options.torch_threads:
             torch.set_num_threads(options.torch_threads)
+        self.threads = torch.get_num_threads()
         if self.device.type == "cpu":
             retain_freed_memory()
         #: The precision actually used: emulated bf16 would be slower than fp32.
@@ -298,7 +347,12 @@ class PredictorCore:
         if self.precision != options.precision:
             warn(f"precision bf16: {self.device} has no native bf16 (AMX or AVX-512 BF16); running fp32")
         self.model = inference_layout(model.to(self.device).eval(), self.device, self.precision)
-        self.cost = RolloutCost()  # measured by warm_up; until then nothing is refused for its time
+        self.cost = RolloutCost()  # calibrated by warm_up; until then nothing is refused for its time
+        self.last_shape = (options.chunk_size, 0)   # (chunk width, designated pixels) of the last request
+        self.last_work = float("-inf")              # time.monotonic() when a rollout last ended
+        self.refused_for_time = float("-inf")       # ... when a request was last refused for its estimate
+        self.retry_s = PROBE_RETRY_S
+        self.probes = 0
         self.compiled = options.compile and hasattr(self.model, "_step")
         if self.compiled:
             import torch._inductor.config as inductor
@@ -314,22 +368,37 @@ class PredictorCore:
     def config(self):
         return self.model.config
 
-    def warm_up(self) -> float:
-        """Small rollouts from the training data's mean state and actions, so that the first real request
-        does not pay for lazy initialisation: they measure the cost per candidate-step and designated pixel
-        (``cost``), and a model whose answer is not finite even there is refused."""
+    def _mean_context(self) -> Context:
+        """A context at the training data's mean state and actions, for the warm-up and the probes."""
         c = self.config
         k, s = c.context_frames, c.image_size
-        context = Context(np.full((k, s, s, 3), 128, np.uint8), np.tile(np.float32(c.state_mean), (k, 1)),
-                          np.tile(np.float32(c.action_mean), (k - 1, 1)), 0, 0.0, (s, s))
-        n = min(self.options.chunk_size, 16)
-        actions = np.tile(np.float32(c.action_mean), n * 2)
-        pixels = min(4, self.options.max_designated_pixels)
-        goal = Goal(np.full((pixels, 2), (s - 1) / 2, np.float32), np.zeros((pixels, 2), np.float32))
+        return Context(np.full((k, s, s, 3), 128, np.uint8), np.tile(np.float32(c.state_mean), (k, 1)),
+                       np.tile(np.float32(c.action_mean), (k - 1, 1)), 0, 0.0, (s, s))
+
+    def _mean_request(self, candidates: int, steps: int, pixels: int) -> PredictRequest:
+        c = self.config
+        goal = Goal(np.full((pixels, 2), (c.image_size - 1) / 2, np.float32),
+                    np.zeros((pixels, 2), np.float32)) if pixels else None
+        return PredictRequest(np.tile(np.float32(c.action_mean), candidates * steps), candidates, steps,
+                              return_frames=False, goal=goal)
+
+    def _timed(self, context: Context, request: PredictRequest) -> float:
+        start = time.perf_counter()
+        with self._autocast():
+            self._predict(context, request, self.validate(request, budget=False), float("inf"), observe=False)
+        return time.perf_counter() - start
+
+    def warm_up(self) -> float:
+        """Rollouts from the training data's mean state and actions, so that the first real request does not
+        pay for lazy initialisation: they calibrate ``cost`` on chunks as wide as the served ones, and a model
+        whose answer is not finite even there is refused."""
+        width = self.options.chunk_size
+        narrow, pixels = max(1, width // 4), min(4, self.options.max_designated_pixels)
+        context = self._mean_context()
         start = time.perf_counter()
         try:
             try:
-                self.predict(context, PredictRequest(actions, n, 2))
+                self._timed(context, self._mean_request(width, 1, 0))
             except InputError:
                 raise
             except Exception as error:  # a compiler that fails on this machine: serve eagerly
@@ -337,18 +406,76 @@ class PredictorCore:
                     raise
                 self.warn(f"torch.compile failed ({type(error).__name__}: {error}); serving eagerly")
                 self.model._step, self.compiled = self._eager_step, False
-                self.predict(context, PredictRequest(actions, n, 2))
-            plain = time.perf_counter()
-            self.predict(context, PredictRequest(actions, n, 2))
-            with_pixels = time.perf_counter()
-            self.predict(context, PredictRequest(actions, n, 2, return_frames=False, goal=goal))
-            end = time.perf_counter()
+                self._timed(context, self._mean_request(width, 1, 0))
+            encode = self._time_encoding(context)
+            wide_s = self._timed(context, self._mean_request(width, PROBE_STEPS, 0)) - encode
+            narrow_s = self._timed(context, self._mean_request(narrow, PROBE_STEPS, 0)) - encode
+            pixel_width = min(width, self.chunk_size(pixels))
+            pixels_s = self._timed(context, self._mean_request(pixel_width, PROBE_STEPS, pixels)) - encode
         except NotFinite as error:
             raise InputError(f"the model answers its own warm-up (the training data's mean state and actions) "
                              f"with {error}: refusing to serve it") from None
-        self.cost = RolloutCost(per_step=(with_pixels - plain) / (n * 2),
-                                per_pixel_step=max(0.0, (end - with_pixels) - (with_pixels - plain)) / (n * 2 * pixels))
-        return end - start
+        # The pixel chunk may be narrower (max_work_bytes): compare it with a wide chunk of its own width.
+        plain = RolloutCost.calibrated(encode, (width, wide_s), (narrow, narrow_s), (0, 0.0), PROBE_STEPS)
+        self.cost = RolloutCost.calibrated(encode, (width, wide_s), (narrow, narrow_s),
+                                           (pixels, wide_s + pixels_s - plain.chunk_seconds(pixel_width,
+                                                                                            PROBE_STEPS, 0)),
+                                           PROBE_STEPS)
+        self.last_shape = (width, 0)
+        return time.perf_counter() - start
+
+    def _time_encoding(self, context: Context) -> float:
+        start = time.perf_counter()
+        with self._autocast():
+            self.model.encode_context(torch.from_numpy(to_model_input(context.frames)).to(self.device),
+                                      torch.from_numpy(context.states).to(self.device),
+                                      torch.from_numpy(context.actions).to(self.device))
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        return time.perf_counter() - start
+
+    def probe(self) -> float:
+        """Re-measure the machine with one chunk of the last served shape (its width and designated pixels);
+        the load follows. Returns the seconds it took."""
+        width, pixels = self.last_shape
+        context = self._mean_context()
+        request = self._mean_request(width, PROBE_STEPS, pixels)
+        start = time.perf_counter()
+        with self._autocast():
+            self._predict(context, request, self.validate(request, budget=False), float("inf"))
+        self.probes += 1
+        return time.perf_counter() - start
+
+    def maintain(self, now: float | None = None) -> bool:
+        """Call when idle: probes when the estimate may be stale, so that a node whose estimate refused
+        requests re-measures a machine that got faster (every few seconds, backing off while the refusals
+        stay right), and any estimate is re-measured after a minute. True if it probed."""
+        now = time.monotonic() if now is None else now
+        if now - self.last_work < PROBE_IDLE_S:
+            return False
+        refused_since = self.refused_for_time > self.cost.updated
+        due = self.cost.updated + (self.retry_s if refused_since else PROBE_STALE_S)
+        if now < due:
+            return False
+        self.probe()
+        if refused_since:
+            self.retry_s = min(2 * self.retry_s, PROBE_RETRY_MAX_S)
+        return True
+
+    def estimate(self, request: PredictRequest, pixels: int | None = None) -> float:
+        """Seconds the request would take on this machine now; InputError for a bad shape. ``pixels``: the
+        designated pixels of a goal not yet placed in the model's image (else the request's goal's)."""
+        n, t, pixels = self._shape(request, pixels)
+        return self.cost.estimate(n, t, pixels, self.chunk_size(pixels))
+
+    def _shape(self, request: PredictRequest, pixels: int | None = None) -> tuple[int, int, int]:
+        limit = self.options.max_candidate_steps
+        n = integer("num_candidates", request.num_candidates, 1, limit)
+        t = integer("horizon", request.horizon, 1, limit)
+        if pixels is None:
+            goal = request.goal
+            pixels = len(goal.designated_pixels) if isinstance(goal, Goal) and goal.uses_pixels else 0
+        return n, t, pixels
 
     def response_bytes(self, request: PredictRequest, n: int, t: int) -> int:
         c = self.config
@@ -361,14 +488,14 @@ class PredictorCore:
             size += n * 4 + (n * t * 4 if request.return_step_costs else 0) + n * t * designated * 8
         return size
 
-    def validate(self, request: PredictRequest) -> np.ndarray:
+    def validate(self, request: PredictRequest, budget: bool = True, pixels: int | None = None) -> np.ndarray:
         """The candidates as (N, T, A) float32, or InputError naming the field and value. Sizes, the answer's
-        bytes and the time budget are checked before the actions are copied or converted."""
+        bytes and (``budget``) the time budget are checked before the actions are copied or converted;
+        ``pixels`` as for ``estimate``."""
         if not isinstance(request, PredictRequest):
             raise InputError(f"a request must be a PredictRequest, got {type(request).__name__}")
         limit, c, options = self.options.max_candidate_steps, self.config, self.options
-        n = integer("num_candidates", request.num_candidates, 1, limit)
-        t = integer("horizon", request.horizon, 1, limit)
+        n, t, pixels = self._shape(request, pixels)
         for name in ("return_frames", "return_masks", "return_step_costs", "masks_uint8"):
             flag(name, getattr(request, name))
         if n * t > limit:
@@ -384,15 +511,17 @@ class PredictorCore:
             raise InputError(f"the answer would be {size / 2**20:.1f} MiB (frames, masks, states), over "
                              f"max_response_bytes={options.max_response_bytes / 2**20:.1f} MiB; ask for fewer "
                              f"candidates or steps, no frames, or masks_uint8")
-        pixels = len(goal.designated_pixels) if goal is not None and goal.uses_pixels else 0
-        estimate = self.cost.estimate(n, t, pixels)
-        if estimate > options.max_request_seconds:
-            raise InputError(f"the request would take ~{estimate:.1f} s ({n} x {t} candidate-steps at "
-                             f"{self.cost.per_step * 1e3:.2f} ms" + (f", {pixels} designated pixels at "
-                                                                    f"{self.cost.per_pixel_step * 1e3:.2f} ms each"
-                                                                    if pixels else "")
-                             + f" on this machine), over max_request_seconds={options.max_request_seconds:g}; "
-                               f"ask for fewer candidates, steps or pixels")
+        estimate = self.cost.estimate(n, t, pixels, self.chunk_size(pixels))
+        if budget and estimate > options.max_request_seconds:
+            self.refused_for_time = time.monotonic()
+            self.last_shape = (min(n, self.chunk_size(pixels)), pixels)  # what an idle probe re-measures
+            cost = self.cost
+            raise OverBudget(f"the request would take ~{estimate:.1f} s on this machine now ({n} x {t} "
+                             f"candidate-steps at {cost.load * (cost.per_candidate_step + pixels * cost.per_pixel_step) * 1e3:.2f} ms"
+                             + (f" with {pixels} designated pixels" if pixels else "")
+                             + f", measured {max(0.0, time.monotonic() - cost.updated):.0f} s ago), over "
+                               f"max_request_seconds={options.max_request_seconds:g}; ask for fewer candidates, "
+                               f"steps or pixels")
         # An array is counted as it is; anything else (lists, scalars) is converted first.
         actions = request.actions if isinstance(request.actions, np.ndarray) else \
             numbers("actions", request.actions, dtype=np.float32)
@@ -432,14 +561,15 @@ class PredictorCore:
     def predict(self, context: Context, request: PredictRequest) -> PredictResult:
         actions = self.validate(request)
         self.check_context(context)
-        pixels = len(request.goal.designated_pixels) if request.goal is not None and request.goal.uses_pixels else 0
         with self._autocast():
             result = self._predict(context, request, actions, time.perf_counter() + self.options.max_request_seconds)
-        self.cost.update(len(actions), actions.shape[1], pixels, result.model_seconds)
+        self.retry_s = PROBE_RETRY_S  # the machine serves: the next refusal is re-measured soon again
         return result
 
-    def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray,
-                 deadline: float) -> PredictResult:
+    def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray, deadline: float,
+                 observe: bool = True) -> PredictResult:
+        """The rollout, chunk by chunk; each chunk's time updates the cost estimate (``observe``), also when
+        the deadline stops the request."""
         c, goal = self.config, request.goal
         device, model = self.device, self.model
         start = time.perf_counter()
@@ -448,10 +578,13 @@ class PredictorCore:
                                        torch.from_numpy(np.asarray(context.actions, np.float32)).to(device))
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
-        chunk_size = self.chunk_size(0 if maps is None else len(maps))
+        pixels = 0 if maps is None else len(maps)
+        chunk_size = self.chunk_size(pixels)
+        if observe:
+            self.last_shape = (min(chunk_size, len(actions)), pixels)
         done = 0
         for chunk in torch.from_numpy(actions).to(device).split(chunk_size):
-            count = len(chunk)
+            count, chunk_start = len(chunk), time.perf_counter()
             if self.compiled and count < chunk_size:  # one shape for the compiled graph: pad, then drop
                 chunk = torch.cat([chunk, chunk[-1:].expand(chunk_size - count, -1, -1)])
             prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
@@ -478,12 +611,19 @@ class PredictorCore:
                 if scored.pixel_positions is not None:
                     parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
             done += count
+            self.last_work = time.monotonic()
+            if observe:
+                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), actions.shape[1], pixels)
             if time.perf_counter() > deadline and done < len(actions):
-                raise InputError(f"stopped after {time.perf_counter() - start:.1f} s with {done} of {len(actions)} "
+                raise OverBudget(f"stopped after {time.perf_counter() - start:.1f} s with {done} of {len(actions)} "
                                  f"candidates imagined: over max_request_seconds={self.options.max_request_seconds:g} "
                                  f"(this machine is slower now than measured); ask for fewer candidates or steps")
         joined = {name: np.concatenate(values) if values else None for name, values in parts.items()}
         return PredictResult(model_seconds=time.perf_counter() - start, **joined)
+
+
+class OverBudget(InputError):
+    """Refused, or stopped, for its time: over max_request_seconds on this machine now."""
 
 
 class NotFinite(InputError):

@@ -55,15 +55,21 @@ def predictor_status(buffer: ContextBuffer, calls: CallStats, now_ns: int, max_a
         context = buffer.context(now_ns, max_age_ns)
         values["context age s"] = f"{(now_ns - context.stamp_ns) / 1e9:.3f}"
         values["sync error ms"] = f"{context.sync_error_ms:.1f}"
+        values["context"] = "ok"
     except InputError as error:
-        level, message = ERROR, f"no context: {error}"
+        # The message stays short (ros2 topic echo cuts long strings); the whole reason is a value.
+        text = str(error)
+        summary = text.split(":", 1)[0] if text.startswith(("no context", "context is")) else "no context"
+        level, message = ERROR, summary
         values["context age s"] = values["sync error ms"] = "-"
+        values["context"] = text
     values["calls answered"], values["calls refused"] = str(calls.answered), str(calls.refused)
     values["last call s"] = "-" if calls.last_seconds is None else f"{calls.last_seconds:.3f}"
     values["last call model s"] = "-" if calls.last_model_seconds is None else f"{calls.last_model_seconds:.3f}"
     values["last refusal"] = calls.last_message or "-"
     if level == OK and stamped is not None and camera.received_hz(now_ns) < 0.8 * stamped:
-        level, message = WARN, f"serving; {camera.describe(now_ns)}"
+        level, message = WARN, (f"serving; camera frames lost: {camera.received_hz(now_ns):.1f} of "
+                                f"{stamped:.1f} per second arrive")
     elif level == OK and calls.last_message:
-        level, message = WARN, f"serving; the last call was refused: {calls.last_message}"
+        level, message = WARN, "serving; the last call was refused (see last refusal)"
     return Status(level, message, values)

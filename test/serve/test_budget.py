@@ -1,0 +1,128 @@
+"""The time budget: an estimate of each request from the shape that is served, that follows the machine's load,
+and a node that a wrong estimate never leaves refusing."""
+
+import time
+
+import numpy as np
+import pytest
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.serve import core as core_module
+from vidpred_ros.serve.context import Context
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, RolloutCost, ServeOptions
+from vidpred_ros.serve.costs import Goal
+
+
+def context() -> Context:
+    rng = np.random.default_rng(0)
+    return Context(rng.integers(0, 255, (2, 16, 16, 3), dtype=np.uint8), rng.normal(size=(2, 5)).astype(np.float32),
+                   rng.normal(size=(1, 5)).astype(np.float32), 0, 0.0, (16, 16))
+
+
+def small_core(**options) -> PredictorCore:
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    return PredictorCore(model, ServeOptions(**{"chunk_size": 8, "max_candidate_steps": 10**6, **options}))
+
+
+def test_the_cost_of_a_request_follows_its_shape() -> None:
+    """Calibrated from a wide and a narrow chunk (4 steps each): a step's fixed part is shared by a chunk, so
+    one candidate costs more per candidate-step than fifty, and pixels add to every candidate-step."""
+    cost = RolloutCost.calibrated(encode=0.01, wide=(50, 4 * (0.02 + 50 * 0.003)), narrow=(12, 4 * (0.02 + 12 * 0.003)),
+                                  pixels=(2, 4 * (0.02 + 50 * (0.003 + 2 * 0.001))), steps=4)
+    assert cost.per_step == pytest.approx(0.02) and cost.per_candidate_step == pytest.approx(0.003)
+    assert cost.per_pixel_step == pytest.approx(0.001)
+    # 100 x 8 with 1 designated pixel in chunks of 50: the encoding, then two chunks of 8 steps.
+    assert cost.estimate(100, 8, 1, 50) == pytest.approx(0.01 + 2 * 8 * (0.02 + 50 * 0.004))
+    assert cost.estimate(1, 1, 0, 50) == pytest.approx(0.01 + 0.02 + 0.003)
+    noisy = RolloutCost.calibrated(0.0, (50, 1.0), (12, 1.1), (0, 0.0), steps=4)  # narrow slower: noise
+    assert noisy.per_step == 0 and noisy.per_candidate_step == pytest.approx(1.0 / 4 / 50)
+
+
+def test_the_load_follows_a_changing_machine_within_a_few_chunks() -> None:
+    cost = RolloutCost.calibrated(0.0, (50, 1.0), (12, 0.4), (0, 0.0), steps=4)
+    one_chunk = cost.chunk_seconds(50, 8, 0)
+    for _ in range(3):  # a hog halves the machine
+        cost.observe(2 * one_chunk, 50, 8, 0)
+    assert cost.estimate(100, 8, 0, 50) == pytest.approx(2 * 2 * one_chunk, rel=0.1)
+    for _ in range(3):  # and stops
+        cost.observe(one_chunk, 50, 8, 0)
+    assert cost.estimate(100, 8, 0, 50) == pytest.approx(2 * one_chunk, rel=0.1)
+    cost.observe(100 * one_chunk, 50, 8, 0)  # one outlier (a pause) moves it boundedly
+    assert cost.load < 5
+
+
+def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
+    """The shape model prices a single candidate's fixed costs, so calls of one candidate (a user's `ros2
+    service call`) do not make the estimate for a planner's hundred several times larger."""
+    core = small_core()
+    core.warm_up()
+    planner = PredictRequest(np.zeros(100 * 8 * 5, np.float32), 100, 8, return_frames=False)
+    before = core.estimate(planner)
+    for _ in range(5):
+        core.predict(context(), PredictRequest(np.zeros(5, np.float32), 1, 1))
+    assert 0.5 < core.estimate(planner) / before < 2.0
+
+
+def test_a_time_budget_refuses_before_work_and_stops_between_chunks() -> None:
+    core = small_core(max_request_seconds=0.5)
+    core.warm_up()
+    assert core.cost.per_candidate_step > 0 and core.cost.per_pixel_step >= 0
+    per_candidate = core.cost.estimate(1000, 1, 0, 8) / 1000
+    n = int(2 / per_candidate) + 1  # ~2 s of work
+    start = time.perf_counter()
+    with pytest.raises(InputError, match=rf"the request would take ~\d+\.\d s on this machine now \({n} x 1 "
+                                         r"candidate-steps at .* ms, measured \d+ s ago\), over "
+                                         r"max_request_seconds=0.5"):
+        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
+    assert time.perf_counter() - start < 0.2  # refused before any work
+    core.cost.load = 1e-9  # a machine slower than measured: the deadline stops it between chunks
+    with pytest.raises(InputError, match=r"stopped after 0\.\d s with \d+ of \d+ candidates imagined: over "
+                                         r"max_request_seconds=0.5"):
+        core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
+    assert core.cost.load > 0.01  # the chunks that ran before the stop corrected the estimate
+    small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
+    assert small.states.shape == (8, 1, 5)
+
+
+def test_a_node_refused_by_a_wrong_estimate_recovers_when_idle(monkeypatch) -> None:
+    """The estimate says a planner's request is far over the budget (a start-up beside a busy simulator, a
+    load that has since gone): the request is refused, the idle core re-measures the machine with a chunk
+    of the refused shape, and the same request is answered a few probes later. A right estimate is not
+    re-measured while it is fresh."""
+    monkeypatch.setattr(core_module, "PROBE_IDLE_S", 0.0)
+    monkeypatch.setattr(core_module, "PROBE_RETRY_S", 0.0)
+    core = small_core(max_request_seconds=5.0)
+    core.warm_up()
+    assert not core.maintain()  # fresh: nothing to re-measure
+    goal = Goal(np.array([[8.0, 8.0]], np.float32), np.array([[4.0, 4.0]], np.float32))
+    request = PredictRequest(np.zeros(20 * 4 * 5, np.float32), 20, 4, return_frames=False, goal=goal)
+    core.cost.load = 1e5
+    answered = None
+    for probes in range(12):
+        try:
+            answered = core.predict(context(), request)
+            break
+        except InputError as error:
+            assert "the request would take" in str(error)
+        core.retry_s = 0.0  # the backoff, as if its seconds had passed
+        assert core.maintain()
+    assert answered is not None and answered.costs.shape == (20,)
+    assert 1 <= probes <= 8 and core.probes == probes
+    assert core.last_shape == (8, 1)  # the probes ran a chunk as wide as the refused request's, with its pixel
+    assert not core.maintain()
+
+
+def test_probes_back_off_while_the_refusals_are_right(monkeypatch) -> None:
+    monkeypatch.setattr(core_module, "PROBE_IDLE_S", 0.0)
+    core = small_core(max_request_seconds=1e-4)  # nothing fits, rightly
+    core.warm_up()
+    request = PredictRequest(np.zeros(8 * 4 * 5, np.float32), 8, 4, return_frames=False)
+    delays = []
+    for _ in range(3):
+        with pytest.raises(InputError, match="the request would take"):
+            core.predict(context(), request)
+        delays.append(core.retry_s)
+        assert core.maintain(now=core.cost.updated + core.retry_s + 1e-3)
+    assert delays == [2.0, 4.0, 8.0]
+    assert core_module.PROBE_RETRY_MAX_S == 30.0

@@ -1,0 +1,117 @@
+"""`vidpred bench-budget`: the predictor's time estimate against the real time, while a CPU load comes and goes.
+
+The request is a planner's (N candidates x T steps, scored against designated
+pixels, no frames back), sent back to back to ``PredictorCore`` as the node's
+service thread sends them. Before each one the estimate the node would check
+its budget against is taken; busy processes (one per core by default) run from
+``load_from`` to ``load_until`` seconds. Between requests the core gets the idle
+moments the node gives it (``maintain``). With ``max_request_seconds`` between
+the quiet and the loaded time, the loaded requests are refused and the report
+says how soon after the load stopped the node answered again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from vidpred_ros import assets
+from vidpred_ros.cpu_load import CPUHogs, cores
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.options import check, option
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, RuntimeOptions, ServeOptions
+
+#: Requests after a change of load that the settled figures leave out.
+SETTLING_REQUESTS = 2
+
+
+@dataclass(frozen=True)
+class BudgetBenchOptions(RuntimeOptions):
+    checkpoint: str | None = option(None, "model (default: the shipped one)")
+    candidates: int = option(100, "candidates per request (the planner's CEM samples)", low=1)
+    horizon: int = option(8, "steps per candidate (the planner's horizon)", low=1)
+    seconds: float = option(90.0, "how long to send requests", above=0.0)
+    load_from: float = option(25.0, "second at which the busy processes start", low=0.0)
+    load_until: float = option(55.0, "second at which they stop", low=0.0)
+    hogs: int = option(0, "busy processes (0: one per core)", low=0)
+    max_request_seconds: float = option(1e9, "the node's time budget (default: none, every request runs)",
+                                        above=0.0)
+
+    def __post_init__(self) -> None:
+        check(self)
+        if self.load_until < self.load_from:
+            raise InputError(f"load_until ({self.load_until:g}) must not come before load_from ({self.load_from:g})")
+
+
+def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
+    from vidpred_ros.apps.bench import machine
+    from vidpred_ros.apps.plan_demo import planning_scene
+
+    o = options
+    runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
+    core = PredictorCore(load_model(assets.model_path(o.checkpoint)),
+                         ServeOptions(**runtime, max_request_seconds=o.max_request_seconds,
+                                      max_candidate_steps=10**7))
+    core.warm_up()
+    scene = planning_scene(core)
+    goal, context = scene.goal, scene.context
+    actions = np.tile(scene.commanded.astype(np.float32), o.candidates * o.horizon)
+    request = PredictRequest(actions, o.candidates, o.horizon, return_frames=False, goal=goal)
+    hogs = CPUHogs(o.hogs or cores())
+    rows: list[dict[str, Any]] = []
+    start = time.monotonic()
+    try:
+        while (now := time.monotonic() - start) < o.seconds:
+            loaded = o.load_from <= now < o.load_until
+            if loaded and not hogs.running:
+                hogs.start()
+            elif not loaded and hogs.running:
+                hogs.stop()
+            estimate = core.estimate(request)
+            row = {"t": round(now, 2), "loaded": loaded, "estimate_s": estimate}
+            try:
+                row["actual_s"] = core.predict(context, request).model_seconds
+                row["error"] = estimate / row["actual_s"] - 1
+            except InputError as error:
+                row["refused"] = str(error)
+                deadline = time.monotonic() + 0.5  # the planner's retry; the node is idle meanwhile
+                while time.monotonic() < deadline:
+                    core.maintain()
+                    time.sleep(0.05)
+            rows.append(row)
+    finally:
+        hogs.stop()
+    return {"model": f"{core.config.name}/{core.config.preset}", "threads": torch.get_num_threads(),
+            "candidates": o.candidates, "horizon": o.horizon, "designated_pixels": len(goal.designated_pixels),
+            "hogs": hogs.count, "load_from_s": o.load_from, "load_until_s": o.load_until,
+            "max_request_seconds": o.max_request_seconds, "probes": core.probes, **machine(),
+            "phases": _phases(rows, o), "requests": rows}
+
+
+def _phases(rows: list[dict[str, Any]], o: BudgetBenchOptions) -> dict[str, dict[str, Any]]:
+    """Per phase (quiet, loaded, quiet again): the estimate's error once settled, refusals, and how soon
+    after the load stopped a request was answered again."""
+    phases = {"quiet_before": [r for r in rows if r["t"] < o.load_from],
+              "loaded": [r for r in rows if r["loaded"]],
+              "quiet_after": [r for r in rows if r["t"] >= o.load_until]}
+    summary = {}
+    for name, phase in phases.items():
+        answered = [r for r in phase[SETTLING_REQUESTS:] if "actual_s" in r]
+        errors = [abs(r["error"]) for r in answered]
+        summary[name] = {"requests": len(phase), "refused": sum("refused" in r for r in phase),
+                         "actual_s_median": statistics.median([r["actual_s"] for r in answered]) if answered
+                         else None,
+                         "settled_abs_error_median": statistics.median(errors) if errors else None,
+                         "settled_abs_error_max": max(errors) if errors else None,
+                         "settled_within_30_percent": sum(e <= 0.3 for e in errors) / len(errors) if errors
+                         else None}
+    first = next((r for r in phases["quiet_after"] if "actual_s" in r), None)
+    summary["quiet_after"]["answered_again_after_s"] = None if first is None else round(first["t"] - o.load_until, 2)
+    return summary

@@ -1,0 +1,30 @@
+"""How this package's processes share the CPU with the rest of a robot computer.
+
+PyTorch's intra-op threads are OpenMP threads. Between parallel regions GNU
+OpenMP keeps them spinning for a while before they sleep; on a machine whose
+cores are busy with other work (drivers, perception, the simulator, a second
+rollout) a spinning thread takes a core from the thread that would make
+progress, and a rollout ran 3-10x slower than its fair share
+(docs/benchmarks.md, "Under load"). Passive waiting (``OMP_WAIT_POLICY=PASSIVE``)
+costs a few per cent on a quiet machine and keeps the slowdown at the share of
+the cores the process really gets. OpenMP reads the policy once, when PyTorch
+loads it, so the entry points (the ``vidpred`` command and the ROS executables)
+set it before anything imports torch; a user's own setting is kept.
+"""
+
+from __future__ import annotations
+
+import os
+
+WAIT_POLICY = "OMP_WAIT_POLICY"
+
+
+def cores() -> int:
+    """The cores this process may run on (its affinity, not the machine's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def wait_passively() -> str:
+    """Make OpenMP threads sleep when idle, unless the environment already says how; the policy in force.
+    Only effective before torch is imported."""
+    return os.environ.setdefault(WAIT_POLICY, "PASSIVE")
