@@ -42,14 +42,17 @@ def test_the_cost_of_a_request_follows_its_shape() -> None:
 def test_the_load_follows_a_changing_machine_within_a_few_chunks() -> None:
     cost = RolloutCost.calibrated(0.0, (50, 1.0), (12, 0.4), (0, 0.0), steps=4)
     one_chunk = cost.chunk_seconds(50, 8, 0)
-    for _ in range(3):  # a hog halves the machine
+    for _ in range(5):  # a hog halves the machine
         cost.observe(2 * one_chunk, 50, 8, 0)
     assert cost.estimate(100, 8, 0, 50) == pytest.approx(2 * 2 * one_chunk, rel=0.1)
-    for _ in range(3):  # and stops
+    for _ in range(5):  # and stops
         cost.observe(one_chunk, 50, 8, 0)
     assert cost.estimate(100, 8, 0, 50) == pytest.approx(2 * one_chunk, rel=0.1)
     cost.observe(100 * one_chunk, 50, 8, 0)  # one outlier (a pause) moves it boundedly
     assert cost.load < 5
+    before = cost.load
+    cost.observe(100 * cost.chunk_seconds(1, 1, 0), 1, 1, 0)  # a tiny chunk is little evidence
+    assert cost.load / before < 1.2
 
 
 def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
@@ -80,7 +83,7 @@ def test_a_time_budget_refuses_before_work_and_stops_between_chunks() -> None:
     with pytest.raises(InputError, match=r"stopped after 0\.\d s with \d+ of \d+ candidates imagined: over "
                                          r"max_request_seconds=0.5"):
         core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
-    assert core.cost.load > 0.01  # the chunks that ran before the stop corrected the estimate
+    assert core.cost.load > 1e-6  # the chunks that ran before the stop moved the estimate up
     small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
     assert small.states.shape == (8, 1, 5)
 
@@ -108,7 +111,7 @@ def test_a_node_refused_by_a_wrong_estimate_recovers_when_idle(monkeypatch) -> N
         core.retry_s = 0.0  # the backoff, as if its seconds had passed
         assert core.maintain()
     assert answered is not None and answered.costs.shape == (20,)
-    assert 1 <= probes <= 8 and core.probes == probes
+    assert 1 <= probes <= 3 and core.probes == probes  # a probe sets the load: one suffices on a steady machine
     assert core.last_shape == (8, 1)  # the probes ran a chunk as wide as the refused request's, with its pixel
     assert not core.maintain()
 
@@ -125,4 +128,6 @@ def test_probes_back_off_while_the_refusals_are_right(monkeypatch) -> None:
         delays.append(core.retry_s)
         assert core.maintain(now=core.cost.updated + core.retry_s + 1e-3)
     assert delays == [2.0, 4.0, 8.0]
-    assert core_module.PROBE_RETRY_MAX_S == 30.0
+    with pytest.raises(InputError, match="the request would take"):
+        core.predict(context(), request)
+    assert core.retry_s == 8.0  # at most: a load that has gone is noticed within seconds

@@ -5,8 +5,9 @@ the launch file's parameters, or through ``ros2 launch`` with ``--launch``),
 optionally beside busy processes (``--hogs``), and watches them: plans made,
 the object's distance to its goal, the predictor's received camera rate and
 how long its calls took. Before the graph starts, the planner's request shape
-is timed in this quiet process with the predictor's defaults, so the report
-says how much the graph slows a request. It stops at ``--seconds``, or as soon
+is timed in this quiet process with the predictor's defaults, (and again
+after it, a shared machine's speed drifts), so the report says how much the
+graph slows a request. It stops at ``--seconds``, or as soon
 as ``--until-plans`` plans have run and the object is ``--until-closer`` of
 its distance closer.
 """
@@ -91,6 +92,8 @@ class GraphWatch:
     def report(self) -> dict:
         with self.lock:
             rates = [float(v["camera received Hz"]) for v in self.predictor if "camera received Hz" in v]
+            first = next((i for i, rate in enumerate(rates) if rate > 0), len(rates))
+            rates = rates[first:]  # from the camera's first frames on
             answered = [v for v in self.predictor if v.get("context") == "ok"]
             return {"plans": int(self.planner.get("plans", 0)), "targets_sent": self.targets,
                     "distance_start_m": self.distances[0] if self.distances else None,
@@ -101,7 +104,7 @@ class GraphWatch:
                     "predictor_calls_model_s": self.call_seconds,
                     "predictor_call_model_s_median": statistics.median(self.call_seconds) if self.call_seconds
                     else None,
-                    "camera_received_hz_min": min(rates[2:], default=None),  # after the first two seconds
+                    "camera_received_hz_min": min(rates[2:], default=None),  # the rate's 2 s window full
                     "camera_received_hz_median": statistics.median(rates) if rates else None,
                     "seconds_with_a_context": len(answered), "seconds_watched": len(self.predictor),
                     "predictor": self.predictor[-1] if self.predictor else {}}
@@ -127,6 +130,14 @@ def quiet_request_seconds(params: dict, repeats: int = 3) -> float:
     return statistics.median(core.predict(scene.context, request).model_seconds for _ in range(repeats))
 
 
+def graph_commands(params: Path, seed: int = 0, launch: bool = False) -> list[list[str]]:
+    """The visual MPC graph as `ros2 launch` starts it, or as the processes the launch file starts."""
+    if launch:
+        return [[ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={params}", f"seed:={seed}"]]
+    return [[*node_command(name), "--ros-args", "--params-file", str(params),
+             *(["-p", f"seed:={seed}"] if name == "sim_robot" else [])] for name in NODES]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -137,20 +148,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--until-closer", type=float, default=1.0,
                         help="... and the object came this fraction of its distance closer to its goal")
     parser.add_argument("--hogs", type=int, default=0, help="busy processes beside the graph")
+    parser.add_argument("--seed", type=int, default=0, help="the simulated robot's first scene seed")
     parser.add_argument("--launch", action="store_true", help="start the graph with `ros2 launch`")
     parser.add_argument("--no-reference", action="store_true", help="skip timing the request in a quiet process")
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
     if args.launch and ROS2 is None:
         parser.error("--launch needs the ros2 command (not on pip)")
     params = yaml.safe_load(args.params.read_text())
-    reference = None if args.no_reference else quiet_request_seconds(params)
+    before = None if args.no_reference else quiet_request_seconds(params)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("visual_mpc_bench")
     watch = GraphWatch(node)
     spinner = Spinner(node)
     hogs = CPUHogs(args.hogs)
-    commands = ([[ROS2, "launch", "vidpred_ros", "visual_mpc.launch.py", f"params:={args.params}"]] if args.launch
-                else [[*node_command(name), "--ros-args", "--params-file", str(args.params)] for name in NODES])
+    commands = graph_commands(args.params, args.seed, args.launch)
     processes, start_time = [], time.monotonic()
     try:
         if args.hogs:
@@ -169,11 +180,14 @@ def main(argv: list[str] | None = None) -> int:
         spinner.stop()
         node.destroy_node()
         rclpy.shutdown()
+    # The quiet reference once more after the graph: a shared machine's own speed drifts meanwhile.
+    after = None if args.no_reference else quiet_request_seconds(params)
+    reference = None if before is None else (before + after) / 2
     report = watch.report()
-    closer = 1.0 - report["distance_end_m"] / report["distance_start_m"] if report["distance_start_m"] else None
+    closest = 1.0 - report["distance_min_m"] / report["distance_start_m"] if report["distance_start_m"] else None
     call = report["predictor_call_model_s_median"]
     print(json.dumps({"started_by": "ros2 launch" if args.launch else "processes", "hogs": args.hogs,
-                      "seconds": round(elapsed, 1), "exit_codes": codes, "closer_fraction": closer,
-                      "quiet_request_s": reference,
+                      "seed": args.seed, "seconds": round(elapsed, 1), "exit_codes": codes,
+                      "closest_fraction": closest, "quiet_request_s": [before, after],
                       "loaded_over_quiet": call / reference if call and reference else None, **report}, indent=2))
     return 0 if all(code == 0 for code in codes) else 1

@@ -5,10 +5,9 @@ core (``vidpred_ros.serve``). The sensors and the service spin in two
 single-threaded executors, so images and poses keep arriving while a prediction
 runs: the node's subscriptions in one thread, the service on a helper node
 (``service_node``, answering at ``<node>/predict``) in the thread that loaded the
-model. rclpy's MultiThreadedExecutor was no fit: it re-yields a task queued but
-not yet started in a tight loop that holds the GIL, and with a 640x480 camera a
-64 ms rollout took 1-6 s; and PyTorch's OpenMP pool slows down 2-3x once a
-second thread has run operators (docs/ros.md, "Threads").
+model, since every torch operator runs best in that one thread (docs/ros.md,
+"Threads"); between requests that thread also re-measures the machine for the
+time budget.
 
 Subscriptions follow the robot mapping (parameter ``robot``, ``data.robot``): the
 camera (Image or CompressedImage), reliable or best effort as its publishers

@@ -69,10 +69,13 @@ class PredictResult:
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
 
 
-#: Steps of the warm-up's and the idle probes' rollouts: the served chunk's width, a few steps.
-PROBE_STEPS = 4
+#: Steps of the warm-up's rollouts (as wide as the served chunks), and of an idle probe's one chunk.
+WARM_UP_STEPS, PROBE_STEPS = 4, 2
 #: Seconds without work before an idle probe runs, and between probes while requests are refused for time.
-PROBE_IDLE_S, PROBE_RETRY_S, PROBE_RETRY_MAX_S = 1.0, 2.0, 30.0
+PROBE_IDLE_S, PROBE_RETRY_S, PROBE_RETRY_MAX_S = 1.0, 2.0, 8.0
+#: How far (in log) one chunk moves the load towards what it took: a few chunks follow a change, and one
+#: slow chunk on a busy machine does not make the next estimate a guess of its own.
+LOAD_STEP = 0.35
 #: Seconds after which an estimate is re-measured at the next idle moment even without refusals.
 PROBE_STALE_S = 60.0
 
@@ -87,9 +90,9 @@ class RolloutCost:
     a wide chunk shares, so a one-candidate call says little about a planner's
     hundred. That shape is calibrated at warm-up; ``load``, how much slower than
     then the machine runs now, follows every chunk that runs (requests stopped at
-    their deadline included) and the probes run when the node is idle, half the
-    way (in log) per observation, so a hog that starts or stops is followed
-    within a few chunks.
+    their deadline included), ``LOAD_STEP`` of the way (in log) per chunk, so a hog
+    that starts or stops is followed within a few chunks; a probe, run when the
+    node is idle to re-measure on purpose, sets it.
     """
 
     encode: float = 0.0
@@ -98,6 +101,7 @@ class RolloutCost:
     per_pixel_step: float = 0.0
     load: float = 1.0
     updated: float = float("-inf")   # time.monotonic() of the last observation
+    reference: float = 0.0           # seconds of the warm-up's widest chunk: a chunk's weight as evidence
 
     def chunk_seconds(self, width: int, steps: int, pixels: int) -> float:
         """One chunk at the calibrated load."""
@@ -109,12 +113,17 @@ class RolloutCost:
         work = self.encode + full * self.chunk_seconds(chunk, horizon, pixels)
         return self.load * (work + (self.chunk_seconds(rest, horizon, pixels) if rest else 0.0))
 
-    def observe(self, seconds: float, width: int, steps: int, pixels: int, now: float | None = None) -> None:
-        """A chunk that took ``seconds``: the load moves half the way (in log) to what it says."""
+    def observe(self, seconds: float, width: int, steps: int, pixels: int, weight: float = LOAD_STEP,
+                now: float | None = None) -> None:
+        """A chunk that took ``seconds``: the load moves ``weight`` of the way (in log) to what it says, less
+        for a chunk smaller than the reference one (a one-candidate call's fixed costs say little of a
+        planner's hundred)."""
         expected = self.chunk_seconds(width, steps, pixels)
+        if self.reference > 0:
+            weight *= min(1.0, expected / self.reference)
         if expected > 0 and seconds > 0:
             ratio = float(np.clip(seconds / expected, 0.05, 20.0))
-            self.load = float(np.exp(0.5 * np.log(self.load) + 0.5 * np.log(ratio)))
+            self.load = float(np.exp((1 - weight) * np.log(self.load) + weight * np.log(ratio)))
             self.updated = time.monotonic() if now is None else now
 
     @classmethod
@@ -130,7 +139,7 @@ class RolloutCost:
         count, pixels_s = pixels
         per_pixel = max(0.0, pixels_s - wide_s) / (steps * width * count) if count else 0.0
         return cls(encode=encode, per_step=per_wide - slope * width, per_candidate_step=slope,
-                   per_pixel_step=per_pixel, updated=time.monotonic() if now is None else now)
+                   per_pixel_step=per_pixel, updated=time.monotonic() if now is None else now, reference=wide_s)
 
 
 @dataclass(frozen=True)
@@ -408,19 +417,19 @@ class PredictorCore:
                 self.model._step, self.compiled = self._eager_step, False
                 self._timed(context, self._mean_request(width, 1, 0))
             encode = self._time_encoding(context)
-            wide_s = self._timed(context, self._mean_request(width, PROBE_STEPS, 0)) - encode
-            narrow_s = self._timed(context, self._mean_request(narrow, PROBE_STEPS, 0)) - encode
+            wide_s = self._timed(context, self._mean_request(width, WARM_UP_STEPS, 0)) - encode
+            narrow_s = self._timed(context, self._mean_request(narrow, WARM_UP_STEPS, 0)) - encode
             pixel_width = min(width, self.chunk_size(pixels))
-            pixels_s = self._timed(context, self._mean_request(pixel_width, PROBE_STEPS, pixels)) - encode
+            pixels_s = self._timed(context, self._mean_request(pixel_width, WARM_UP_STEPS, pixels)) - encode
         except NotFinite as error:
             raise InputError(f"the model answers its own warm-up (the training data's mean state and actions) "
                              f"with {error}: refusing to serve it") from None
         # The pixel chunk may be narrower (max_work_bytes): compare it with a wide chunk of its own width.
-        plain = RolloutCost.calibrated(encode, (width, wide_s), (narrow, narrow_s), (0, 0.0), PROBE_STEPS)
+        plain = RolloutCost.calibrated(encode, (width, wide_s), (narrow, narrow_s), (0, 0.0), WARM_UP_STEPS)
         self.cost = RolloutCost.calibrated(encode, (width, wide_s), (narrow, narrow_s),
                                            (pixels, wide_s + pixels_s - plain.chunk_seconds(pixel_width,
-                                                                                            PROBE_STEPS, 0)),
-                                           PROBE_STEPS)
+                                                                                            WARM_UP_STEPS, 0)),
+                                           WARM_UP_STEPS)
         self.last_shape = (width, 0)
         return time.perf_counter() - start
 
@@ -435,20 +444,20 @@ class PredictorCore:
         return time.perf_counter() - start
 
     def probe(self) -> float:
-        """Re-measure the machine with one chunk of the last served shape (its width and designated pixels);
-        the load follows. Returns the seconds it took."""
+        """Re-measure the machine with one chunk of the last served (or refused) shape, its width and
+        designated pixels; the load becomes what it says. Returns the seconds it took."""
         width, pixels = self.last_shape
         context = self._mean_context()
         request = self._mean_request(width, PROBE_STEPS, pixels)
         start = time.perf_counter()
         with self._autocast():
-            self._predict(context, request, self.validate(request, budget=False), float("inf"))
+            self._predict(context, request, self.validate(request, budget=False), float("inf"), weight=1.0)
         self.probes += 1
         return time.perf_counter() - start
 
     def maintain(self, now: float | None = None) -> bool:
         """Call when idle: probes when the estimate may be stale, so that a node whose estimate refused
-        requests re-measures a machine that got faster (every few seconds, backing off while the refusals
+        requests re-measures a machine that got faster (after 2 s, backing off to 8 s while the refusals
         stay right), and any estimate is re-measured after a minute. True if it probed."""
         now = time.monotonic() if now is None else now
         if now - self.last_work < PROBE_IDLE_S:
@@ -567,9 +576,9 @@ class PredictorCore:
         return result
 
     def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray, deadline: float,
-                 observe: bool = True) -> PredictResult:
-        """The rollout, chunk by chunk; each chunk's time updates the cost estimate (``observe``), also when
-        the deadline stops the request."""
+                 observe: bool = True, weight: float = LOAD_STEP) -> PredictResult:
+        """The rollout, chunk by chunk; each chunk's time updates the cost estimate (``observe``, by
+        ``weight``), also when the deadline stops the request."""
         c, goal = self.config, request.goal
         device, model = self.device, self.model
         start = time.perf_counter()
@@ -613,7 +622,7 @@ class PredictorCore:
             done += count
             self.last_work = time.monotonic()
             if observe:
-                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), actions.shape[1], pixels)
+                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), actions.shape[1], pixels, weight)
             if time.perf_counter() > deadline and done < len(actions):
                 raise OverBudget(f"stopped after {time.perf_counter() - start:.1f} s with {done} of {len(actions)} "
                                  f"candidates imagined: over max_request_seconds={self.options.max_request_seconds:g} "
