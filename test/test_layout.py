@@ -33,6 +33,39 @@ def tracked_files() -> list[Path]:
     return [ROOT / name for name in listed if (ROOT / name).is_file()]
 
 
+#: Rooms of the package and the rooms each must not import: data flows one way (docs/architecture.md).
+FORBIDDEN = {
+    "robot": {"data", "model", "serve", "plan", "train", "sim", "ros", "apps", "bench", "pictures"},
+    "model": {"robot", "data", "serve", "plan", "train", "sim", "ros", "apps", "bench", "pictures"},
+    "data": {"serve", "plan", "train", "ros", "apps", "bench", "pictures"},
+    "serve": {"data", "train", "sim", "ros", "apps", "bench", "pictures"},
+    "plan": {"robot", "data", "model", "serve", "train", "sim", "ros", "apps", "bench", "pictures"},
+    "ros": {"data", "train", "apps"},
+}
+
+
+def package_imports(path: Path) -> set[str]:
+    """The rooms of vidpred_ros a file imports (``vidpred_ros.X...`` -> X)."""
+    rooms = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module == "vidpred_ros":
+            rooms |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("vidpred_ros."):
+            rooms.add(node.module.split(".")[1])
+        elif isinstance(node, ast.Import):
+            rooms |= {a.name.split(".")[1] for a in node.names if a.name.startswith("vidpred_ros.")}
+    return rooms
+
+
+def test_each_room_imports_only_upstream_of_it() -> None:
+    """The robot interface and the model stand alone; the converters (data/) and the serving core are apart:
+    the node and serve/ use the robot interface, never a converter."""
+    offenders = [f"{path.relative_to(PACKAGE)} imports {sorted(package_imports(path) & forbidden)}"
+                 for room, forbidden in FORBIDDEN.items() for path in (PACKAGE / room).rglob("*.py")
+                 if package_imports(path) & forbidden]
+    assert offenders == []
+
+
 def test_no_ros_imports_outside_the_ros_layer() -> None:
     offenders = []
     for path in PACKAGE.rglob("*.py"):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from robot_bags import (  # noqa: E402
+from robot_bags import (
     LEAD,
     PUSHES,
     START,
@@ -20,9 +20,9 @@ from robot_bags import (  # noqa: E402
     write_arm_bag,
 )
 
-from vidpred_ros.data.bags import ConversionOptions, read_episodes  # noqa: E402
-from vidpred_ros.data.inspect import inspect_bag  # noqa: E402
-from vidpred_ros.errors import InputError  # noqa: E402
+from vidpred_ros.data.bags import ConversionOptions, read_episodes
+from vidpred_ros.data.inspect import inspect_bag
+from vidpred_ros.errors import InputError
 
 MS = 1_000_000
 CAMERA = "camera: {topic: /camera/color/image_raw/compressed, type: sensor_msgs/msg/CompressedImage}\n"
@@ -122,10 +122,10 @@ def test_a_rerecording_that_lost_frames_converts_into_the_same_data(tmp_path: Pa
     first, _ = read_episodes(original, options)
     second, report = read_episodes(copy, options)
     assert [len(e.images) for e in second] == [len(e.images) for e in first]  # 1 % lost, nothing dropped
-    for a, b in zip(first, second):
+    for a, b in zip(first, second, strict=True):
         assert a.info.time_range_ns == b.info.time_range_ns
         np.testing.assert_array_equal(a.states, b.states)
         np.testing.assert_array_equal(a.actions, b.actions)
-        same = [np.array_equal(x, y) for x, y in zip(a.images, b.images)]
+        same = [np.array_equal(x, y) for x, y in zip(a.images, b.images, strict=True)]
         assert np.mean(same) >= 0.9  # the rest show a neighbouring frame in place of a lost one
     assert sum(PUSHES[i][1] - PUSHES[i][0] for i in range(2)) * 10 - 2 <= sum(len(e.images) for e in second)

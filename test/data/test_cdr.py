@@ -8,7 +8,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from vidpred_ros.data.cdr import header_stamp_ns, image_fields, pose_stamped
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import image_to_rgb
+from vidpred_ros.robot.messages import image_to_rgb
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types

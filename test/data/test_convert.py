@@ -12,8 +12,8 @@ from vidpred_ros.assets import CONFIG
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.convert import BatchOptions, convert_all
 from vidpred_ros.data.shards import load_manifest, verify
-from vidpred_ros.data.sync import complete_runs, grid, nearest
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.sync import complete_runs, grid, nearest
 
 OPTIONS = ConversionOptions(image_size=16)
 

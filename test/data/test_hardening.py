@@ -152,7 +152,7 @@ def test_flipped_bits_in_a_sqlite3_bag_are_caught_where_they_are_implausible(wri
         "/camera/image_raw": {"a size that disagrees with its fields": 1}}
     reference, _ = read_episodes(clean, OPTIONS)
     assert len(episodes) == len(reference)
-    for got, want in zip(episodes, reference):  # the dropped pose is interpolated: the same data, nearly
+    for got, want in zip(episodes, reference, strict=True):  # the dropped pose is interpolated: the same data, nearly
         np.testing.assert_allclose(got.states, want.states, atol=1e-4)
     assert read_episodes(clean, OPTIONS)[1].dropped_messages == {}
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from robot_bags import (  # noqa: E402
+from robot_bags import (
     JOINT_RATES,
     SHOULDER,
     START,
@@ -22,14 +22,14 @@ from robot_bags import (  # noqa: E402
     write_robot_bag,
 )
 
-from vidpred_ros.assets import CONFIG, sample_bag  # noqa: E402
-from vidpred_ros.data.bags import ConversionOptions, read_episodes  # noqa: E402
-from vidpred_ros.data.convert import convert_all  # noqa: E402
-from vidpred_ros.data.inspect import inspect_bag  # noqa: E402
-from vidpred_ros.data.robot import RobotMapping  # noqa: E402
-from vidpred_ros.data.tracks import PoseTrack, TransformTree, VectorTrack, Window, slerp  # noqa: E402
-from vidpred_ros.data.vectors import POSE_FIELDS, VectorField, normalisation_scale, pose_to_vector  # noqa: E402
-from vidpred_ros.errors import InputError  # noqa: E402
+from vidpred_ros.assets import CONFIG, sample_bag
+from vidpred_ros.data.bags import ConversionOptions, read_episodes
+from vidpred_ros.data.convert import convert_all
+from vidpred_ros.data.inspect import inspect_bag
+from vidpred_ros.errors import InputError
+from vidpred_ros.robot.mapping import RobotMapping
+from vidpred_ros.robot.tracks import PoseTrack, TransformTree, VectorTrack, Window, slerp
+from vidpred_ros.robot.vectors import POSE_FIELDS, VectorField, normalisation_scale, pose_to_vector
 
 MS = 1_000_000
 WINDOW = Window(30 * MS, 200 * MS)

@@ -1,1 +1,1 @@
-"""Data: robot vector layout, preprocessing, bag reading, shards."""
+"""The converters: recorded bags and the paper's TFRecords into training shards, and the shards read back."""

@@ -3,8 +3,8 @@
 Any rosbag2 that ``rosbags`` reads works: mcap or sqlite3 storage, compressed
 or not, split into several files, or a bare ``.mcap``/``.db3`` file recorded by
 another tool. Which topics are the camera, the state and the action is the
-robot mapping's (``data.robot``); images may be ``sensor_msgs/msg/Image`` in the
-encodings of ``vidpred_ros.messages`` or ``sensor_msgs/msg/CompressedImage``.
+robot mapping's (``robot.mapping``); images may be ``sensor_msgs/msg/Image`` in the
+encodings of ``vidpred_ros.robot.messages`` or ``sensor_msgs/msg/CompressedImage``.
 Everything is timed by the messages' header stamps, never by the bag's receive
 times (which a re-recording replaces); push events carry their own stamp, and
 events without one are mapped from receive time to header time through the
@@ -32,10 +32,13 @@ from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.cdr import compressed_image_fields, image_fields, pose_stamped
 from vidpred_ros.data.format import Episode, EpisodeInfo, SourceReport
-from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.robot import EVENT_TYPE, POSE_TYPE, TF_TOPICS, RobotMapping
-from vidpred_ros.data.streams import RobotStreams, isolated_jumps
-from vidpred_ros.data.sync import (
+from vidpred_ros.errors import InputError
+from vidpred_ros.options import check, option, settings
+from vidpred_ros.robot.mapping import EVENT_TYPE, POSE_TYPE, TF_TOPICS, RobotMapping
+from vidpred_ros.robot.messages import ENCODINGS, image_to_rgb, message_to_rgb
+from vidpred_ros.robot.preprocess import crop_and_resize
+from vidpred_ros.robot.streams import RobotStreams, isolated_jumps
+from vidpred_ros.robot.sync import (
     bridge_option,
     complete_runs,
     error_summary_ms,
@@ -43,10 +46,7 @@ from vidpred_ros.data.sync import (
     nearest,
     tolerance_option,
 )
-from vidpred_ros.data.tracks import Window
-from vidpred_ros.errors import InputError
-from vidpred_ros.messages import ENCODINGS, image_to_rgb, message_to_rgb
-from vidpred_ros.options import check, option, settings
+from vidpred_ros.robot.tracks import Window
 from vidpred_ros.typed_json import dump
 
 SEGMENTATIONS = ("auto", "events", "gaps", "window")
@@ -161,7 +161,7 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
         breaks = np.flatnonzero(np.diff(gap_stamps) > options.gap_s * 1e9)
         starts = np.concatenate([[0], breaks + 1])
         stops = np.concatenate([breaks, [gap_stamps.size - 1]])
-        return segment, [(int(gap_stamps[a]), int(gap_stamps[b]), {}) for a, b in zip(starts, stops)]
+        return segment, [(int(gap_stamps[a]), int(gap_stamps[b]), {}) for a, b in zip(starts, stops, strict=True)]
     return segment, [(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
 
 
@@ -405,7 +405,7 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
 
     topics = {"image": mapping.camera.topic, "state": mapping.state.describe(), "action": mapping.action.describe()}
     episodes = []
-    for (times, _, states, actions, errors, meta), clip in zip(plans, images):
+    for (times, _, states, actions, errors, meta), clip in zip(plans, images, strict=True):
         info = EpisodeInfo(source_bag=str(bag), segment=segment, topics=topics,
                            time_range_ns=(int(times[0]), int(times[-1])), sync_error_ms=error_summary_ms(errors),
                            push=meta or None)

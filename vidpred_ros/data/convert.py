@@ -54,7 +54,7 @@ def source_id(source: Path) -> SourceId:
     files = [source] if source.is_file() else sorted(p for p in source.rglob("*") if p.is_file())
     sizes = [p.stat().st_size for p in files]
     digest = xxhash.xxh3_64()
-    for path, size in zip(files, sizes):
+    for path, size in zip(files, sizes, strict=True):
         if size:  # an empty file cannot be mapped, and adds nothing
             with open(path, "rb") as handle, mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
                 digest.update(data)

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from vidpred_ros.data.format import EpisodeEntry, Stats
-from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.preprocess import to_model_input
 
 SPLITS = ("train", "val", "all")
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vidpred_ros.data.vectors import VectorField, VectorLayout
+from vidpred_ros.robot.vectors import VectorField, VectorLayout
 
 FORMAT = "vidpred-shards"
 VERSION = 2   # 2: the vector layouts (state_fields, action_fields)

@@ -19,15 +19,15 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from vidpred_ros.data.cdr import header_stamp_ns, pose_stamped
-from vidpred_ros.data.robot import (
+from vidpred_ros.errors import InputError
+from vidpred_ros.robot.mapping import (
     EVENT_TYPE,
     IMAGE_TYPES,
     JOINT_TYPE,
     POSE_TYPE,
     TF_TYPE,
 )
-from vidpred_ros.errors import InputError
-from vidpred_ros.messages import tf_transforms
+from vidpred_ros.robot.messages import tf_transforms
 
 #: Message types whose first field is a std_msgs/Header.
 HEADER_TYPES = (*IMAGE_TYPES, POSE_TYPE, JOINT_TYPE, "sensor_msgs/msg/CameraInfo", "geometry_msgs/msg/TwistStamped",
@@ -104,7 +104,7 @@ def _inspect(bag: Path, reader: AnyReader) -> BagSummary:
     for topic, connections in sorted(by_topic.items()):
         msgtype = connections[0].msgtype
         received, headers, frames, joints, frame_ids = [], [], set(), None, set()
-        for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
+        for index, (_, timestamp, raw) in enumerate(reader.messages(connections=connections)):
             received.append(timestamp)
             if msgtype in HEADER_TYPES:
                 headers.append(header_stamp_ns(raw))
@@ -166,7 +166,7 @@ def suggest_mapping(topics: list[TopicSummary]) -> str:
         tool = leaves[-1]
         # The commands' frame where it is above the tool: state and actions in one frame without a transform.
         parent = command_frame if command_frame in ancestors(tool)[1:] else roots[0]
-        why = f"the commands' frame" if parent == command_frame else "the tree's root"
+        why = "the commands' frame" if parent == command_frame else "the tree's root"
         lines.append(f"state: {{source: tf, parent: {parent}, child: {tool}}}   "
                      f"# TODO: the tool frame (leaves: {leaves}); parent: {why}")
     elif joints is not None:

@@ -70,7 +70,8 @@ def write_shard(out: Path, name: str, episodes: list[Episode], source: SourceId,
         if not np.all(np.isfinite(arrays[key])):
             raise InputError(f"{source.path}: non-finite {key}; nothing written")
     starts = np.cumsum([0] + [len(e.images) for e in episodes[:-1]])
-    entries = tuple(EpisodeEntry.of(e.info, start=int(s), length=len(e.images)) for s, e in zip(starts, episodes))
+    entries = tuple(EpisodeEntry.of(e.info, start=int(s), length=len(e.images))
+                    for s, e in zip(starts, episodes, strict=True))
     record = ShardRecord(name, source, meta, conversion, entries)
 
     def fill(staging: Path) -> None:
@@ -160,7 +161,7 @@ def structure_problems(out: Path, manifest: ShardManifest) -> list[str]:
                             f"{episode.start + episode.length}) of {episode.shard}, which has {length}")
     for name in manifest.shards:  # the episodes of one shard are disjoint row ranges
         spans = sorted((e.start, e.start + e.length, i) for i, e in enumerate(manifest.episodes) if e.shard == name)
-        for (_, end, first), (start, _, second) in zip(spans, spans[1:]):
+        for (_, end, first), (start, _, second) in zip(spans, spans[1:], strict=False):
             if start < end:
                 problems.append(f"{out / MANIFEST}: episodes[{first}] and episodes[{second}] overlap in rows "
                                 f"[{start}, {end}) of {name}")

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from vidpred_ros.data.format import Episode, EpisodeInfo
-from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.vectors import POSE_FIELDS, VectorField, VectorLayout
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import decode_rgb
+from vidpred_ros.robot.messages import decode_rgb
+from vidpred_ros.robot.preprocess import crop_and_resize
+from vidpred_ros.robot.vectors import POSE_FIELDS, VectorField, VectorLayout
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import compressed_to_rgb, image_to_rgb, rgb_to_image_fields
+from vidpred_ros.robot.messages import compressed_to_rgb, image_to_rgb, rgb_to_image_fields
 
 T = get_typestore(Stores.ROS2_JAZZY).types
 RGB = np.random.default_rng(0).integers(0, 256, size=(5, 7, 3), dtype=np.uint8)

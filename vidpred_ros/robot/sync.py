@@ -3,7 +3,7 @@
 A grid at the training rate (10 Hz by default) is laid from an image of the
 camera stream. Images are taken nearest to each grid time within a tolerance
 (an image cannot be interpolated); state and action vectors are sampled at the
-grid times from their streams (``data.streams``: interpolated across short
+grid times from their streams (``robot.streams``: interpolated across short
 gaps). Grid points where any stream has nothing usable are gaps: the converter
 splits there (runs shorter than the minimum are dropped), the node names them.
 """
@@ -65,7 +65,7 @@ def complete_runs(complete: np.ndarray, min_length: int) -> tuple[list[Run], int
     """Maximal runs of complete grid points of at least ``min_length``; also how many points were dropped."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(np.int8), [0]])))
     runs, dropped = [], int((~complete).sum())
-    for begin, stop in zip(edges[::2], edges[1::2]):
+    for begin, stop in zip(edges[::2], edges[1::2], strict=True):
         if stop - begin < min_length:
             dropped += int(stop - begin)
         else:

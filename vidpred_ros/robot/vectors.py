@@ -10,7 +10,7 @@ about the vertical, in (-pi, pi]. Both stay away from their wrap-around for a
 tool held downwards with its x axis roughly along +x, as the simulator does.
 This module is the one owner of that layout, of the units of every vector
 field, and of the normalisation floor per unit. A joint-space robot's vectors
-are its joint positions (``vidpred_ros.data.robot``).
+are its joint positions (``vidpred_ros.robot.mapping``).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import pose_to_arrays
+from vidpred_ros.robot.messages import pose_to_arrays
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def normalisation_scale(std: tuple[float, ...], fields: tuple[VectorField, ...])
     unknown = sorted({f.unit for f in fields} - set(NORMALISATION_FLOOR))
     if unknown:
         raise InputError(f"vector field unit(s) {unknown} are not one of {sorted(NORMALISATION_FLOOR)}")
-    return tuple(max(float(s), NORMALISATION_FLOOR[f.unit]) for s, f in zip(std, fields))
+    return tuple(max(float(s), NORMALISATION_FLOOR[f.unit]) for s, f in zip(std, fields, strict=True))
 
 
 def quaternion_to_matrix(quaternion: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from vidpred_ros.data.preprocess import center_crop_square, preprocess_image, to_model_input
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.preprocess import center_crop_square, preprocess_image, to_model_input
 
 
 def test_center_crop_of_a_5_to_4_frame_keeps_the_middle() -> None:
@@ -28,7 +28,7 @@ def test_bad_image_is_named() -> None:
 
 
 def test_camera_pixels_map_to_where_the_resized_image_puts_them() -> None:
-    from vidpred_ros.data.preprocess import camera_to_model_pixels, crop_and_resize, model_to_camera_pixels
+    from vidpred_ros.robot.preprocess import camera_to_model_pixels, crop_and_resize, model_to_camera_pixels
 
     image = np.zeros((128, 160, 3), dtype=np.uint8)
     image[20:22, 40:42] = 255  # a 2x2 block centred on camera pixel (u, v) = (40.5, 20.5)
@@ -49,7 +49,7 @@ def _area_weights(n: int, size: int) -> np.ndarray:
 
 
 def test_downsampling_at_a_non_integer_factor_is_the_exact_area_average() -> None:
-    from vidpred_ros.data.preprocess import crop_and_resize
+    from vidpred_ros.robot.preprocess import crop_and_resize
 
     image = np.random.default_rng(1).integers(0, 256, size=(120, 150, 3), dtype=np.uint8)  # 120 -> 16: 7.5 each
     weights = _area_weights(120, 16)
@@ -59,7 +59,7 @@ def test_downsampling_at_a_non_integer_factor_is_the_exact_area_average() -> Non
 
 @pytest.mark.parametrize("layout", ["blue first", "one channel", "padded rows", "alpha"])
 def test_views_resize_exactly_like_their_copies(layout: str) -> None:
-    from vidpred_ros.data.preprocess import crop_and_resize
+    from vidpred_ros.robot.preprocess import crop_and_resize
 
     stored = np.random.default_rng(2).integers(0, 256, size=(96, 130, 4), dtype=np.uint8)
     view = {"blue first": stored[:, :, 2::-1], "one channel": np.broadcast_to(stored[:, :, :1], (96, 130, 3)),
@@ -71,7 +71,7 @@ def test_views_resize_exactly_like_their_copies(layout: str) -> None:
 def test_unit_to_uint8_rounds_and_clips_alike_for_numpy_and_torch() -> None:
     import torch
 
-    from vidpred_ros.data.preprocess import unit_to_uint8
+    from vidpred_ros.robot.preprocess import unit_to_uint8
     values = np.array([-0.5, 0.0, 0.6 / 255, 0.4 / 255, 0.5, 1.0, 2.0], dtype=np.float32)
     expected = [0, 0, 1, 0, 128, 255, 255]
     assert unit_to_uint8(values).tolist() == expected and unit_to_uint8(values).dtype == np.uint8

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from vidpred_ros.data.vectors import pose_to_vector, quaternion_to_matrix
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.vectors import pose_to_vector, quaternion_to_matrix
 
 
 def test_quaternion_matrix_is_a_rotation() -> None:
@@ -25,7 +25,7 @@ def test_pose_to_vector(quaternion, pitch, yaw) -> None:
 
 
 def test_counterfactuals_start_at_the_last_commanded_pose() -> None:
-    from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
+    from vidpred_ros.robot.vectors import counterfactual, counterfactual_origin
 
     # Context of 2 frames: the measured state lags the command by 2 cm and 0.03 rad of pitch.
     states = np.array([[0.48, 0.0, 0.1, 1.54, 0.0], [0.49, 0.0, 0.1, 1.54, 0.0], [0.50, 0, 0.1, 1.54, 0]])

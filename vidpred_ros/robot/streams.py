@@ -4,7 +4,7 @@ Shared by the converter (fed every message of a bag) and the predictor node
 (fed live messages, with a bounded history), so both turn the same messages
 into the same vectors at the same times: poses interpolated (linear position,
 slerp orientation), transform chains composed, joints picked by name, and the
-"next state" action derived the same way (``data.vectors.next_state_actions``).
+"next state" action derived the same way (``robot.vectors.next_state_actions``).
 """
 
 from __future__ import annotations
@@ -13,8 +13,15 @@ from collections import deque
 
 import numpy as np
 
-from vidpred_ros.data.robot import TF_TOPICS, TF_TYPE, RobotMapping, StreamSpec
-from vidpred_ros.data.tracks import (
+from vidpred_ros.errors import InputError
+from vidpred_ros.robot.mapping import TF_TOPICS, TF_TYPE, RobotMapping, StreamSpec
+from vidpred_ros.robot.messages import (
+    joint_positions,
+    pose_to_arrays,
+    stamp_to_ns,
+    tf_transforms,
+)
+from vidpred_ros.robot.tracks import (
     PoseTrack,
     TransformTree,
     VectorTrack,
@@ -22,14 +29,7 @@ from vidpred_ros.data.tracks import (
     quaternion_multiply,
     rotate,
 )
-from vidpred_ros.data.vectors import next_state_actions, pose_to_vector
-from vidpred_ros.errors import InputError
-from vidpred_ros.messages import (
-    joint_positions,
-    pose_to_arrays,
-    stamp_to_ns,
-    tf_transforms,
-)
+from vidpred_ros.robot.vectors import next_state_actions, pose_to_vector
 
 
 class _Samples:
@@ -116,7 +116,7 @@ class RobotStreams:
             stamps, rows = samples.arrays()
             bad = isolated_jumps(rows) | isolated_jumps(stamps[:, None].astype(np.float64))
             if bad.any():
-                samples.rows = deque(row for row, keep in zip(samples.rows, ~bad) if keep)
+                samples.rows = deque(row for row, keep in zip(samples.rows, ~bad, strict=True) if keep)
                 samples._arrays = None
                 self.drop(name, "an isolated jump (a corrupt value or stamp?)", int(bad.sum()))
 

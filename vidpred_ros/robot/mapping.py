@@ -16,7 +16,7 @@ events: /push/event                                                 # optional p
 ```
 
 Vectors: ``pose`` and ``tf`` sources give the 5-D ``[x, y, z, pitch, yaw]`` of
-``vidpred_ros.data.vectors`` (metres, radians); ``joints`` gives the named joints'
+``vidpred_ros.robot.vectors`` (metres, radians); ``joints`` gives the named joints'
 positions in the listed order (radians, or metres for joints listed under
 ``prismatic``). The model's state and action dimensions follow.
 
@@ -34,8 +34,8 @@ from pathlib import Path
 import yaml
 
 from vidpred_ros import assets, typed_json
-from vidpred_ros.data.vectors import POSE_FIELDS, VectorField
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.vectors import POSE_FIELDS, VectorField
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
