@@ -15,8 +15,8 @@ from vidpred_ros.apps.counterfactuals import (
     push_window,
     run_counterfactuals,
 )
-from vidpred_ros.data.preprocess import crop_and_resize
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.preprocess import crop_and_resize
 from vidpred_ros.sim.camera import CameraSetup
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate_scene
 from vidpred_ros.sim.scene import SceneOptions

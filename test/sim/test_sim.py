@@ -9,8 +9,8 @@ from rosbags.highlevel import AnyReader
 
 from vidpred_ros.assets import sample_bag
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
-from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.vectors import pose_to_vector
 from vidpred_ros.sim.camera import CameraSetup
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
@@ -223,7 +223,8 @@ def test_bag_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:
         runs.append(_read(bag))
     for topic in runs[0]:
         assert [m[1] for m in runs[0][topic]] == [m[1] for m in runs[1][topic]]
-    assert all(np.array_equal(a[2].data, b[2].data) for a, b in zip(runs[0][Topics().image], runs[1][Topics().image]))
+    images = zip(runs[0][Topics().image], runs[1][Topics().image], strict=True)
+    assert all(np.array_equal(a[2].data, b[2].data) for a, b in images)
 
 
 def test_bad_arguments_are_named(tmp_path: Path) -> None:

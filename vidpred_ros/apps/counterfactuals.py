@@ -25,12 +25,12 @@ import torch
 from tqdm import tqdm
 
 from vidpred_ros.assets import model_path
-from vidpred_ros.data.preprocess import crop_and_resize, to_model_input
-from vidpred_ros.data.vectors import counterfactual, pose_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.infer.pictures import COUNTERFACTUALS, predict_sequences
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
+from vidpred_ros.pictures.counterfactual import COUNTERFACTUALS, predict_sequences
+from vidpred_ros.robot.preprocess import crop_and_resize, to_model_input
+from vidpred_ros.robot.vectors import counterfactual, pose_to_vector
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, map_in_order, simulate_scene
 from vidpred_ros.sim.scene import Frame, PushScene
 from vidpred_ros.train.metrics import QUOTED_STEP, motion_energy, psnr, relative_motion
@@ -78,7 +78,7 @@ def play_counterfactual(scene: PushScene, waypoints: np.ndarray, kind: str, last
 
     Frame t is seen before command t runs, so command t is the action from frame t to t + 1, frame
     ``last`` looks the same under every action set, and the origin of the action sets is the command
-    before it (as in ``data.vectors.counterfactual_origin``). A motion too short is recorded as it is.
+    before it (as in ``robot.vectors.counterfactual_origin``). A motion too short is recorded as it is.
     """
     end = last + horizon + 1  # the last command runs after the last frame is seen: it changes no image
     if len(waypoints) < end:
@@ -131,7 +131,7 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
     for w in windows:
         prediction = predict_sequences(model, w.futures["recorded"], w.states, w.actions, COUNTERFACTUALS,
                                        options.horizon).prediction
-        for kind, frames in zip(COUNTERFACTUALS, prediction.frames.float().clamp(0, 1)):
+        for kind, frames in zip(COUNTERFACTUALS, prediction.frames.float().clamp(0, 1), strict=True):
             predicted[kind].append(frames)
     predicted_frames = {kind: torch.stack(p) for kind, p in predicted.items()}
     copy = last.expand_as(true["recorded"])

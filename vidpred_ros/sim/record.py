@@ -35,8 +35,8 @@ from tqdm import tqdm
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write
-from vidpred_ros.messages import rgb_to_image_fields
 from vidpred_ros.options import check, option
+from vidpred_ros.robot.messages import rgb_to_image_fields
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
 from vidpred_ros.sim.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.scene import JOINT_NAMES, OBJECT_SETS, Frame, PushScene, SceneOptions
@@ -265,7 +265,7 @@ class SimulationOptions:
 
     def __post_init__(self) -> None:
         check(self)
-        self.camera_size  # validates the text
+        _ = self.camera_size  # validates the text
 
     def scene_jobs(self) -> list[SceneJob]:
         """The scenes these options record, in order."""

@@ -263,7 +263,7 @@ class PushScene:
             joint_positions=np.array([state[0] for state in client.getJointStates(self.arm, range(ARM_LINKS))]),
             command_joints=self.command_joints.copy(),
             object_positions=np.array([client.getBasePositionAndOrientation(b)[0] for b in self.object_ids]),
-            visible_pixels={int(b): int(c) for b, c in zip(bodies, counts)})
+            visible_pixels={int(b): int(c) for b, c in zip(bodies, counts, strict=True)})
 
     def retract(self) -> None:
         """Leave the camera's view and let the objects come to rest."""

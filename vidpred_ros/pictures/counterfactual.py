@@ -4,7 +4,7 @@ Ground truth, then the prediction under each action set, then the background
 mask (what the model copies from the previous frame) and the strongest
 transformed-image mask, side by side. Action sets are relative to the last
 commanded pose of the context, because the actions are absolute commanded
-poses (``data.vectors.counterfactual``): ``zero`` holds it, ``scale:1.5`` moves
+poses (``robot.vectors.counterfactual``): ``zero`` holds it, ``scale:1.5`` moves
 1.5 times as far as recorded.
 """
 
@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import to_model_input
-from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write
-from vidpred_ros.infer.viz import tile_rows, to_uint8, write_gif
 from vidpred_ros.model.network import Prediction, Predictor
 from vidpred_ros.options import check, option
+from vidpred_ros.pictures.gif import tile_rows, to_uint8, write_gif
+from vidpred_ros.robot.preprocess import to_model_input
+from vidpred_ros.robot.vectors import counterfactual, counterfactual_origin
 
 #: The paper's counterfactual figure: the recorded actions, no motion, and 1.5 times the motion.
 COUNTERFACTUALS = ("recorded", "zero", "scale:1.5")
@@ -60,7 +60,7 @@ class Picture:
         k, horizon = len(self.context), len(self.rows[0])
         grey = np.full_like(self.context, 128)
         rows = [np.concatenate([grey if "mask" in label else self.context, row])
-                for row, label in zip(self.rows, self.labels)]
+                for row, label in zip(self.rows, self.labels, strict=True)]
         captions = [f"context frame {i + 1} of {k}: the model's input" for i in range(k)]
         captions += [f"predicted step {t + 1} of {horizon}" for t in range(horizon)]
         return rows, captions

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from vidpred_ros.infer.viz import GREEN, LABEL_HEIGHT, RED, tile_rows, write_gif
+from vidpred_ros.pictures.gif import GREEN, LABEL_HEIGHT, RED, tile_rows, write_gif
 
 
 def test_columns_are_labelled_and_every_frame_says_what_it_is() -> None:

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from vidpred_ros.data.preprocess import unit_to_uint8
 from vidpred_ros.fileio import atomic_write
+from vidpred_ros.robot.preprocess import unit_to_uint8
 
 TEXT, PAPER = (0, 0, 0), (255, 255, 255)
 RED, GREEN = (255, 40, 40), (40, 230, 40)
