@@ -147,9 +147,9 @@ def test_training_settings_are_taken_wherever_they_stand(capsys, tmp_path: Path)
     # A list-valued flag (--test) before them took them as folders; now the settings' own check answers.
     assert main(["claims", "--train", str(tmp_path / "a"), "--test", str(tmp_path / "b"), "iterations=0",
                  "val_fraction=0.4"]) == 2
-    assert "training setting iterations must be positive, got 0" in capsys.readouterr().err
+    assert "training setting iterations=0: must be at least 1, got 0" in capsys.readouterr().err
     assert main(["train", "iterations=-3", "--config", "cdna-small-cpu", "--data", str(tmp_path)]) == 2
-    assert "iterations must be positive, got -3" in capsys.readouterr().err
+    assert "iterations=-3: must be at least 1, got -3" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     listed = capsys.readouterr().out

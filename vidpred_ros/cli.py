@@ -19,7 +19,7 @@ from typing import Any, Callable, ClassVar
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import add_flags, from_flags
-from vidpred_ros.threads import wait_passively
+from vidpred_ros.resources import wait_passively
 from vidpred_ros.typed_json import dump
 
 
@@ -78,11 +78,11 @@ class Bench(Verb):
     name = "bench"
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench import BenchOptions
+        from vidpred_ros.bench.rollout import BenchOptions
         add_flags(parser, BenchOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.bench import BenchOptions, run_benchmark
+        from vidpred_ros.bench.rollout import BenchOptions, run_benchmark
         _print(run_benchmark(from_flags(BenchOptions, args)), args.json)
 
 
@@ -228,12 +228,12 @@ class BenchLoader(Verb):
     name = "bench-loader"
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench import LoaderBenchOptions
+        from vidpred_ros.bench.loader import LoaderBenchOptions
         parser.add_argument("dir", type=Path, help="shard folder")
         add_flags(parser, LoaderBenchOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.bench import LoaderBenchOptions, benchmark_loader
+        from vidpred_ros.bench.loader import LoaderBenchOptions, benchmark_loader
         _print(benchmark_loader(args.dir, from_flags(LoaderBenchOptions, args)), args.json)
 
 
@@ -304,7 +304,7 @@ class Predict(Verb):
 
     def arguments(self, parser):
         from vidpred_ros.data.bags import ConversionOptions
-        from vidpred_ros.infer.pictures import PredictOptions
+        from vidpred_ros.pictures.counterfactual import PredictOptions
         parser.add_argument("--checkpoint", type=Path, required=True, help="model to predict with (.safetensors)")
         parser.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
         parser.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
@@ -315,12 +315,12 @@ class Predict(Verb):
     def run(self, args):
         from vidpred_ros.data.bags import ConversionOptions, read_episodes
         from vidpred_ros.data.shards import load_episode
-        from vidpred_ros.infer.pictures import (
+        from vidpred_ros.model.checkpoint import load_model
+        from vidpred_ros.pictures.counterfactual import (
             PredictOptions,
             predict_sequences,
             write_video,
         )
-        from vidpred_ros.model.checkpoint import load_model
 
         options = from_flags(PredictOptions, args)
         model = load_model(args.checkpoint)
@@ -429,13 +429,13 @@ class BenchTrain(Verb):
     takes_settings = True
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench import TrainBenchOptions
+        from vidpred_ros.bench.train import TrainBenchOptions
         parser.add_argument("data", type=Path, help="shard folder")
         add_flags(parser, TrainBenchOptions)
         parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     def run(self, args):
-        from vidpred_ros.apps.bench import TrainBenchOptions, benchmark_training
+        from vidpred_ros.bench.train import TrainBenchOptions, benchmark_training
         _print(benchmark_training(args.data, from_flags(TrainBenchOptions, args), args.overrides,
                                   progress=not args.quiet), True)
 
@@ -446,11 +446,11 @@ class BenchPlan(Verb):
     name = "bench-plan"
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench import PlanBenchOptions
+        from vidpred_ros.bench.plan import PlanBenchOptions
         add_flags(parser, PlanBenchOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.bench import PlanBenchOptions, benchmark_planning
+        from vidpred_ros.bench.plan import PlanBenchOptions, benchmark_planning
         _print(benchmark_planning(from_flags(PlanBenchOptions, args)), True)
 
 
@@ -460,11 +460,11 @@ class BenchBudget(Verb):
     name = "bench-budget"
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench_budget import BudgetBenchOptions
+        from vidpred_ros.bench.budget import BudgetBenchOptions
         add_flags(parser, BudgetBenchOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.bench_budget import BudgetBenchOptions, benchmark_budget
+        from vidpred_ros.bench.budget import BudgetBenchOptions, benchmark_budget
         _print(benchmark_budget(from_flags(BudgetBenchOptions, args)), True)
 
 
@@ -474,11 +474,11 @@ class BenchDevice(Verb):
     name = "bench-device"
 
     def arguments(self, parser):
-        from vidpred_ros.apps.bench import DeviceBenchOptions
+        from vidpred_ros.bench.device import DeviceBenchOptions
         add_flags(parser, DeviceBenchOptions)
 
     def run(self, args):
-        from vidpred_ros.apps.bench import DeviceBenchOptions, benchmark_device
+        from vidpred_ros.bench.device import DeviceBenchOptions, benchmark_device
         _print(benchmark_device(from_flags(DeviceBenchOptions, args)), True)
 
 

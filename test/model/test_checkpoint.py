@@ -46,7 +46,7 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
         load_model(wrong)
     bad_config = tmp_path / "badconfig.safetensors"
     save_file({"w": torch.zeros(1)}, str(bad_config), metadata={CONFIG_KEY: json.dumps({"kind": "vae"})})
-    with pytest.raises(InputError, match="badconfig.safetensors: model config: unknown kind 'vae'"):
+    with pytest.raises(InputError, match=r"badconfig.safetensors: model config: kind must be one of \[.*\], got 'vae'"):
         load_model(bad_config)
 
 
@@ -55,7 +55,7 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
     ({"lstm_sizes": [4096] * 7}, "lstm_sizes must be at most 1024, got 4096"),
     ({"lstm_sizes": [1024] * 7}, r"tensor \S+ has shape \(.*\), the config needs"),
     ({"image_size": 32768}, "image_size must be at most 512, got 32768"),
-    ({"frame_rate_hz": 0}, r"frame_rate_hz must be in \(0, 1000\], got 0.0"),
+    ({"frame_rate_hz": 0}, "frame_rate_hz must be above 0.0, got 0.0"),
     ({"use_state": "yes"}, "model config.use_state must be true or false"),
 ])
 def test_checkpoint_headers_are_checked_before_anything_is_allocated(tmp_path: Path, change: dict,

@@ -237,7 +237,7 @@ def test_bad_rollout_input_names_the_argument() -> None:
     (lambda: ModelConfig.for_name("cdna-nope"), "unknown model name suffix 'nope'"),
     (lambda: ModelConfig.for_name("dna-faithful"), "drop_last_transform"),
     (lambda: ModelConfig(image_size=60), "multiple of 8"),
-    (lambda: ModelConfig(state_dim=3, state_std=(1.0, 0.0, 1.0)), "state_std must be positive"),
+    (lambda: ModelConfig(state_dim=3, state_std=(1.0, 0.0, 1.0)), "state_std must be above 0.0, got 0.0"),
     (lambda: ModelConfig.from_dict({"kind": "cdna", "colour": 1}), "unknown model config field"),
 ])
 def test_bad_config_raises_input_error(call, message) -> None:
@@ -278,8 +278,8 @@ def test_resize_convolution_is_nearest_upsampling_then_a_3x3_convolution() -> No
 @pytest.mark.parametrize("name", ["cdna", "dna", "stp", "cdna-deconv"])
 def test_the_plain_baseline_computes_the_same_rollout(name: str) -> None:
     """``vidpred bench --baseline`` times a straightforward implementation; it must be the same function."""
-    from vidpred_ros.apps.bench import PlainPredictor
     from vidpred_ros.model.network import inference_layout
+    from vidpred_ros.model.plain import PlainPredictor
 
     torch.manual_seed(0)
     config = ModelConfig.for_name(name, "small", lstm_sizes=TINY, image_size=16)

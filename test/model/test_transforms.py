@@ -13,10 +13,10 @@ def loop_convolution(image: np.ndarray, kernel: np.ndarray, y: int, x: int) -> n
     r = kernel.shape[0] // 2
     value = np.zeros(channels)
     for k in range(-r, r + 1):
-        for l in range(-r, r + 1):
-            yy, xx = y - k, x - l
+        for j in range(-r, r + 1):
+            yy, xx = y - k, x - j
             if 0 <= yy < height and 0 <= xx < width:
-                value += kernel[k + r, l + r] * image[:, yy, xx]
+                value += kernel[k + r, j + r] * image[:, yy, xx]
     return value
 
 
@@ -84,11 +84,11 @@ def loop_bilinear(image: np.ndarray, affine: np.ndarray) -> np.ndarray:
             xs_n, ys_n = affine @ np.array([xn, yn, 1.0])
             xs = np.clip((xs_n + 1) * (width - 1) / 2, 0, width - 1)
             ys = np.clip((ys_n + 1) * (height - 1) / 2, 0, height - 1)
-            for l in range(height):
+            for row in range(height):
                 for k in range(width):
-                    weight = max(0.0, 1 - abs(xs - k)) * max(0.0, 1 - abs(ys - l))
+                    weight = max(0.0, 1 - abs(xs - k)) * max(0.0, 1 - abs(ys - row))
                     if weight:
-                        out[:, yt, xt] += weight * image[:, l, k]
+                        out[:, yt, xt] += weight * image[:, row, k]
     return out
 
 

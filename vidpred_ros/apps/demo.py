@@ -21,9 +21,9 @@ from vidpred_ros.data.bags import ConversionOptions
 from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.shards import load_episode
 from vidpred_ros.fileio import atomic_write_text
-from vidpred_ros.infer.pictures import COUNTERFACTUALS, predict_sequences, write_video
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
+from vidpred_ros.pictures.counterfactual import COUNTERFACTUALS, predict_sequences, write_video
 from vidpred_ros.train.evaluate import (
     EvalOptions,
     evaluate,

@@ -33,24 +33,24 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 from vidpred_ros import assets
-from vidpred_ros.data.robot import RobotMapping
-from vidpred_ros.data.tracks import Window
-from vidpred_ros.data.vectors import pose_to_vector
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write_text
-from vidpred_ros.infer.viz import GREEN, RED, tile_rows, write_gif
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
+from vidpred_ros.pictures.gif import GREEN, RED, tile_rows, write_gif
 from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
+from vidpred_ros.robot.mapping import RobotMapping
+from vidpred_ros.robot.tracks import Window
+from vidpred_ros.robot.vectors import pose_to_vector
 from vidpred_ros.serve.context import Context, ContextBuffer
 from vidpred_ros.serve.core import (
     PredictorCore,
     PredictRequest,
     RuntimeOptions,
     ServeOptions,
-    camera_goal,
 )
 from vidpred_ros.serve.costs import Goal
+from vidpred_ros.serve.goals import camera_goal
 from vidpred_ros.sim.scene import OBJECT_SETS, Frame
 from vidpred_ros.sim.task import (
     WORKSPACE_HIGH,
@@ -257,34 +257,3 @@ def plan_demo_table(summary: dict[str, Any]) -> str:
         lines.append(f"{policy:10s} {row['success_rate']:8.0%} {row['mean_initial_distance_m'] * 100:9.1f} "
                      f"{row['mean_final_distance_m'] * 100:9.1f} {plan}")
     return "\n".join(lines)
-
-
-@dataclass
-class PlanningScene:
-    """The planner's view of the first pushing task, for the benchmarks: moves, the commanded pose, the
-    goal (model pixels), a live context and a scorer through the core."""
-
-    moves: PlanarMoves
-    commanded: np.ndarray
-    goal: Goal
-    context: Context
-    score: ScoreFunction
-
-
-def planning_scene(core: PredictorCore) -> PlanningScene:
-    """The first pushing task observed for a context, as bench-plan and bench-budget plan on it."""
-    config = core.config
-    loop = ClosedLoop(core, PlanDemoOptions())
-    task = first_usable_task(PlanDemoOptions().seed)
-    try:
-        buffer = new_buffer(core, loop.period_ns)
-        commanded = pose_to_vector(task.command_position, task.command_orientation)
-        for _ in range(config.context_frames):
-            _, stamp = observe_into(task, buffer)
-            command_into(task, buffer, stamp, task.command_position)
-            task.step(task.command_position)
-        context = buffer.context(stamp, max_age_ns=10**9)
-        goal = task_goal(task, config.image_size)
-    finally:
-        task.close()
-    return PlanningScene(loop.moves, commanded, goal, context, scorer(core, context, goal))

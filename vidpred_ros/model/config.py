@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from vidpred_ros import typed_json
@@ -45,10 +45,8 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
 #: or 4 taps by parity and print a checkerboard into the 1x1 mask heads).
 UPSAMPLING = ("resize", "transposed")
 
-#: Upper bounds of the integer settings: a checkpoint header or config asking for more is refused before
-#: anything is allocated (an image of 32768 pixels a side would ask for hundreds of GB).
-LIMITS = {"image_size": 512, "image_channels": 4, "state_dim": 256, "action_dim": 256, "num_transforms": 64,
-          "kernel_size": 15, "stp_hidden": 4096, "context_frames": 32}
+#: The widest ConvLSTM: the integer settings have upper bounds, so a checkpoint header or config asking for
+#: more is refused before anything is allocated (an image of 32768 pixels a side would ask for hundreds of GB).
 MAX_WIDTH = 1024
 #: A model config is a flat object of a few dozen fields: a header far larger is not one.
 MAX_CONFIG_BYTES = 64 * 1024
@@ -58,83 +56,65 @@ ADDED_FIELDS = {"upsample": "transposed", "background_init": None}
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Architecture and input conventions of one model.
+    """Architecture and input conventions of one model, each setting checked where it is declared.
 
     ``state_mean``/``state_std`` and ``action_mean``/``action_std`` normalise the
     robot vectors inside the model, so callers always pass physical units.
     """
 
-    kind: str = "cdna"
-    preset: str = "paper"
-    image_size: int = 64
-    image_channels: int = 3
-    state_dim: int = 5
-    action_dim: int = 5
-    context_frames: int = 2
-    lstm_sizes: tuple[int, ...] = PRESETS["paper"]
-    num_transforms: int = 10
-    kernel_size: int = 5
-    stp_hidden: int = 100
-    use_state: bool = True
-    skips: bool = True
-    #: Composite a generated image too. The paper says all models may; the
-    #: original DNA code had none, so DNA defaults to False (see ``for_name``).
-    generate_pixels: bool = True
-    #: The 2016 code zipped 11 candidate images with 10 masks and silently
-    #: dropped the last transform ("faithful"); False uses all ("fixed").
-    drop_last_transform: bool = False
-    upsample: str = "resize"
-    #: The background mask's initial weight (the mask head's bias); None: a zero bias, the 2016 code's
-    #: uniform start. Copying a static pixel through the background or through an identity kernel gives
-    #: the same image, so training hardly moves the split between the two from where it starts.
-    background_init: float | None = 0.9
-    frame_rate_hz: float = 10.0
-    state_mean: tuple[float, ...] = field(default=())
-    state_std: tuple[float, ...] = field(default=())
-    action_mean: tuple[float, ...] = field(default=())
-    action_std: tuple[float, ...] = field(default=())
-    #: The vector layouts the model was trained on (``data.vectors``); empty where unknown. A node
-    #: refuses a robot mapping whose layout differs.
-    state_names: tuple[str, ...] = field(default=())
-    action_names: tuple[str, ...] = field(default=())
+    kind: str = option("cdna", "the pixel-advection models cdna, dna, stp; the ablations raw, diff; the copy "
+                               "baseline", choices=KINDS)
+    preset: str = option("paper", "the layer widths' name (lstm_sizes holds them)")
+    image_size: int = option(64, "side of the square images, a multiple of 8 (three stride-2 stages)", low=8,
+                             high=512)
+    image_channels: int = option(3, "colour channels", low=1, high=4)
+    state_dim: int = option(5, "robot state vector length", low=1, high=256)
+    action_dim: int = option(5, "action vector length", low=1, high=256)
+    context_frames: int = option(2, "ground-truth frames before the first prediction", low=1, high=32)
+    lstm_sizes: tuple[int, ...] = option(PRESETS["paper"], "ConvLSTM widths hidden1..hidden7", low=1,
+                                         high=MAX_WIDTH, length=7)
+    num_transforms: int = option(10, "CDNA kernels or STP transformers", low=1, high=64)
+    kernel_size: int = option(5, "CDNA and DNA kernel side, odd", low=1, high=15)
+    stp_hidden: int = option(100, "STP's hidden layer width", low=1, high=4096)
+    use_state: bool = option(True, "feed the state and action to the trunk (False: the no-action ablation)")
+    skips: bool = option(True, "the skip connections into hidden6 and hidden7")
+    #: The paper says all models may; the original DNA code had none, so DNA defaults to False (``for_name``).
+    generate_pixels: bool = option(True, "composite a generated image too")
+    #: The 2016 code zipped 11 candidate images with 10 masks and silently dropped the last transform.
+    drop_last_transform: bool = option(False, "drop the last transform, as the 2016 code did (\"faithful\")")
+    upsample: str = option("resize", "how the decoder doubles its resolution", choices=UPSAMPLING)
+    #: Copying a static pixel through the background or through an identity kernel gives the same image, so
+    #: training hardly moves the split between the two from where it starts.
+    background_init: float | None = option(0.9, "the background mask's initial weight (the mask head's bias), "
+                                                "in (0, 1); None: a zero bias, the 2016 code's uniform start",
+                                           above=0.0)
+    frame_rate_hz: float = option(10.0, "the training data's frame rate", above=0.0, high=1000.0)
+    state_mean: tuple[float, ...] = option((), "the training data's state mean (physical units); empty: zeros")
+    state_std: tuple[float, ...] = option((), "its standard deviation, positive; empty: ones", above=0.0)
+    action_mean: tuple[float, ...] = option((), "the training data's action mean; empty: zeros")
+    action_std: tuple[float, ...] = option((), "its standard deviation, positive; empty: ones", above=0.0)
+    #: A node refuses a robot mapping whose layout differs.
+    state_names: tuple[str, ...] = option((), "the state vector's layout the model was trained on; empty: unknown")
+    action_names: tuple[str, ...] = option((), "the action vector's layout; empty: unknown")
 
     def __post_init__(self) -> None:
-        _check_choice("kind", self.kind, KINDS)
-        for name, high in LIMITS.items():
-            _check_positive_int(name, getattr(self, name), high)
+        check(self)
         if self.image_size % 8:
             raise InputError(f"image_size must be a multiple of 8 (three stride-2 stages), got {self.image_size}")
         if self.kernel_size % 2 == 0:
             raise InputError(f"kernel_size must be odd, got {self.kernel_size}")
-        sizes = self.lstm_sizes
-        if not isinstance(sizes, (tuple, list)) or len(sizes) != 7:
-            raise InputError(f"lstm_sizes must be 7 positive widths, got {sizes!r:.60}")
-        for width in sizes:
-            _check_positive_int("lstm_sizes", width, MAX_WIDTH)
-        object.__setattr__(self, "lstm_sizes", tuple(int(s) for s in sizes))
-        if isinstance(self.frame_rate_hz, bool) or not isinstance(self.frame_rate_hz, (int, float)) or \
-                not 0 < self.frame_rate_hz <= 1000:
-            raise InputError(f"frame_rate_hz must be in (0, 1000], got {self.frame_rate_hz!r}")
-        for name in ("use_state", "skips", "generate_pixels", "drop_last_transform"):
-            if not isinstance(getattr(self, name), bool):
-                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r:.40}")
         for prefix, dim in (("state", self.state_dim), ("action", self.action_dim)):
-            mean = tuple(float(v) for v in getattr(self, f"{prefix}_mean") or (0.0,) * dim)
-            std = tuple(float(v) for v in getattr(self, f"{prefix}_std") or (1.0,) * dim)
+            mean = getattr(self, f"{prefix}_mean") or (0.0,) * dim
+            std = getattr(self, f"{prefix}_std") or (1.0,) * dim
             if len(mean) != dim or len(std) != dim:
                 raise InputError(f"{prefix}_mean/{prefix}_std must have {prefix}_dim={dim} entries, "
                                  f"got {len(mean)} and {len(std)}")
-            if any(not s > 0 for s in std):
-                raise InputError(f"{prefix}_std must be positive, got {std}")
             object.__setattr__(self, f"{prefix}_mean", mean)
             object.__setattr__(self, f"{prefix}_std", std)
-        for prefix, dim in (("state", self.state_dim), ("action", self.action_dim)):
-            names = tuple(str(n) for n in getattr(self, f"{prefix}_names"))
+            names = getattr(self, f"{prefix}_names")
             if names and len(names) != dim:
                 raise InputError(f"{prefix}_names must have {prefix}_dim={dim} entries, got {list(names)}")
-            object.__setattr__(self, f"{prefix}_names", names)
-        _check_choice("upsample", self.upsample, UPSAMPLING)
-        if self.background_init is not None and not 0.0 < self.background_init < 1.0:
+        if self.background_init is not None and not self.background_init < 1.0:
             raise InputError(f"background_init must be in (0, 1) or None, got {self.background_init!r}")
         if self.drop_last_transform and self.kind not in ("cdna", "stp"):
             raise InputError(f"drop_last_transform ('faithful') applies to cdna and stp, not kind={self.kind!r}")
@@ -143,8 +123,9 @@ class ModelConfig:
     def for_name(cls, name: str, preset: str = "paper", **overrides: Any) -> "ModelConfig":
         """Build the config of a named model, e.g. ``cdna``, ``dna-noaction``, ``stp-faithful``."""
         kind, *suffixes = name.lower().split("-")
-        _check_choice("model", kind, KINDS)
-        _check_choice("preset", preset, tuple(PRESETS))
+        for what, value, choices in (("model", kind, KINDS), ("preset", preset, tuple(PRESETS))):
+            if value not in choices:
+                raise InputError(f"unknown {what} {value!r}; choose from {list(choices)}")
         options: dict[str, Any] = {"kind": kind, "preset": preset, "lstm_sizes": PRESETS[preset],
                                    "generate_pixels": kind != "dna"}
         for suffix in suffixes:
@@ -212,15 +193,3 @@ class ModelChoice:
 
     def config(self, **overrides: Any) -> ModelConfig:
         return ModelConfig.for_name(self.model, self.preset, **overrides)
-
-
-def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise InputError(f"unknown {name} {value!r}; choose from {list(choices)}")
-
-
-def _check_positive_int(name: str, value: Any, high: int | None = None) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise InputError(f"{name} must be a positive integer, got {value!r:.60}")
-    if high is not None and value > high:
-        raise InputError(f"{name} must be at most {high}, got {value}")

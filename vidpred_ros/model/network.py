@@ -14,6 +14,7 @@ baseline, and the two ways of unrolling them in time:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,12 @@ class Predictor(nn.Module):
         self.register_buffer("action_mean", torch.tensor(config.action_mean), persistent=False)
         self.register_buffer("action_std", torch.tensor(config.action_std), persistent=False)
 
+    def compile_steps(self, enabled: bool = True) -> bool:
+        """Run each time step through ``torch.compile`` (weights frozen, so oneDNN gets them prepacked), or
+        eagerly again; False where the model has no step to compile. The first call of each batch shape
+        compiles (a minute or more)."""
+        return False
+
     def forward(self, frames: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
                 num_ground_truth: int | None = None, generator: torch.Generator | None = None,
                 return_masks: bool = False, return_transforms: bool = False) -> Prediction:
@@ -148,13 +155,16 @@ class Predictor(nn.Module):
 
     @torch.no_grad()
     def imagine(self, context: tuple, actions: torch.Tensor, return_masks: bool = True,
-                return_transforms: bool = True, pixel_maps: torch.Tensor | None = None) -> Prediction:
+                return_transforms: bool = True, pixel_maps: torch.Tensor | None = None,
+                after_step: Callable[[int], None] | None = None) -> Prediction:
         """N candidate futures (N, T, A) from an ``encode_context`` result; never changes it.
 
         ``pixel_maps`` (D, H, W): non-negative maps over the last context frame
         (e.g. one-hot at designated pixels), pushed through every step's masks and
         transforms like the image, with no mass for the generated-pixel channel
         (docs/planning.md); returned as ``pixel_maps`` (N, T, D, H, W).
+        ``after_step(t)`` runs after each predicted step; whatever it raises ends
+        the rollout there (a caller's deadline, a node that is stopping).
         """
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if actions.shape[0] == 0 or actions.shape[1] == 0:
@@ -162,7 +172,8 @@ class Predictor(nn.Module):
         _check_finite("actions", actions)
         if pixel_maps is not None:
             self._check_pixel_maps(pixel_maps)
-        return self._imagine(context, self._norm_action(actions), return_masks, return_transforms, pixel_maps)
+        return self._imagine(context, self._norm_action(actions), return_masks, return_transforms, pixel_maps,
+                             after_step or (lambda t: None))
 
     # -- normalisation of the robot vectors ---------------------------------------------------
     def _norm_state(self, state: torch.Tensor) -> torch.Tensor:
@@ -223,8 +234,56 @@ class Predictor(nn.Module):
         """Run the shared context once; returns what ``_imagine`` continues from."""
         raise NotImplementedError
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
+                 after_step: Callable[[int], None]) -> Prediction:
         raise NotImplementedError
+
+
+def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) -> tuple[int, int, int]:
+    """The trunk's and heads' layers of ``config`` as attributes of ``module``, with ``cell(in_channels,
+    channels)`` as the ConvLSTM: the one layer plan of the model and of the plain reference network
+    (``model/plain.py``), whose parameter names are the same. Returns (generated image channels,
+    transformed images, masks)."""
+    s, kernel = config.lstm_sizes, config.kernel_size
+    m = module
+    m.enc0 = nn.Conv2d(config.image_channels, s[0], 5, stride=2, padding=2, bias=False)
+    m.enc0_norm = layer_norm(s[0])
+    m.lstm1, m.norm1 = cell(s[0], s[0]), layer_norm(s[0])
+    m.lstm2, m.norm2 = cell(s[0], s[1]), layer_norm(s[1])
+    m.enc1 = nn.Conv2d(s[1], s[1], 3, stride=2, padding=1)
+    m.lstm3, m.norm3 = cell(s[1], s[2]), layer_norm(s[2])
+    m.lstm4, m.norm4 = cell(s[2], s[3]), layer_norm(s[3])
+    m.enc2 = nn.Conv2d(s[3], s[3], 3, stride=2, padding=1)
+    robot_channels = config.state_dim + config.action_dim if config.use_state else 0
+    m.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
+    m.lstm5, m.norm5 = cell(s[3], s[4]), layer_norm(s[4])
+    m.enc4 = upsample(s[4], config.upsample)
+    m.lstm6, m.norm6 = cell(s[4], s[5]), layer_norm(s[5])
+    c6 = s[5] + (s[1] if config.skips else 0)
+    m.enc5 = upsample(c6, config.upsample)
+    m.lstm7, m.norm7 = cell(c6, s[6]), layer_norm(s[6])
+    c7 = s[6] + (s[0] if config.skips else 0)
+    # Linear (no ReLU, which the 2016 code left on these three) so the generated image can be dark.
+    m.enc6 = upsample(c7, config.upsample, bias=False)
+    m.enc6_norm = layer_norm(c7)
+
+    generated = config.image_channels if (config.generate_pixels or not config.is_advection) else 0
+    dna_channels = kernel * kernel if config.kind == "dna" else 0
+    m.enc7 = nn.Conv2d(c7, generated + dna_channels, 1) if generated + dna_channels else None
+    m.state_pred = nn.Linear(config.state_dim + config.action_dim, config.state_dim)
+
+    flat = s[4] * (config.image_size // 8) ** 2
+    transformed = {"cdna": config.num_transforms, "stp": config.num_transforms, "dna": 1}.get(config.kind, 0)
+    if config.kind == "cdna":
+        m.cdna_kernels = nn.Linear(flat, config.num_transforms * kernel * kernel)
+    if config.kind == "stp":
+        m.stp_hidden = nn.Linear(flat, config.stp_hidden)
+        m.stp_affine = nn.Linear(config.stp_hidden, config.num_transforms * 6)
+    masks = 0
+    if config.is_advection:
+        masks = 1 + (1 if generated else 0) + transformed - (1 if config.drop_last_transform else 0)
+        m.mask_logits = nn.Conv2d(c7, masks, 1)
+    return generated, transformed, masks
 
 
 class VideoPredictor(Predictor):
@@ -234,50 +293,7 @@ class VideoPredictor(Predictor):
         super().__init__(config)
         if config.kind not in ("cdna", "dna", "stp", "raw", "diff"):
             raise InputError(f"VideoPredictor cannot build kind={config.kind!r}")
-        s = config.lstm_sizes
-        k = config.kernel_size
-        self.enc0 = nn.Conv2d(config.image_channels, s[0], 5, stride=2, padding=2, bias=False)
-        self.enc0_norm = layer_norm(s[0])
-        self.lstm1, self.norm1 = ConvLSTMCell(s[0], s[0]), layer_norm(s[0])
-        self.lstm2, self.norm2 = ConvLSTMCell(s[0], s[1]), layer_norm(s[1])
-        self.enc1 = nn.Conv2d(s[1], s[1], 3, stride=2, padding=1)
-        self.lstm3, self.norm3 = ConvLSTMCell(s[1], s[2]), layer_norm(s[2])
-        self.lstm4, self.norm4 = ConvLSTMCell(s[2], s[3]), layer_norm(s[3])
-        self.enc2 = nn.Conv2d(s[3], s[3], 3, stride=2, padding=1)
-        robot_channels = config.state_dim + config.action_dim if config.use_state else 0
-        self.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
-        self.lstm5, self.norm5 = ConvLSTMCell(s[3], s[4]), layer_norm(s[4])
-        self.enc4 = upsample(s[4], config.upsample)
-        self.lstm6, self.norm6 = ConvLSTMCell(s[4], s[5]), layer_norm(s[5])
-        c6 = s[5] + (s[1] if config.skips else 0)
-        self.enc5 = upsample(c6, config.upsample)
-        self.lstm7, self.norm7 = ConvLSTMCell(c6, s[6]), layer_norm(s[6])
-        c7 = s[6] + (s[0] if config.skips else 0)
-        # The 2016 release left a ReLU on enc6, enc7 and the mask logits, so the
-        # generated image could never be dark; here they are linear.
-        self.enc6 = upsample(c7, config.upsample, bias=False)
-        self.enc6_norm = layer_norm(c7)
-
-        generated = config.image_channels if (config.generate_pixels or not config.is_advection) else 0
-        self.generated_channels = generated
-        dna_channels = k * k if config.kind == "dna" else 0
-        self.enc7 = nn.Conv2d(c7, generated + dna_channels, 1) if generated + dna_channels else None
-        self.state_pred = nn.Linear(config.state_dim + config.action_dim, config.state_dim)
-
-        flat = s[4] * (config.image_size // 8) ** 2
-        self.num_transformed = {"cdna": config.num_transforms, "stp": config.num_transforms,
-                                "dna": 1}.get(config.kind, 0)
-        if config.kind == "cdna":
-            self.cdna_kernels = nn.Linear(flat, config.num_transforms * k * k)
-        if config.kind == "stp":
-            self.stp_hidden = nn.Linear(flat, config.stp_hidden)
-            self.stp_affine = nn.Linear(config.stp_hidden, config.num_transforms * 6)
-        if config.is_advection:
-            components = 1 + (1 if generated else 0) + self.num_transformed
-            self.num_masks = components - (1 if config.drop_last_transform else 0)
-            self.mask_logits = nn.Conv2d(c7, self.num_masks, 1)
-        else:
-            self.num_masks = 0
+        self.generated_channels, self.num_transformed, self.num_masks = add_layers(self, config, ConvLSTMCell)
         init_xavier(self)
         if config.is_advection and config.background_init is not None:
             # Start with the background mask at background_init, the other masks sharing the rest.
@@ -289,6 +305,16 @@ class VideoPredictor(Predictor):
             nn.init.zeros_(self.stp_affine.weight)
             with torch.no_grad():
                 self.stp_affine.bias.copy_(torch.tensor(IDENTITY_AFFINE).repeat(config.num_transforms))
+
+    def compile_steps(self, enabled: bool = True) -> bool:
+        if enabled and "_step" not in self.__dict__:
+            import torch._inductor.config as inductor
+
+            inductor.freezing = True  # constant weights
+            self._step = torch.compile(self._step, dynamic=False)
+        elif not enabled:
+            self.__dict__.pop("_step", None)  # the class's eager method again
+        return True
 
     # -- one time step, split where the actions enter ------------------------------------------
     def _encode(self, image: torch.Tensor, lstm: list[LSTMState | None]) -> tuple[torch.Tensor, ...]:
@@ -403,7 +429,8 @@ class VideoPredictor(Predictor):
             state = self._step(frames[i:i + 1], state, context_actions[i:i + 1], lstm).state
         return lstm, state, frames[-1:]
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
+                 after_step: Callable[[int], None]) -> Prediction:
         lstm, state, image = context
         lstm = list(lstm)  # each chunk expands its own copy; the context tensors are never changed
         track = pixel_maps is not None
@@ -416,6 +443,7 @@ class VideoPredictor(Predictor):
             step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms, maps)
             image, state, maps = step.image, step.state, step.maps
             steps.append(step)
+            after_step(t)
         return self._stack(steps)
 
     def _stack(self, steps: list[_Step]) -> Prediction:
@@ -443,7 +471,8 @@ class CopyLastFrame(Predictor):
     def _warm_up(self, frames, state, context_actions) -> tuple:
         return frames[-1], state
 
-    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps) -> Prediction:
+    def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
+                 after_step: Callable[[int], None]) -> Prediction:
         frame, state = context
         count, horizon = actions.shape[:2]
         predicted = frame[None, None].expand(count, horizon, *frame.shape)
@@ -451,16 +480,6 @@ class CopyLastFrame(Predictor):
         maps = None if pixel_maps is None else pixel_maps.to(frame.dtype)[None, None].expand(
             count, horizon, *pixel_maps.shape)
         return Prediction(frames=predicted, states=states, pixel_maps=maps)
-
-
-def native_bf16(device: torch.device) -> bool:
-    """Whether bf16 matrix work is fast here: any CUDA GPU, or a CPU with AMX or AVX-512 BF16, where
-    bf16 autocast trains the small preset 1.75x faster (oneDNN's bf16 convolutions)."""
-    if device.type == "cuda":
-        return True
-    cpu = getattr(torch, "cpu", None)
-    return device.type == "cpu" and any(getattr(cpu, probe, lambda: False)()
-                                        for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
 
 
 def inference_layout(model: Predictor, device: torch.device, precision: str = "fp32") -> Predictor:

@@ -22,10 +22,13 @@ import numpy as np
 import torch
 
 from vidpred_ros import assets
-from vidpred_ros.cpu_load import CPUHogs, cores
+from vidpred_ros.bench.plan import planning_scene
+from vidpred_ros.bench.timing import machine
+from vidpred_ros.cpu_load import CPUHogs
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.options import check, option
+from vidpred_ros.resources import cores
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, RuntimeOptions, ServeOptions
 
 #: Requests after a change of load that the settled figures leave out.
@@ -51,8 +54,6 @@ class BudgetBenchOptions(RuntimeOptions):
 
 
 def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
-    from vidpred_ros.apps.bench import machine
-    from vidpred_ros.apps.plan_demo import planning_scene
 
     o = options
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}

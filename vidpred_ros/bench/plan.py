@@ -1,0 +1,131 @@
+"""`vidpred bench-plan`: seconds per CEM replanning step, every candidate scored like the node's service."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from vidpred_ros import assets
+from vidpred_ros.apps.plan_demo import (
+    ClosedLoop,
+    PlanDemoOptions,
+    command_into,
+    new_buffer,
+    observe_into,
+    scorer,
+    task_goal,
+)
+from vidpred_ros.bench.timing import machine
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.model.config import PRESETS, ModelChoice
+from vidpred_ros.model.network import build_model
+from vidpred_ros.options import option
+from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
+from vidpred_ros.robot.vectors import pose_to_vector
+from vidpred_ros.serve.context import Context
+from vidpred_ros.serve.core import PredictorCore, PredictRequest, RuntimeOptions, ServeOptions
+from vidpred_ros.serve.costs import Goal
+from vidpred_ros.sim.task import first_usable_task
+from vidpred_ros.typed_json import dump
+
+
+@dataclass(frozen=True)
+class PlanBenchOptions(RuntimeOptions):
+    checkpoint: str | None = option(None, "model (default: the shipped one)")
+    model: str = option("cdna", "with --preset: time fresh weights of this model")
+    preset: str | None = option(None, "time a fresh model of this preset instead of a checkpoint",
+                                choices=tuple(sorted(PRESETS)))
+    samples: tuple[int, ...] = option((100, 200, 400), "CEM samples per iteration, comma-separated", low=1)
+    plans: tuple[str, ...] = option(("4x2", "5x3"), "distinct actions x action repeat, comma-separated")
+    iterations: int = option(3, "CEM iterations", low=1)
+    repeats: int = option(3, "timed replans per setting (the median is reported)", low=1)
+
+    def plan_shapes(self) -> list[tuple[int, int]]:
+        try:
+            shapes = [tuple(int(v) for v in text.split("x")) for text in self.plans]
+        except ValueError:
+            shapes = []
+        if not shapes or any(len(s) != 2 or min(s) < 1 for s in shapes):
+            raise InputError(f"plans must look like 4x2,5x3 (distinct actions x repeat), got {list(self.plans)}")
+        return shapes
+
+
+def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
+    """Seconds per replanning step (CEM iterations x samples x horizon, designated-pixel cost).
+
+    The context is a real one: two frames of the first pushing task, through the
+    node's context buffer. A preset other than the shipped checkpoint's is timed
+    with fresh weights: speed does not need training.
+    """
+
+    o = options
+    shapes = o.plan_shapes()
+    model = build_model(ModelChoice(o.model, o.preset).config()) if o.preset else \
+        load_model(assets.model_path(o.checkpoint))
+    config = model.config
+    runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
+    core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8, max_request_seconds=1e9))
+    core.warm_up()
+    scene = planning_scene(core)
+    moves, commanded, score, context = scene.moves, scene.commanded, scene.score, scene.context
+    rows = []
+    for count in o.samples:
+        for distinct, repeat in shapes:
+            planner = PlannerOptions(samples=count, iterations=o.iterations, elites=min(10, count),
+                                     distinct_actions=distinct, action_repeat=repeat, execute_steps=1)
+            mpc = VisualMPC(moves, planner)
+            horizon = distinct * repeat
+            # The reference, timed in turn with the planner: the bare rollout of the same N x T, no scoring.
+            bare = PredictRequest(np.tile(np.float32(config.action_mean), count * horizon), count, horizon,
+                                  return_frames=False)
+            mpc.plan(commanded, score)  # warm-up at this batch size
+            core.predict(context, bare)
+            plans, rollouts = [], []
+            for _ in range(o.repeats):
+                plans.append(mpc.plan(commanded, score).seconds)
+                rollouts.append(core.predict(context, bare).model_seconds)
+            seconds, rollout = float(np.median(plans)), float(np.median(rollouts))
+            frames = count * o.iterations * horizon
+            rows.append({"samples": count, "iterations": o.iterations, "distinct_actions": distinct,
+                         "action_repeat": repeat, "horizon": horizon, "seconds_per_replan": seconds,
+                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds,
+                         "bare_rollout_frames_per_s": count * horizon / rollout,
+                         "fraction_of_bare_rollout": (frames / seconds) / (count * horizon / rollout)})
+    return {"model": f"{config.name}/{config.preset}", "threads": torch.get_num_threads(), **dump(runtime),
+            "precision_used": core.precision, "compiled": core.compiled, **machine(), "results": rows}
+
+
+@dataclass
+class PlanningScene:
+    """The planner's view of the first pushing task, for the benchmarks: moves, the commanded pose, the
+    goal (model pixels), a live context and a scorer through the core."""
+
+    moves: PlanarMoves
+    commanded: np.ndarray
+    goal: Goal
+    context: Context
+    score: ScoreFunction
+
+
+def planning_scene(core: PredictorCore) -> PlanningScene:
+    """The first pushing task observed for a context, as bench-plan and bench-budget plan on it."""
+    config = core.config
+    loop = ClosedLoop(core, PlanDemoOptions())
+    task = first_usable_task(PlanDemoOptions().seed)
+    try:
+        buffer = new_buffer(core, loop.period_ns)
+        commanded = pose_to_vector(task.command_position, task.command_orientation)
+        for _ in range(config.context_frames):
+            _, stamp = observe_into(task, buffer)
+            command_into(task, buffer, stamp, task.command_position)
+            task.step(task.command_position)
+        context = buffer.context(stamp, max_age_ns=10**9)
+        goal = task_goal(task, config.image_size)
+    finally:
+        task.close()
+    return PlanningScene(loop.moves, commanded, goal, context, scorer(core, context, goal))
