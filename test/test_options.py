@@ -10,16 +10,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vidpred_ros.apps.bench import BenchOptions, LoaderBenchOptions, PlanBenchOptions
 from vidpred_ros.apps.demo import DemoOptions
 from vidpred_ros.apps.plan_demo import PlanDemoOptions
 from vidpred_ros.assets import CONFIG
+from vidpred_ros.bench.loader import LoaderBenchOptions
+from vidpred_ros.bench.plan import PlanBenchOptions
+from vidpred_ros.bench.rollout import BenchOptions
 from vidpred_ros.cli import build_parser
 from vidpred_ros.data.bags import ConversionOptions
 from vidpred_ros.data.convert import BatchOptions
 from vidpred_ros.errors import InputError
-from vidpred_ros.infer.pictures import PredictOptions
 from vidpred_ros.options import add_flags, check, flag_name, from_flags, option, settings
+from vidpred_ros.pictures.counterfactual import PredictOptions
 from vidpred_ros.plan.mpc import ControlOptions, PlannerOptions
 from vidpred_ros.serve.core import RuntimeOptions, ServeOptions
 from vidpred_ros.sim.record import SimulationOptions
@@ -144,7 +146,7 @@ def test_the_predictor_service_name_is_the_node_name_and_its_private_service() -
 
 
 def test_the_simulator_mapping_uses_the_package_topic_names() -> None:
-    from vidpred_ros.data.robot import RobotMapping
+    from vidpred_ros.robot.mapping import RobotMapping
     sim, topics = RobotMapping.load("sim"), Topics()
     assert (sim.camera.topic, sim.state.topic, sim.action.topic, sim.events) == (
         topics.image, topics.pose, topics.command, topics.events)

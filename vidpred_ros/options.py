@@ -4,6 +4,7 @@ A setting is a dataclass field made with ``option``: its default, a help text,
 and its bounds or choices. From that one declaration
 
 * ``check`` validates an instance (each options class calls it in ``__post_init__``),
+* ``from_mapping`` builds one from loose values (YAML, key=value words), naming the setting,
 * ``add_flags`` / ``from_flags`` give the ``vidpred`` verbs their flags, whose
   defaults are the dataclass's (an unset flag is simply not passed),
 * the ROS layer declares node parameters with the same names, descriptions
@@ -81,13 +82,41 @@ def _check_value(name: str, value: Any, kind: type, meta: dict[str, Any]) -> Any
     return tuple(checked) if typing.get_origin(kind) is tuple else checked[0]
 
 
+def _optional(kind: type) -> bool:
+    return (typing.get_origin(kind) is typing.Union or type(kind).__name__ == "UnionType") and \
+        type(None) in typing.get_args(kind)
+
+
 def check(instance: Any) -> None:
     """Validate every option of a (frozen) dataclass instance; normalises ints to floats and lists to tuples."""
     for f, kind in settings(type(instance)):
         value = getattr(instance, f.name)
-        if value is None and f.default is None:
+        if value is None and (f.default is None or _optional(kind)):
             continue
         object.__setattr__(instance, f.name, _check_value(f.name, value, kind, dict(f.metadata)))
+
+
+def from_mapping(cls: type, values: dict[str, Any], what: str) -> Any:
+    """An instance of ``cls`` from loose values (a YAML mapping, parsed key=value words): unknown names and
+    values of the wrong type are refused as "``what`` NAME=VALUE ...", then the class checks itself."""
+    fields = {f.name: kind for f, kind in settings(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise InputError(f"unknown {what}(s) {unknown}; known: {sorted(fields)}")
+    values = dict(values)
+    for name, value in values.items():  # YAML reads 1e-3 (no dot) as a string
+        if _scalar_type(fields[name]) is float and isinstance(value, str):
+            try:
+                values[name] = float(value)
+            except ValueError:
+                pass
+    try:
+        return cls(**values)
+    except InputError as error:
+        name = next((n for n in values if str(error).startswith(f"{n} ")), None)
+        if name is None:
+            raise InputError(f"{what}: {error}") from None
+        raise InputError(f"{what} {name}={values[name]!r}: {str(error)[len(name) + 1:]}") from None
 
 
 def _parser(kind: type, scalar: type):

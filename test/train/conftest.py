@@ -4,10 +4,10 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
-from conftest import write_bag  # noqa: E402,F401  (the bag factory of the data tests)
+from conftest import write_bag  # noqa: F401  (the bag factory of the data tests)
 
-from vidpred_ros.data.bags import ConversionOptions  # noqa: E402
-from vidpred_ros.data.convert import convert_all  # noqa: E402
+from vidpred_ros.data.bags import ConversionOptions
+from vidpred_ros.data.convert import convert_all
 
 
 @pytest.fixture

@@ -24,7 +24,7 @@ BASE = {"model": "cdna", "preset": "small", "iterations": 4, "batch_size": 4, "v
 
 
 def config(tmp_path: Path, shards: Path, **overrides) -> TrainConfig:
-    return TrainConfig.from_dict({**BASE, "data": str(shards), "out": str(tmp_path / "run"), **overrides})
+    return TrainConfig(**{**BASE, "data": str(shards), "out": str(tmp_path / "run"), **overrides})
 
 
 def test_config_from_yaml_and_overrides(tmp_path: Path) -> None:
@@ -34,8 +34,11 @@ def test_config_from_yaml_and_overrides(tmp_path: Path) -> None:
     assert (loaded.model, loaded.batch_size, loaded.lr, loaded.bf16, loaded.schedule_k) == ("dna", 8, 5e-4, False, 900)
     with pytest.raises(InputError, match=r"unknown training setting\(s\) \['colour'\]"):
         TrainConfig.load(path, ["colour=1"])
-    with pytest.raises(InputError, match="batch_size='many' must be a int"):
+    with pytest.raises(InputError, match="training setting batch_size='many': must be an integer"):
         TrainConfig.load(None, ["batch_size=many"])
+    with pytest.raises(InputError, match="training setting iterations=0: must be at least 1"):
+        TrainConfig.load(None, ["iterations=0"])
+    assert TrainConfig.load(None, ["lr=1e-3"]).lr == 1e-3  # YAML reads 1e-3 as a string
     with pytest.raises(InputError, match="must be below sequence_length"):
         TrainConfig.load(None, ["context_frames=10"])
 

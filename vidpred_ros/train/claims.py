@@ -9,6 +9,7 @@ targets. Runs resume, so an interrupted comparison continues where it stopped.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,8 +74,7 @@ def run_claims(train_data: Path, test_data: list[Path], out: Path, base: TrainCo
     rows: dict[str, EvalReport] = {}
     for name in models:
         run = RunFolder(Path(out) / name)
-        config = TrainConfig.from_dict({**base.to_dict(), "model": name, "data": str(train_data),
-                                        "out": str(run.root)})
+        config = dataclasses.replace(base, model=name, data=str(train_data), out=str(run.root))
         if not run.finished(config.iterations):
             train(config, resume=run.latest() is not None, progress=progress)
         rows[name] = evaluate(run.latest_model(), test_data, EvalOptions(horizon=horizon), progress=progress)
@@ -177,7 +177,7 @@ def plot_claims(summary: ClaimsReport, path: Path) -> None:
 
     groups = sorted({g for r in summary.results.values() for g in r.groups})
     figure, axes = plt.subplots(1, len(groups) + 1, figsize=(5 * (len(groups) + 1), 4))
-    for axis, group in zip(axes, groups):
+    for axis, group in zip(axes, groups, strict=False):  # the last axis is for motion
         copy = None
         for name, result in summary.results.items():
             if group in result.groups:

@@ -16,7 +16,8 @@ import yaml
 
 from vidpred_ros import assets
 from vidpred_ros.errors import InputError
-from vidpred_ros.options import option
+from vidpred_ros.model.config import PRESETS
+from vidpred_ros.options import check, from_mapping, option
 
 
 @dataclass(frozen=True)
@@ -24,35 +25,43 @@ class TrainConfig:
     """A training run's settings; the help of each is listed by `vidpred train --help` (key=value)."""
 
     model: str = option("cdna", "model name (cdna, dna, stp, raw, diff, with suffixes: docs/paper.md)")
-    preset: str = option("paper", "layer widths: paper or small")
+    preset: str = option("paper", "layer widths", choices=tuple(sorted(PRESETS)))
     data: str = option("", "shard folder (--data)")
     out: str = option("runs/cdna", "run folder (--out)")
-    iterations: int = option(100_000, "optimiser steps")
-    batch_size: int = option(32, "sequences per step")
-    lr: float = option(1e-3, "Adam's learning rate")
-    sequence_length: int = option(10, "frames per training sequence")
-    context_frames: int = option(2, "of which ground-truth context")
+    iterations: int = option(100_000, "optimiser steps", low=1)
+    batch_size: int = option(32, "sequences per step", low=1)
+    lr: float = option(1e-3, "Adam's learning rate", above=0.0)
+    sequence_length: int = option(10, "frames per training sequence", low=2)
+    context_frames: int = option(2, "of which ground-truth context", low=1)
     schedule_k: float = option(900.0, "scheduled sampling's k; <= 0 feeds ground truth always")
-    state_loss_weight: float = option(1e-4, "weight of the state loss beside the image loss")
-    val_fraction: float = option(0.05, "share of the episodes held out for validation (at least one)")
-    val_every: int = option(500, "steps between validations")
-    val_batches: int = option(8, "batches per validation")
-    checkpoint_every: int = option(500, "steps between checkpoints")
-    log_every: int = option(20, "steps between TensorBoard scalars")
-    image_every: int = option(2000, "steps between predicted sequences in TensorBoard")
-    seed: int = option(0, "seed of the weights, the split and the sampling")
+    state_loss_weight: float = option(1e-4, "weight of the state loss beside the image loss", low=0.0)
+    val_fraction: float = option(0.05, "share of the episodes held out for validation (at least one)",
+                                 low=0.0, high=0.9)
+    val_every: int = option(500, "steps between validations", low=1)
+    val_batches: int = option(8, "batches per validation", low=1)
+    checkpoint_every: int = option(500, "steps between checkpoints", low=1)
+    log_every: int = option(20, "steps between TensorBoard scalars", low=1)
+    image_every: int = option(2000, "steps between predicted sequences in TensorBoard", low=1)
+    seed: int = option(0, "seed of the weights, the split and the sampling", low=0)
     device: str = option("auto", "torch device; auto: cuda if available, else cpu")
     bf16: bool = option(True, "bf16 autocast on CUDA and on CPUs with native bf16 (AMX, AVX-512 BF16)")
     in_memory: bool = option(True, "hold the shards on the device")
     workers: int = option(0, "threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they "
-                             "compete")
-    threads: int = option(0, "torch CPU threads; 0 leaves PyTorch's default")
+                             "compete", low=0)
+    threads: int = option(0, "torch CPU threads; 0 leaves PyTorch's default", low=0)
     init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
                            "vector layout start fresh)")
 
+    def __post_init__(self) -> None:
+        check(self)
+        if self.context_frames >= self.sequence_length:
+            raise InputError(f"context_frames={self.context_frames} must be below "
+                             f"sequence_length={self.sequence_length}")
+
     @classmethod
-    def load(cls, path: str | Path | None, overrides: list[str] = ()) -> "TrainConfig":
-        """``path`` is a YAML file or the name of a shipped one (``config/train/``)."""
+    def load(cls, path: str | Path | None, overrides: list[str] = (), **settings: Any) -> "TrainConfig":
+        """``path`` is a YAML file or the name of a shipped one (``config/train/``); then the ``key=value``
+        words of ``overrides``, then typed ``settings``, each over the one before."""
         values: dict[str, Any] = {}
         if path is not None:
             path = assets.config_file("train", path)
@@ -65,38 +74,7 @@ class TrainConfig:
                 raise InputError(f"override {item!r} must look like key=value")
             key, text = item.split("=", 1)
             values[key] = yaml.safe_load(text)
-        return cls.from_dict(values)
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> "TrainConfig":
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - set(fields))
-        if unknown:
-            raise InputError(f"unknown training setting(s) {unknown}; known: {sorted(fields)}")
-        typed = {}
-        for key, value in values.items():
-            default = fields[key].default
-            try:
-                typed[key] = type(default)(value) if not isinstance(default, bool) else _as_bool(key, value)
-            except (TypeError, ValueError):
-                raise InputError(f"training setting {key}={value!r} must be a {type(default).__name__}") from None
-        config = cls(**typed)
-        for key in ("iterations", "batch_size", "sequence_length", "context_frames", "val_every", "val_batches",
-                    "checkpoint_every", "log_every", "image_every"):
-            if getattr(config, key) <= 0:
-                raise InputError(f"training setting {key} must be positive, got {getattr(config, key)}")
-        if config.workers < 0:
-            raise InputError(f"training setting workers must be 0 or more, got {config.workers}")
-        if config.context_frames >= config.sequence_length:
-            raise InputError(f"context_frames={config.context_frames} must be below "
-                             f"sequence_length={config.sequence_length}")
-        return config
+        return from_mapping(cls, {**values, **settings}, "training setting")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
-
-
-def _as_bool(key: str, value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    raise InputError(f"training setting {key}={value!r} must be true or false")

@@ -17,12 +17,12 @@ from tqdm import tqdm
 
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.data.shards import load_manifest
-from vidpred_ros.data.vectors import counterfactual, counterfactual_origin
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 from vidpred_ros.options import check, option
+from vidpred_ros.robot.vectors import counterfactual, counterfactual_origin
 from vidpred_ros.train.metrics import motion_energy, nyquist_share, psnr, ssim
 
 ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
@@ -188,12 +188,12 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
                 continue
             key = group if group not in groups else f"{group}:{root.name}"
             dev = torch.device(device)
-            label = (lambda what: f"{key}: {what}") if progress else (lambda what: None)  # noqa: E731
+            label = {what: f"{key}: {what}" if progress else None for what in ("model", "copy", "counterfactuals")}
             groups[key] = GroupResult(
                 str(root), len(dataset),
-                per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label("model")),
-                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label("copy")),
-                fidelity(model, dataset, config.context_frames, batch_size, dev, label("counterfactuals"))
+                per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"]),
+                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label["copy"]),
+                fidelity(model, dataset, config.context_frames, batch_size, dev, label["counterfactuals"])
                 if config.kind != "copy" else None)
     if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
@@ -208,7 +208,7 @@ def metrics_table(results: EvalReport) -> str:
         lines.append(f"{group} objects ({values.sequences} sequences)")
         lines.append("step  PSNR model  PSNR copy  SSIM model  SSIM copy")
         for t, (pm, pc, sm, sc) in enumerate(zip(values.model.psnr, values.copy.psnr,
-                                                 values.model.ssim, values.copy.ssim)):
+                                                 values.model.ssim, values.copy.ssim, strict=True)):
             lines.append(f"{t + 1:>4}  {pm:10.2f}  {pc:9.2f}  {sm:10.3f}  {sc:9.3f}")
     return "\n".join(lines)
 
@@ -224,12 +224,12 @@ def plot_metrics(results: EvalReport, path: Path) -> None:
     figure, axes = plt.subplots(1, 2, figsize=(10, 4))
     for group, values in results.groups.items():
         steps = np.arange(1, len(values.model.psnr) + 1)
-        for metric, axis in zip(("psnr", "ssim"), axes):
+        for metric, axis in zip(("psnr", "ssim"), axes, strict=True):
             line, = axis.plot(steps, getattr(values.model, metric), marker="o", ms=3,
                               label=f"{results.model} ({group})")
             axis.plot(steps, getattr(values.copy, metric), ls="--", color=line.get_color(),
                       label=f"copy last frame ({group})")
-    for axis, label in zip(axes, ("PSNR (dB)", "SSIM")):
+    for axis, label in zip(axes, ("PSNR (dB)", "SSIM"), strict=True):
         axis.set_xlabel("time step")
         axis.set_ylabel(label)
         axis.grid(alpha=0.3)

@@ -18,7 +18,6 @@ import time
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,12 +30,13 @@ from tqdm import tqdm
 
 from vidpred_ros import typed_json
 from vidpred_ros.data.dataset import ShardDataset
-from vidpred_ros.data.vectors import normalisation_scale
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_staging
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
-from vidpred_ros.model.network import Predictor, build_model, native_bf16, scheduled_sampling_count
+from vidpred_ros.model.device import autocast, precision_on, resolve_device
+from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
+from vidpred_ros.robot.vectors import normalisation_scale
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
 from vidpred_ros.train.run_folder import MODEL_FILE, TRAINER_FILE, RunFolder
@@ -81,11 +81,6 @@ class Initialisation:
 class TrainingError(RuntimeError):
     """Training cannot go on (the loss diverged); the message says which checkpoint is good."""
 
-
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    if name == "auto":
-        return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def batch_indices(step: int, batch_size: int, count: int, seed: int) -> np.ndarray:
@@ -186,14 +181,14 @@ def batches(dataset: ShardDataset, config: TrainConfig, first_step: int, device:
 
 @torch.no_grad()
 def validate(model: Predictor, dataset: ShardDataset, config: TrainConfig, device: torch.device,
-             autocast) -> Validation:
+             mixed) -> Validation:
     """Loss and per-step PSNR/SSIM on the validation split, scheduled sampling off."""
     model.eval()
     count = min(len(dataset), config.val_batches * config.batch_size)
     losses, psnrs, ssims = [], [], []
     for start in range(0, count, config.batch_size):
         batch = _get_batch(dataset, np.arange(start, min(count, start + config.batch_size)), device)
-        with autocast:
+        with mixed:
             out = model(batch["frames"], batch["states"], batch["actions"])
         loss, _, _ = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
                                    config.state_loss_weight)
@@ -303,8 +298,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     if rank == 0 and run.checkpoints.is_dir():
         remove_staging(run.checkpoints)  # what a killed run left
     trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16) if config.bf16 and native_bf16(device) \
-        else nullcontext()
+    mixed = autocast(device, precision_on(device, "bf16" if config.bf16 else "fp32"))
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
@@ -322,7 +316,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         batch = next(stream)
         ground_truth = scheduled_sampling_count(step, local_batch, config.schedule_k)
         generator = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
-        with autocast:
+        with mixed:
             out = trained(batch["frames"], batch["states"], batch["actions"], num_ground_truth=ground_truth,
                           generator=generator)
         loss, image_loss, state_loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
@@ -349,14 +343,14 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
                 writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
                 writer.add_scalar("train/samples_per_s", rate, step)
             if step % config.val_every == 0 or step == config.iterations:
-                last_val = validate(model, val_set, config, device, autocast)
+                last_val = validate(model, val_set, config, device, mixed)
                 writer.add_scalar("val/loss", last_val.loss, step)
-                for t, (p, s) in enumerate(zip(last_val.psnr, last_val.ssim)):
+                for t, (p, s) in enumerate(zip(last_val.psnr, last_val.ssim, strict=True)):
                     writer.add_scalar(f"val_psnr/step_{t + 1:02d}", p, step)
                     writer.add_scalar(f"val_ssim/step_{t + 1:02d}", s, step)
                 writer.add_scalar("val/psnr_mean", float(np.mean(last_val.psnr)), step)
             if step % config.image_every == 0 or step == config.iterations:
-                _log_images(writer, model, val_set, config, device, autocast, step)
+                _log_images(writer, model, val_set, config, device, mixed, step)
             if step % config.checkpoint_every == 0 or step == config.iterations:
                 save_training_checkpoint(run, model, optimizer, step, {"last_val": typed_json.dump(last_val)})
                 writer.flush()
@@ -372,12 +366,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
 
 
 @torch.no_grad()
-def _log_images(writer, model: Predictor, dataset: ShardDataset, config: TrainConfig, device, autocast,
+def _log_images(writer, model: Predictor, dataset: ShardDataset, config: TrainConfig, device, mixed,
                 step: int) -> None:
     """Ground truth over prediction for the first validation sequence, one image per time step."""
     batch = _get_batch(dataset, np.arange(1), device)
     model.eval()
-    with autocast:
+    with mixed:
         out = model(batch["frames"], batch["states"], batch["actions"])
     model.train()
     k = config.context_frames
