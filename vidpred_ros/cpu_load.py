@@ -11,7 +11,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from vidpred_ros.threads import cores
+from vidpred_ros.resources import cores
 
 SPIN = "while True: pass"
 

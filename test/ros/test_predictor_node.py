@@ -336,7 +336,8 @@ def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(checkpoint:
     try:
         result = bench(env, "--candidates", "100", "--horizon", "8", "--soak", "15")
         assert result["calls"] >= 2 and result["failures"] == 0, result
-        assert result["received_share_min"] >= 0.9 and result["seconds_without_a_context"] == 0, result
+        shown = str({k: result[k] for k in ("camera_received_hz", "camera_stamped_hz_min", "call_s_median")})
+        assert result["received_share_min"] >= 0.9 and result["seconds_without_a_context"] == 0, shown
         assert result["context_age_s_max"] < 0.2, result
     finally:
         stop_cleanly(node)
@@ -355,7 +356,8 @@ def test_a_640x480_camera_in_another_process_reliable_and_best_effort(checkpoint
     env.pop("RMW_IMPLEMENTATION", None)
     node = start_predictor(checkpoint, env)
     try:
-        calls = ("--candidates", "1", "--horizon", "10", "--calls", "100", "--camera-size", "640x480")
+        calls = ("--candidates", "1", "--horizon", "10", "--calls", "100", "--camera-size", "640x480",
+                 "--camera-profile=")  # Fast DDS's defaults
         reliable = bench(env, *calls, "--camera-reliability", "reliable")
         assert reliable["predictor_diagnostics"]["camera subscription"] == "reliable", reliable
         assert reliable["answered"] >= 95, reliable
@@ -364,8 +366,8 @@ def test_a_640x480_camera_in_another_process_reliable_and_best_effort(checkpoint
         assert best_effort["answered"] >= 95 or all("images/s received" in m for m in best_effort["refusals"]), \
             sorted({m[-160:] for m in best_effort["refusals"]})
         # The shipped Fast DDS profile, given to the camera's process: best effort arrives whole.
-        profile = {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(assets.CONFIG / "fastdds_large_images.xml")}
-        large = bench(profile, *calls, "--camera-reliability", "best_effort")
+        large = bench(env, *calls[:-1], "--camera-reliability", "best_effort",
+                      f"--camera-profile={assets.CONFIG / 'fastdds_large_images.xml'}")
         assert large["answered"] >= 95, large
         assert float(large["predictor_diagnostics"]["camera received Hz"]) >= 25, large
     finally:

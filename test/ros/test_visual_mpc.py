@@ -11,7 +11,6 @@ and the object moves towards its goal; every node stops cleanly on SIGINT.
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -66,7 +65,8 @@ def test_visual_mpc_plans_with_the_shipped_parameters_on_a_busy_machine(started_
                 and all(p.poll() is None for p in processes):
             time.sleep(0.5)
         report = watch.report()
-        assert report["plans"] >= 3 and watch.closer() >= 0.4, {k: v for k, v in report.items() if k not in ("predictor", "predictor_calls_model_s")}
+        shown = {k: v for k, v in report.items() if k not in ("predictor", "predictor_calls_model_s")}
+        assert report["plans"] >= 3 and watch.closer() >= 0.4, shown
         assert report["targets_sent"] >= 2 * report["plans"] - 1  # execute_steps of each plan
         reset = node.create_client(Trigger, "/sim_robot/reset")
         assert reset.wait_for_service(timeout_sec=10.0)

@@ -67,21 +67,46 @@ def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
     assert 0.5 < core.estimate(planner) / before < 2.0
 
 
-def test_a_time_budget_refuses_before_work_and_stops_between_chunks() -> None:
+def test_the_deadline_holds_inside_a_chunk() -> None:
+    """One candidate of thousands of steps is a single chunk: the deadline is checked after every step, so the
+    request ends about one step past its budget, not when the chunk is done."""
+    core = small_core(max_request_seconds=0.3)
+    core.warm_up()
+    start = time.perf_counter()
+    core.predict(context(), PredictRequest(np.zeros(50 * 5, np.float32), 1, 50, return_frames=False))
+    step = (time.perf_counter() - start) / 50
+    core.cost.load = 1e-9  # so that it is not refused beforehand
+    start = time.perf_counter()
+    with pytest.raises(InputError, match=r"at step \d+ of 20000 of candidates 0-0 \(0 of 1 imagined\)"):
+        core.predict(context(), PredictRequest(np.zeros(20_000 * 5, np.float32), 1, 20_000, return_frames=False))
+    assert time.perf_counter() - start < 0.3 + max(0.5, 20 * step)  # all 20,000 steps would take minutes
+
+
+def test_a_stopping_node_ends_the_request_under_way() -> None:
+    core = small_core()
+    core.warm_up()
+    core.stop()
+    with pytest.raises(InputError, match="the node is stopping"):
+        core.predict(context(), PredictRequest(np.zeros(5 * 8 * 5, np.float32), 5, 8, return_frames=False))
+
+
+def test_a_time_budget_refuses_before_work_and_stops_between_steps() -> None:
     core = small_core(max_request_seconds=0.5)
     core.warm_up()
     assert core.cost.per_candidate_step > 0 and core.cost.per_pixel_step >= 0
-    per_candidate = core.cost.estimate(1000, 1, 0, 8) / 1000
-    n = int(2 / per_candidate) + 1  # ~2 s of work
+    start = time.perf_counter()
+    core.predict(context(), PredictRequest(np.zeros(64 * 5, np.float32), 64, 1, return_frames=False))
+    n = int(4 / ((time.perf_counter() - start) / 64)) + 1  # ~4 s of work, measured: over the budget however
+    # much faster or slower a shared machine is a moment later
     start = time.perf_counter()
     with pytest.raises(InputError, match=rf"the request would take ~\d+\.\d s on this machine now \({n} x 1 "
                                          r"candidate-steps at .* ms, measured \d+ s ago\), over "
                                          r"max_request_seconds=0.5"):
         core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
     assert time.perf_counter() - start < 0.2  # refused before any work
-    core.cost.load = 1e-9  # a machine slower than measured: the deadline stops it between chunks
-    with pytest.raises(InputError, match=r"stopped after 0\.\d s with \d+ of \d+ candidates imagined: over "
-                                         r"max_request_seconds=0.5"):
+    core.cost.load = 1e-9  # a machine slower than measured: the deadline stops it between steps
+    with pytest.raises(InputError, match=r"stopped after 0\.\d s, at step 1 of 1 of candidates \d+-\d+ \(\d+ of "
+                                         rf"{n} imagined\): over max_request_seconds=0.5"):
         core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
     assert core.cost.load > 1e-6  # the chunks that ran before the stop moved the estimate up
     small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
@@ -102,16 +127,15 @@ def test_a_node_refused_by_a_wrong_estimate_recovers_when_idle(monkeypatch) -> N
     request = PredictRequest(np.zeros(20 * 4 * 5, np.float32), 20, 4, return_frames=False, goal=goal)
     core.cost.load = 1e5
     answered = None
-    for probes in range(12):
+    while answered is None and core.probes < 12:
         try:
             answered = core.predict(context(), request)
-            break
         except InputError as error:
             assert "the request would take" in str(error)
-        core.retry_s = 0.0  # the backoff, as if its seconds had passed
-        assert core.maintain()
+            core.retry_s = 0.0  # the backoff, as if its seconds had passed
+            assert core.maintain()
     assert answered is not None and answered.costs.shape == (20,)
-    assert 1 <= probes <= 3 and core.probes == probes  # a probe sets the load: one suffices on a steady machine
+    assert 1 <= core.probes <= 3  # a probe sets the load: one suffices on a steady machine
     assert core.last_shape == (8, 1)  # the probes ran a chunk as wide as the refused request's, with its pixel
     assert not core.maintain()
 

@@ -11,16 +11,16 @@ import torch
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.model.device import resolve_device
 from vidpred_ros.serve.context import Context, explicit_context
 from vidpred_ros.serve.core import (
     NotFinite,
     PredictorCore,
     PredictRequest,
     ServeOptions,
-    camera_goal,
-    torch_device,
 )
 from vidpred_ros.serve.costs import Goal
+from vidpred_ros.serve.goals import camera_goal
 
 MS = 1_000_000
 
@@ -91,10 +91,10 @@ def test_explicit_contexts_must_be_one_size_at_the_rate_and_current() -> None:
 
 def test_unavailable_devices_are_named() -> None:
     with pytest.raises(InputError, match="is not a torch device"):
-        torch_device("gpu0")
+        resolve_device("gpu0")
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="CUDA is not available on this machine"):
-            torch_device("cuda")
+            resolve_device("cuda")
 
 
 BAD_VALUES = [None, "3", 3.5, -1, 0, True, 10**12, [1, 2], {"a": 1}, b"x", np.nan, float("inf"), object()]

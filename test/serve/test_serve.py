@@ -7,11 +7,11 @@ import pytest
 import torch
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from vidpred_ros.data.robot import CameraSpec, RobotMapping, StreamSpec
-from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import pose_to_arrays, stamp_to_ns
 from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.robot.mapping import CameraSpec, RobotMapping, StreamSpec
+from vidpred_ros.robot.messages import pose_to_arrays, stamp_to_ns
+from vidpred_ros.robot.tracks import Window
 from vidpred_ros.serve.context import Context, ContextBuffer, RateMeter
 from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
 
@@ -203,12 +203,12 @@ def test_predict_shapes_and_chunking_match_one_batch(core: PredictorCore) -> Non
 
 def test_bf16_only_where_the_cpu_has_it(monkeypatch) -> None:
     model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
-    monkeypatch.setattr("vidpred_ros.serve.core.native_bf16", lambda device: False)  # a CPU without AMX/BF16
+    monkeypatch.setattr("vidpred_ros.model.device.native_bf16", lambda device: False)  # a CPU without AMX/BF16
     warnings: list[str] = []
     emulated = PredictorCore(model, ServeOptions(precision="bf16"), warn=warnings.append)
     assert emulated.precision == "fp32" and "no native bf16" in warnings[0]
     assert emulated.model.enc0.weight.is_contiguous(memory_format=torch.channels_last)  # fp32's layout on a CPU
-    monkeypatch.setattr("vidpred_ros.serve.core.native_bf16", lambda device: True)
+    monkeypatch.setattr("vidpred_ros.model.device.native_bf16", lambda device: True)
     native = PredictorCore(build_model(model.config), ServeOptions(precision="bf16"), warn=warnings.append)
     assert native.precision == "bf16" and len(warnings) == 1
     assert native.model.enc0.weight.is_contiguous()
@@ -250,7 +250,7 @@ def test_pose_and_stamp_conversion_with_rosbags_classes() -> None:
 
 
 def test_scoring_in_chunks_matches_scoring_the_whole_rollout(core: PredictorCore) -> None:
-    from vidpred_ros.data.preprocess import to_model_input
+    from vidpred_ros.robot.preprocess import to_model_input
     from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
 
     actions = np.random.default_rng(2).normal(size=(7, 4, 5)).astype(np.float32)
@@ -281,7 +281,7 @@ def test_bad_goals_are_refused_before_the_rollout(core: PredictorCore) -> None:
 
 
 def test_camera_goals_become_model_goals() -> None:
-    from vidpred_ros.serve.core import camera_goal
+    from vidpred_ros.serve.goals import camera_goal
 
     goal = camera_goal(np.array([40.5, 20.5, 80.0, 64.0], np.float32), np.array([16.0, 0.0, 143.0, 127.0]), None,
                        np.zeros(0), (160, 128), 64)

@@ -2,7 +2,7 @@
 
 The planner searches over planar moves of the gripper at its current height (the
 pushes of the training data), turned into the model's actions, absolute
-commanded poses [x, y, z, pitch, yaw] (``vidpred_ros.data.vectors``), by
+commanded poses [x, y, z, pitch, yaw] (``vidpred_ros.robot.vectors``), by
 accumulating the moves from the pose the robot is commanded to now. The scoring
 function is whatever imagines and scores candidates: ``PredictorCore`` in
 process, or the predictor node's service.
@@ -35,7 +35,7 @@ class PlanarMoves:
     def __post_init__(self) -> None:
         if not self.max_step > 0:
             raise InputError(f"max_step must be positive, got {self.max_step}")
-        if not all(lo < hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
+        if not all(lo < hi for lo, hi in zip(self.workspace_low, self.workspace_high, strict=True)):
             raise InputError(f"workspace_low {self.workspace_low} must be below workspace_high {self.workspace_high}")
 
     def cem_bounds(self) -> dict[str, tuple[float, float]]:

@@ -2,9 +2,9 @@
 
 A node shares its robot computer with drivers and the other nodes: importing this
 layer (every executable does, before PyTorch) makes OpenMP's idle threads sleep
-instead of spin (``vidpred_ros.threads``).
+instead of spin (``vidpred_ros.resources``).
 """
 
-from vidpred_ros.threads import wait_passively
+from vidpred_ros.resources import wait_passively
 
 wait_passively()

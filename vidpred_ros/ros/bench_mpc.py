@@ -113,7 +113,7 @@ class GraphWatch:
 def quiet_request_seconds(params: dict, repeats: int = 3) -> float:
     """The planner's request (samples x horizon, one designated pixel) in this process, with the predictor's
     parameters from ``params``: the reference a loaded graph is compared with."""
-    from vidpred_ros.apps.plan_demo import planning_scene
+    from vidpred_ros.bench.plan import planning_scene
     from vidpred_ros.model.checkpoint import load_model
     from vidpred_ros.serve.core import PredictorCore, PredictRequest, ServeOptions
 

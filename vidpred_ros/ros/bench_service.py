@@ -7,13 +7,17 @@ itself: messages, validation, conversion and transport. ``--soak SECONDS`` or
 ``--calls N`` instead calls back to back and counts the answers and refusals,
 beside the camera rate the predictor's ``/diagnostics`` says it receives, second
 by second. ``--hogs N`` runs N busy processes beside both (a robot computer is
-never quiet). Every figure names the camera's size, reliability and rate.
+never quiet). The camera's process uses the shipped Fast DDS profile for large
+images, as a driver of a large camera should (``--camera-profile ""``: Fast
+DDS's defaults). Every figure names the camera's size, reliability, rate and
+profile.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import threading
@@ -29,6 +33,7 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Image
 
+from vidpred_ros import assets
 from vidpred_ros.cpu_load import CPUHogs
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.ros.runner import Spinner
@@ -46,10 +51,11 @@ class Camera:
     height: int
     reliability: str
     rate_hz: float
+    fastdds_profile: str
 
     def describe(self) -> dict:
         return {"camera_size": [self.width, self.height], "camera_reliability": self.reliability,
-                "camera_hz": self.rate_hz}
+                "camera_hz": self.rate_hz, "camera_fastdds_profile": self.fastdds_profile or None}
 
 
 class Sensors:
@@ -87,10 +93,23 @@ class Sensors:
             tick += 1 / self.camera.rate_hz
             time.sleep(max(0.0, tick - time.monotonic()))
 
+    def wait_for_context(self, timeout_s: float = 60.0) -> None:
+        """Until the predictor has formed a context for three seconds running (its 2 s rate window full of
+        this camera), so that a soak measures the node, not the camera starting."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if len(self.diagnostics) >= 3 and all(d.get("context") == "ok" for d in self.diagnostics[-3:]):
+                return
+            time.sleep(0.1)
+
     def received(self, since: int = 0) -> dict:
-        """The camera rate the predictor received, second by second from diagnostics ``since`` on."""
-        rates = [float(d["camera received Hz"]) for d in self.diagnostics[since:] if "camera received Hz" in d]
-        return {"camera_received_hz_min": min(rates, default=None),
+        """The camera rate the predictor received, second by second from diagnostics ``since`` on, beside the
+        rate the frames' stamps say were sent (a starved sender sends fewer)."""
+        seconds = [d for d in self.diagnostics[since:] if "camera received Hz" in d]
+        rates = [float(d["camera received Hz"]) for d in seconds]
+        stamped = [float(d["camera stamped Hz"]) for d in seconds if d.get("camera stamped Hz", "-") != "-"]
+        return {"camera_received_hz": rates, "camera_stamped_hz_min": min(stamped, default=None),
+                "camera_received_hz_min": min(rates, default=None),
                 "camera_received_hz_median": statistics.median(rates) if rates else None,
                 "received_share_min": min(rates) / self.camera.rate_hz if rates else None,
                 "seconds_without_a_context": sum(d.get("context", "ok") != "ok" for d in self.diagnostics[since:])}
@@ -165,9 +184,12 @@ def parse(argv: list[str]) -> argparse.Namespace:
                         help="instead: this many calls back to back with the largest --candidates")
     parser.add_argument("--camera-size", default="640x480", help="WIDTHxHEIGHT of the rgb8 camera images")
     parser.add_argument("--camera-reliability", choices=sorted(POLICIES), default="reliable",
-                        help="how the camera publishes (drivers differ; a best-effort 640x480 camera over Fast "
-                             "DDS needs config/fastdds_large_images.xml: docs/ros.md)")
+                        help="how the camera publishes (drivers differ)")
     parser.add_argument("--camera-rate", type=float, default=30.0, help="camera frames per second")
+    parser.add_argument("--camera-profile", default=str(assets.CONFIG / "fastdds_large_images.xml"),
+                        help="Fast DDS profile of this process (the camera's side), as a large camera's driver "
+                             "should have it (docs/ros.md, \"Large images\"); empty: Fast DDS's defaults (images "
+                             "over 0.5 MB then go over UDP, and frames are lost when the machine is busy)")
     parser.add_argument("--hogs", type=int, default=0, help="busy processes beside the node and this client")
     return parser.parse_args(argv)
 
@@ -175,7 +197,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse(rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:])
     width, height = (int(v) for v in args.camera_size.lower().split("x"))
-    camera = Camera(width, height, args.camera_reliability, args.camera_rate)
+    camera = Camera(width, height, args.camera_reliability, args.camera_rate, args.camera_profile)
+    if args.camera_profile:  # read by Fast DDS when the participant is made
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = args.camera_profile
     # No rclpy signal handler: it would shut the context down under the threads below, leaving a call
     # waiting forever; Ctrl-C raises KeyboardInterrupt here instead, and SIGTERM ends the process.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -192,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         if args.hogs:
             hogs.start()
-        time.sleep(1.0)
+        sensors.wait_for_context()
         counts = [int(c) for c in args.candidates.split(",")]
         if args.soak or args.calls:
             results.append(back_to_back(client, node, sensors, max(counts), args.horizon, args.soak or None,

@@ -6,7 +6,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import Image
 
-from vidpred_ros.messages import ns_to_stamp_fields
+from vidpred_ros.robot.messages import ns_to_stamp_fields
 
 
 def set_header(msg, stamp_ns: int, frame_id: str) -> None:

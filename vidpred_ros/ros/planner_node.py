@@ -33,13 +33,13 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import ns_to_stamp_fields, pose_to_arrays
 from vidpred_ros.msg import PixelGoal
 from vidpred_ros.plan.budget import PlanBudget
 from vidpred_ros.plan.cem import Interrupted
 from vidpred_ros.plan.mpc import ControlOptions, PlanarMoves, PlannerOptions, VisualMPC
+from vidpred_ros.robot.messages import ns_to_stamp_fields, pose_to_arrays
+from vidpred_ros.robot.vectors import pose_message_to_vector
 from vidpred_ros.ros.conversions import pose_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
@@ -100,9 +100,10 @@ class PlannerNode(Node):
         message = DiagnosticArray()
         message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp_fields(
             self.get_clock().now().nanoseconds).values()
+        text = "planning" if level == DiagnosticStatus.OK else "the last plan failed"
         message.status = [DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: visual MPC",
-                                           message="planning" if level == DiagnosticStatus.OK else "the last plan failed",
-                                           values=[KeyValue(key=k, value=str(v)) for k, v in stats.items()])]
+                                           message=text, values=[KeyValue(key=k, value=str(v))
+                                                                 for k, v in stats.items()])]
         self.diagnostics_pub.publish(message)
 
     # -- the predictor's service ---------------------------------------------------------------

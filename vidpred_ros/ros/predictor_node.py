@@ -9,7 +9,7 @@ model, since every torch operator runs best in that one thread (docs/ros.md,
 "Threads"); between requests that thread also re-measures the machine for the
 time budget.
 
-Subscriptions follow the robot mapping (parameter ``robot``, ``data.robot``): the
+Subscriptions follow the robot mapping (parameter ``robot``, ``robot.mapping``): the
 camera (Image or CompressedImage), reliable or best effort as its publishers
 offer (``ros/subscriptions.py``), and the state and action streams (PoseStamped,
 /tf + /tf_static, or JointState), best effort except the latched /tf_static;
@@ -36,41 +36,43 @@ from rclpy.qos import (
     DurabilityPolicy,
     QoSProfile,
     ReliabilityPolicy,
-    qos_profile_sensor_data,
 )
 from sensor_msgs.msg import CompressedImage, Image, JointState
 from tf2_msgs.msg import TFMessage
 
 from vidpred_ros import assets
-from vidpred_ros.data.preprocess import model_to_camera_pixels, unit_to_uint8
-from vidpred_ros.data.robot import TF_TOPICS, RobotMapping
-from vidpred_ros.data.streams import RobotStreams
-from vidpred_ros.data.vectors import pose_message_to_vector
 from vidpred_ros.errors import InputError
-from vidpred_ros.messages import (
+from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.robot.mapping import TF_TOPICS, RobotMapping
+from vidpred_ros.robot.messages import (
     image_to_rgb,
     message_to_rgb,
     ns_to_stamp_fields,
     stamp_to_ns,
 )
-from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.robot.preprocess import model_to_camera_pixels, unit_to_uint8
+from vidpred_ros.robot.streams import RobotStreams
+from vidpred_ros.robot.vectors import pose_message_to_vector
 from vidpred_ros.ros.conversions import image_message
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.ros.subscriptions import MatchedSubscription
 from vidpred_ros.serve.context import Context, ContextBuffer, explicit_context
 from vidpred_ros.serve.core import (
-    CameraGoal,
     OverBudget,
     PredictorCore,
     PredictRequest,
     ServeOptions,
 )
+from vidpred_ros.serve.goals import CameraGoal
 from vidpred_ros.serve.status import CallStats, predictor_status
 from vidpred_ros.srv import PredictActions
 from vidpred_ros.topics import Topics
 
 TOPICS = Topics()
+#: Sensor messages each subscription keeps for its callback: a second of a 30 Hz camera, so that a sensor
+#: thread kept from the CPU for a moment (a busy machine) takes the frames late instead of losing them.
+SENSOR_QUEUE = 30
 
 #: The message classes a robot mapping may name.
 MESSAGE_TYPES = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage,
@@ -101,7 +103,8 @@ class PredictorNode(Node):
 
         camera = self.mapping.camera
         self.camera = MatchedSubscription(self, MESSAGE_TYPES[camera.type], camera.topic, self.on_image, None,
-                                          options.camera_reliability)
+                                          options.camera_reliability, depth=SENSOR_QUEUE)
+        streams = QoSProfile(depth=SENSOR_QUEUE, reliability=ReliabilityPolicy.BEST_EFFORT)
         # /tf_static is latched (transient local): a late subscriber still gets the fixed links.
         latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -111,7 +114,7 @@ class PredictorNode(Node):
         for topic, msgtype in RobotStreams(self.mapping).topics().items():
             subscription = self.create_subscription(
                 MESSAGE_TYPES[msgtype], topic, functools.partial(self.on_stream, topic),
-                latched if topic == "/tf_static" else qos_profile_sensor_data)
+                latched if topic == "/tf_static" else streams)
             self.stream_keys[topic] = topic if topic in TF_TOPICS else subscription.topic_name
         self.mapping = self.mapping.renamed({camera.topic: self.camera.topic, **self.stream_keys})
         self.buffer = ContextBuffer(self.mapping, config.context_frames, config.image_size, self.period_ns,
@@ -281,4 +284,5 @@ class PredictorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(PredictorNode, "predictor", args=args, main_thread_node=lambda node: node.service_node)
+    return run_node(PredictorNode, "predictor", args=args, main_thread_node=lambda node: node.service_node,
+                    interrupt=lambda node: node.core.stop())

@@ -53,19 +53,29 @@ class Spinner:
 
 
 def run_node(create: Callable[[], Node], name: str, work: Callable[[Node, threading.Event], None] | None = None,
-             args: list[str] | None = None, main_thread_node: Callable[[Node], Node] | None = None) -> int:
+             args: list[str] | None = None, main_thread_node: Callable[[Node], Node] | None = None,
+             interrupt: Callable[[Node], None] | None = None) -> int:
     """Create the node and spin it in a thread of its own; ``work(node, stop)``, if given, runs in the main
     thread meanwhile.
 
     ``main_thread_node(node)``, if given, is a second node whose callbacks run in
-    the main thread (the one that created both).
+    the main thread (the one that created both). ``interrupt(node)``, if given, runs
+    when a signal comes, in the main thread, also in the middle of a long callback
+    there (Python runs signal handlers between bytecodes), so that it can end that
+    callback's work: ``ros2 launch`` escalates to SIGTERM after 5 s.
     Returns the exit code: 0 after a signal, 2 when the node refuses its parameters.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
     node, spinner = None, None
+
+    def on_signal(*_) -> None:
+        stop.set()
+        if interrupt is not None and node is not None:
+            interrupt(node)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, on_signal)
     try:
         node = create()
         spinner = Spinner(node)

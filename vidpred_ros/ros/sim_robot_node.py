@@ -29,8 +29,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from vidpred_ros.messages import pose_to_arrays
 from vidpred_ros.msg import PixelGoal
+from vidpred_ros.robot.messages import pose_to_arrays
 from vidpred_ros.ros.conversions import image_message, pose_message, set_header
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node

@@ -3,7 +3,7 @@
 Camera images are preprocessed on arrival (the converter's crop and resize, so
 the node sees what training saw) and kept for a short history with their header
 stamps; state and action messages go into the robot mapping's streams
-(``data.streams``), the converter's own resampling. A context is a grid of K
+(``robot.streams``), the converter's own resampling. A context is a grid of K
 times 100 ms apart (at 10 Hz): images nearest within the sync tolerance, states
 and actions interpolated. The grid ends at the newest image for which
 everything is there (the newest may have arrived before its pose); where a
@@ -21,18 +21,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vidpred_ros.data.preprocess import crop_and_resize
-from vidpred_ros.data.robot import RobotMapping
-from vidpred_ros.data.streams import RobotStreams
-from vidpred_ros.data.sync import nearest
-from vidpred_ros.data.tracks import Window
-from vidpred_ros.data.vectors import next_state_actions
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.mapping import RobotMapping
+from vidpred_ros.robot.preprocess import crop_and_resize
+from vidpred_ros.robot.streams import RobotStreams
+from vidpred_ros.robot.sync import nearest
+from vidpred_ros.robot.tracks import Window
+from vidpred_ros.robot.vectors import next_state_actions
 
 #: How many of the newest images are tried as the context's last frame.
 ANCHORS_TRIED = 8
-#: Seconds over which the received rate is measured.
-RATE_WINDOW_S = 2.0
+#: Seconds over which the received rate is measured, and how far before the newest stamp that window ends.
+RATE_WINDOW_S, RATE_LAG_S = 2.0, 0.5
 
 
 class RateMeter:
@@ -40,11 +40,17 @@ class RateMeter:
 
     A sender whose messages are lost in transport still stamps them at its own
     rate: the gaps between the stamps that arrive (over a longer history, for when
-    few do) are whole multiples of its period.
+    few do) are whole multiples of its period. What arrived is counted by the
+    messages' stamps, over a window that ends ``lag`` before the newest one, so a
+    message the node takes late (a callback kept from the CPU for a moment, its
+    queue holding the message meanwhile) counts as received, and only a lost one
+    is missing; the sender's clock need not be the node's.
     """
 
-    def __init__(self, window_s: float = RATE_WINDOW_S, history_s: float = 10.0, most: int = 1000):
+    def __init__(self, window_s: float = RATE_WINDOW_S, history_s: float = 10.0, most: int = 1000,
+                 lag_s: float = RATE_LAG_S):
         self.window_ns, self.history_ns = round(window_s * 1e9), round(history_s * 1e9)
+        self.lag_ns = round(lag_s * 1e9)
         self.arrivals: deque[tuple[int, int]] = deque(maxlen=most)  # (received, stamp) ns
 
     def add(self, received_ns: int, stamp_ns: int) -> None:
@@ -54,14 +60,21 @@ class RateMeter:
         return np.array([a for a in self.arrivals if a[0] > start_ns], dtype=np.int64).reshape(-1, 2)
 
     def received_hz(self, now_ns: int) -> float:
-        """Arrivals per second over the last window (0 when none)."""
-        return len(self._since(now_ns - self.window_ns)) / (self.window_ns / 1e9)
+        """Messages per second that arrived, by their stamps, over the window ending ``lag`` before the newest
+        stamp; 0 when nothing arrived in the last window."""
+        if not len(self._since(now_ns - self.window_ns)):
+            return 0.0
+        stamps = np.unique(self._since(now_ns - self.history_ns)[:, 1])
+        end = int(stamps[-1]) - self.lag_ns
+        inside = np.count_nonzero((stamps > end - self.window_ns) & (stamps <= end))
+        return inside / (self.window_ns / 1e9)
 
     def stamped_hz(self, now_ns: int, slack: float = 0.15) -> float | None:
         """The sender's rate by the stamps that arrived: the longest period of which the gaps between them are
         whole multiples, within ``slack`` of a period (all of them, or 80 % of ten or more: a jittery clock);
-        else the median of the shorter gaps (one period apart, with jitter). Gaps under half the median (a late frame, then one on time) say nothing of
-        the period and are left out. None with fewer than three stamps."""
+        else the median of the shorter gaps (one period apart, with jitter). Gaps far under most (a late
+        frame, then one on time) say nothing of the period and are left out. None with fewer than three
+        stamps."""
         gaps = np.diff(np.unique(self._since(now_ns - self.history_ns)[:, 1])).astype(np.float64)
         if gaps.size < 2:
             return None
@@ -74,7 +87,8 @@ class RateMeter:
                 break
             multiples = gaps / period
             near = np.abs(multiples - np.round(multiples)) <= slack
-            if near.all() or (near.size >= 10 and near.mean() >= 0.8):  # the period from all the gaps that fit it, not just the shortest
+            if near.all() or (near.size >= 10 and near.mean() >= 0.8):
+                # the period from all the gaps that fit it, not just the shortest
                 return float(1e9 * np.round(multiples[near]).sum() / gaps[near].sum())
         return float(1e9 / np.median(gaps[gaps <= 1.5 * quartile]))  # one period apart: the shorter gaps
 
@@ -118,7 +132,7 @@ class ContextBuffer:
         self.camera_rate.add(stamp_ns if received_ns is None else received_ns, stamp_ns)
 
     def add_stream(self, topic: str, msg, received_ns: int) -> None:
-        """A state or action message (``data.streams``); counted at ``received_ns`` for its rate."""
+        """A state or action message (``robot.streams``); counted at ``received_ns`` for its rate."""
         self.stream_rates[topic].add(received_ns, received_ns)
         self.streams.add(topic, msg)
 
@@ -169,19 +183,23 @@ class ContextBuffer:
                     problem = f"no image within {tolerance / 1e6:.0f} ms of context time(s) {missing}"
             else:
                 continue
-            where = lambda mask: ", ".join(f"{(g - end) / 1e6:+.0f} ms" for g in grid[mask])  # noqa: E731
             states, state_ok = self.streams.states(grid, self.window)
             actions, action_ok = self.streams.actions(grid[:-1], self.window, self.period_ns)
             if not state_ok.all():
-                problem = (f"no state ({state.describe()}) at context time(s) {where(~state_ok)}: a gap longer "
-                           f"than {self.window.bridge_ns / 1e6:.0f} ms, or no message yet")
+                problem = (f"no state ({state.describe()}) at context time(s) {offsets(grid, end, ~state_ok)}: a "
+                           f"gap longer than {self.window.bridge_ns / 1e6:.0f} ms, or no message yet")
             elif not action_ok.all():
                 problem = (f"no action ({self.streams.mapping.action.describe()}) at context time(s) "
-                           f"{where(np.append(~action_ok, False))}")
+                           f"{offsets(grid, end, np.append(~action_ok, False))}")
             else:
                 return Context(np.stack([ordered[i][1] for i in index]), states, actions, int(end),
                                float(error.max()) / 1e6, self.camera_size)
         raise InputError(f"{problem} (relative to the newest usable image; tried the {fresh.size} newest)")
+
+
+def offsets(grid: np.ndarray, end: int, where: np.ndarray) -> str:
+    """The grid times ``where`` is true, in ms from the grid's end."""
+    return ", ".join(f"{(g - end) / 1e6:+.0f} ms" for g in grid[where])
 
 
 def explicit_context(images: list[np.ndarray], stamps_ns: list[int], states: np.ndarray, actions: np.ndarray | None,

@@ -8,42 +8,34 @@ Everything a ROS service answers comes from here, so it is tested without ROS.
 
 from __future__ import annotations
 
-import ctypes
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import (
-    camera_to_model_pixels,
-    crop_and_resize,
-    to_model_input,
-    unit_to_uint8,
-)
-from vidpred_ros.data.sync import bridge_option, tolerance_option
-from vidpred_ros.data.tracks import Window
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.network import Prediction, Predictor, inference_layout, native_bf16
+from vidpred_ros.model.device import autocast, precision_on, resolve_device
+from vidpred_ros.model.network import Prediction, Predictor, inference_layout
 from vidpred_ros.options import check, option
+from vidpred_ros.resources import retain_freed_memory
+from vidpred_ros.robot.preprocess import to_model_input, unit_to_uint8
+from vidpred_ros.robot.sync import bridge_option, tolerance_option
+from vidpred_ros.robot.tracks import Window
+from vidpred_ros.serve.budget import (
+    LOAD_STEP,
+    PROBE_IDLE_S,
+    PROBE_RETRY_MAX_S,
+    PROBE_RETRY_S,
+    PROBE_STALE_S,
+    PROBE_STEPS,
+    WARM_UP_STEPS,
+    RolloutCost,
+)
 from vidpred_ros.serve.context import Context
 from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
+from vidpred_ros.serve.fields import check_range, flag, integer, numbers
 from vidpred_ros.topics import Topics
-
-
-def retain_freed_memory() -> bool:
-    """Ask glibc to keep freed heap memory for the next rollout (process-wide; False where there is no glibc).
-
-    Every step of a rollout frees and reallocates the same tens of MB. By default
-    glibc hands much of it back to the kernel and page-faults it in again; with
-    the trim threshold at 1 GiB and the mmap threshold at its 32 MiB maximum a CEM
-    step runs ~4 % faster, and with a fixed 128 KiB mmap threshold it ran 2.5x
-    slower (docs/benchmarks.md). What is kept is bounded by the rollout's own peak.
-    """
-    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
-    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
-    return mallopt is not None and bool(mallopt(m_trim_threshold, 1 << 30)) and bool(
-        mallopt(m_mmap_threshold, 32 << 20))
 
 
 @dataclass
@@ -67,79 +59,6 @@ class PredictResult:
     costs: np.ndarray | None = None            # (N,) float32, when a goal was given
     step_costs: np.ndarray | None = None       # (N, T) float32, on request
     pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
-
-
-#: Steps of the warm-up's rollouts (as wide as the served chunks), and of an idle probe's one chunk.
-WARM_UP_STEPS, PROBE_STEPS = 4, 2
-#: Seconds without work before an idle probe runs, and between probes while requests are refused for time.
-PROBE_IDLE_S, PROBE_RETRY_S, PROBE_RETRY_MAX_S = 1.0, 2.0, 8.0
-#: How far (in log) one chunk moves the load towards what it took: a few chunks follow a change, and one
-#: slow chunk on a busy machine does not make the next estimate a guess of its own.
-LOAD_STEP = 0.35
-#: Seconds after which an estimate is re-measured at the next idle moment even without refusals.
-PROBE_STALE_S = 60.0
-
-
-@dataclass
-class RolloutCost:
-    """Seconds a rollout takes on this machine now, for any request shape.
-
-    A request costs the context's encoding, then for each chunk of ``width``
-    candidates ``steps x (per_step + width x (per_candidate_step + pixels x
-    per_pixel_step))``: the fixed part of a step is the operators' dispatch, which
-    a wide chunk shares, so a one-candidate call says little about a planner's
-    hundred. That shape is calibrated at warm-up; ``load``, how much slower than
-    then the machine runs now, follows every chunk that runs (requests stopped at
-    their deadline included), ``LOAD_STEP`` of the way (in log) per chunk, so a hog
-    that starts or stops is followed within a few chunks; a probe, run when the
-    node is idle to re-measure on purpose, sets it.
-    """
-
-    encode: float = 0.0
-    per_step: float = 0.0
-    per_candidate_step: float = 0.0
-    per_pixel_step: float = 0.0
-    load: float = 1.0
-    updated: float = float("-inf")   # time.monotonic() of the last observation
-    reference: float = 0.0           # seconds of the warm-up's widest chunk: a chunk's weight as evidence
-
-    def chunk_seconds(self, width: int, steps: int, pixels: int) -> float:
-        """One chunk at the calibrated load."""
-        return steps * (self.per_step + width * (self.per_candidate_step + pixels * self.per_pixel_step))
-
-    def estimate(self, candidates: int, horizon: int, pixels: int, chunk: int) -> float:
-        """A whole request: the encoding and every chunk, at the current load."""
-        full, rest = divmod(candidates, chunk)
-        work = self.encode + full * self.chunk_seconds(chunk, horizon, pixels)
-        return self.load * (work + (self.chunk_seconds(rest, horizon, pixels) if rest else 0.0))
-
-    def observe(self, seconds: float, width: int, steps: int, pixels: int, weight: float = LOAD_STEP,
-                now: float | None = None) -> None:
-        """A chunk that took ``seconds``: the load moves ``weight`` of the way (in log) to what it says, less
-        for a chunk smaller than the reference one (a one-candidate call's fixed costs say little of a
-        planner's hundred)."""
-        expected = self.chunk_seconds(width, steps, pixels)
-        if self.reference > 0:
-            weight *= min(1.0, expected / self.reference)
-        if expected > 0 and seconds > 0:
-            ratio = float(np.clip(seconds / expected, 0.05, 20.0))
-            self.load = float(np.exp((1 - weight) * np.log(self.load) + weight * np.log(ratio)))
-            self.updated = time.monotonic() if now is None else now
-
-    @classmethod
-    def calibrated(cls, encode: float, wide: tuple[int, float], narrow: tuple[int, float], pixels: tuple[int, float],
-                   steps: int, now: float | None = None) -> "RolloutCost":
-        """From the warm-up's timings: the encoding alone, then chunks of (width, seconds) over ``steps`` steps,
-        ``wide`` and ``narrow`` without pixels and ``pixels`` (count, seconds) as wide as ``wide``."""
-        (width, wide_s), (small, narrow_s) = wide, narrow
-        per_wide, per_narrow = wide_s / steps, narrow_s / steps
-        slope = (per_wide - per_narrow) / (width - small) if width > small else 0.0
-        if slope <= 0 or slope * width > per_wide:  # noise: charge it all per candidate
-            slope = per_wide / width
-        count, pixels_s = pixels
-        per_pixel = max(0.0, pixels_s - wide_s) / (steps * width * count) if count else 0.0
-        return cls(encode=encode, per_step=per_wide - slope * width, per_candidate_step=slope,
-                   per_pixel_step=per_pixel, updated=time.monotonic() if now is None else now, reference=wide_s)
 
 
 @dataclass(frozen=True)
@@ -201,158 +120,19 @@ class ServeOptions(RuntimeOptions):
         return self.window.bridge_ns
 
 
-def numbers(name: str, values, ndim: int | None = None, dtype=np.float64) -> np.ndarray:
-    """``values`` as a ``dtype`` array, or InputError naming ``name`` (strings, objects and ragged lists refused;
-    every value finite, also once in ``dtype``)."""
-    try:
-        array = np.asarray(values)
-    except (TypeError, ValueError) as error:
-        raise InputError(f"{name} is not an array of numbers: {error}") from None
-    if array.dtype == bool or not (np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)):
-        raise InputError(f"{name} must hold numbers, got {array.dtype} values")
-    if ndim is not None and array.ndim != ndim:
-        raise InputError(f"{name} must have {ndim} dimension(s), got shape {array.shape}")
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, naming the value
-        original, array = array, array.astype(dtype, copy=False)
-    finite = np.isfinite(array)
-    if not finite.all():
-        bad = int(np.flatnonzero(~finite.reshape(-1))[0])
-        value = original.reshape(-1)[bad]
-        why = f" (it overflows {np.dtype(dtype).name})" if np.isfinite(value) else ""
-        raise InputError(f"{name}[{bad}] is {value}{why}: every value must be finite")
-    return array
-
-
-def check_range(name: str, values: np.ndarray, mean: tuple[float, ...], std: tuple[float, ...],
-                names: tuple[str, ...], deviations: float) -> None:
-    """InputError for the first value (last axis: the vector) farther than ``deviations`` standard deviations
-    from the training data's mean, naming the index, the component and the accepted range."""
-    mean_, std_ = np.asarray(mean, np.float64), np.asarray(std, np.float64)
-    far = np.abs((values - mean_) / std_) > deviations
-    if far.any():
-        index = np.unravel_index(int(np.flatnonzero(far)[0]), values.shape)
-        k = index[-1]
-        what = f" ({names[k]})" if names else ""
-        low, high = mean_[k] - deviations * std_[k], mean_[k] + deviations * std_[k]
-        raise InputError(f"{name}{list(map(int, index))}{what} = {float(values[index]):.6g} is far outside what the "
-                         f"model was trained on: {abs(float(values[index]) - mean_[k]) / std_[k]:.3g} standard "
-                         f"deviations from the mean {mean_[k]:.4g}; accepted {low:.4g} to {high:.4g} "
-                         f"(max_input_deviation={deviations:g})")
-
-
-def integer(name: str, value, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{name} must be an integer, got {type(value).__name__} {value!r:.40}")
-    if not low <= int(value) <= high:
-        raise InputError(f"{name} must be in [{low}, {high}], got {value}")
-    return int(value)
-
-
-def flag(name: str, value) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise InputError(f"{name} must be true or false, got {type(value).__name__} {value!r:.40}")
-    return bool(value)
-
-
-@dataclass(frozen=True)
-class CameraGoal:
-    """A goal as a request states it, in camera terms: flat (u, v) pairs, a camera-sized RGB goal image.
-
-    ``parse`` checks what the request alone can tell; ``in_model`` then needs the
-    camera's image size, so it comes after the context (a bad request gets its own
-    error whatever the sensors do).
-    """
-
-    designated_pixels: np.ndarray   # (D, 2) camera pixels
-    goal_pixels: np.ndarray         # (D, 2)
-    goal_image: np.ndarray | None   # (H, W, 3) uint8
-    step_weights: np.ndarray        # (T,) or empty
-
-    @classmethod
-    def parse(cls, designated_pixels, goal_pixels, goal_image: np.ndarray | None, step_weights,
-              max_pixels: int | None = None) -> "CameraGoal | None":
-        """The goal, None if the request has none, or InputError naming the field."""
-        designated_pixels, goal_pixels = numbers("designated_pixels", designated_pixels, 1), \
-            numbers("goal_pixels", goal_pixels, 1)
-        step_weights = numbers("step_weights", step_weights, 1)
-        for name, values in (("designated_pixels", designated_pixels), ("goal_pixels", goal_pixels)):
-            if len(values) % 2:
-                raise InputError(f"{name} has {len(values)} values; it must hold (u, v) pairs")
-        if not len(designated_pixels) and not len(goal_pixels) and goal_image is None:
-            if len(step_weights):
-                raise InputError("step_weights were given without a goal (designated_pixels or goal_image)")
-            return None
-        if max_pixels is not None and len(designated_pixels) // 2 > max_pixels:
-            raise InputError(f"{len(designated_pixels) // 2} designated pixels exceed the limit "
-                             f"max_designated_pixels={max_pixels}")
-        return cls(designated_pixels.reshape(-1, 2), goal_pixels.reshape(-1, 2), goal_image, step_weights)
-
-    def in_model(self, camera_size: tuple[int, int], image_size: int, clip: bool = False) -> Goal:
-        """The goal in the model's image. Pixels must lie in the camera image. The model sees the camera's
-        centre crop; ``clip`` moves designated pixels beside it onto its border (plan-demo's ground truth can
-        fall just outside), otherwise the goal's validation refuses them."""
-        width, height = camera_size
-        if width <= 0 or height <= 0:
-            raise InputError(f"the camera image is {width}x{height}: no goal can be placed in it")
-        pixels = len(self.designated_pixels) or len(self.goal_pixels)
-
-        def to_model(name: str, pairs: np.ndarray) -> np.ndarray | None:
-            outside = (pairs < -0.5) | (pairs > np.array([width, height]) - 0.5)
-            if outside.any():
-                row = int(np.flatnonzero(outside.any(axis=1))[0])
-                raise InputError(f"{name}[{row}] = {pairs[row].tolist()} lies outside the {width}x{height} camera "
-                                 f"image")
-            return camera_to_model_pixels(pairs, width, height, image_size) if len(pairs) else None
-
-        designated = to_model("designated_pixels", self.designated_pixels) if pixels else None
-        if clip and designated is not None:
-            designated = np.clip(designated, 0, image_size - 1)
-        image = self.goal_image
-        if image is not None and tuple(image.shape[:2]) != (height, width):
-            raise InputError(f"goal_image is {image.shape[1]}x{image.shape[0]}, the camera's images are "
-                             f"{width}x{height}")
-        return Goal(designated_pixels=designated,
-                    goal_pixels=to_model("goal_pixels", self.goal_pixels) if pixels else None,
-                    goal_image=None if image is None else crop_and_resize(image, image_size),
-                    step_weights=self.step_weights.astype(np.float32) if len(self.step_weights) else None)
-
-
-def camera_goal(designated_pixels, goal_pixels, goal_image: np.ndarray | None, step_weights,
-                camera_size: tuple[int, int], image_size: int, clip: bool = False) -> Goal | None:
-    """``CameraGoal.parse`` then ``in_model``, for callers that know the camera already."""
-    goal = CameraGoal.parse(designated_pixels, goal_pixels, goal_image, step_weights)
-    return None if goal is None else goal.in_model(camera_size, image_size, clip)
-
-
-def torch_device(name: str) -> torch.device:
-    """The device, or InputError if this machine does not have it (e.g. cuda without a GPU)."""
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError) as error:
-        raise InputError(f"device {name!r} is not a torch device: {error}") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(f"device {name!r}: CUDA is not available on this machine (torch {torch.__version__}, "
-                         f"{'a CPU-only build' if torch.version.cuda is None else 'no GPU found'})")
-    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
-        raise InputError(f"device {name!r}: this machine has {torch.cuda.device_count()} GPU(s)")
-    if device.type not in ("cpu", "cuda"):
-        raise InputError(f"device {name!r}: only cpu and cuda are supported")
-    return device
-
-
 class PredictorCore:
     """Validates requests and contexts, then runs chunked scored rollouts within bounded memory."""
 
     def __init__(self, model: Predictor, options: ServeOptions = ServeOptions(), warn=print):
         self.options, self.warn = options, warn
-        self.device = torch_device(options.device)
+        self.device = resolve_device(options.device)
         if options.torch_threads:
             torch.set_num_threads(options.torch_threads)
         self.threads = torch.get_num_threads()
         if self.device.type == "cpu":
             retain_freed_memory()
         #: The precision actually used: emulated bf16 would be slower than fp32.
-        self.precision = "bf16" if options.precision == "bf16" and native_bf16(self.device) else "fp32"
+        self.precision = precision_on(self.device, options.precision)
         if self.precision != options.precision:
             warn(f"precision bf16: {self.device} has no native bf16 (AMX or AVX-512 BF16); running fp32")
         self.model = inference_layout(model.to(self.device).eval(), self.device, self.precision)
@@ -362,16 +142,11 @@ class PredictorCore:
         self.refused_for_time = float("-inf")       # ... when a request was last refused for its estimate
         self.retry_s = PROBE_RETRY_S
         self.probes = 0
-        self.compiled = options.compile and hasattr(self.model, "_step")
-        if self.compiled:
-            import torch._inductor.config as inductor
-
-            inductor.freezing = True  # constant weights: oneDNN gets them prepacked
-            self._eager_step = self.model._step
-            self.model._step = torch.compile(self.model._step, dynamic=False)
+        self.stopping = False
+        self.compiled = options.compile and self.model.compile_steps()
 
     def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+        return autocast(self.device, self.precision)
 
     @property
     def config(self):
@@ -414,7 +189,7 @@ class PredictorCore:
                 if not self.compiled:
                     raise
                 self.warn(f"torch.compile failed ({type(error).__name__}: {error}); serving eagerly")
-                self.model._step, self.compiled = self._eager_step, False
+                self.compiled = not self.model.compile_steps(False)
                 self._timed(context, self._mean_request(width, 1, 0))
             encode = self._time_encoding(context)
             wide_s = self._timed(context, self._mean_request(width, WARM_UP_STEPS, 0)) - encode
@@ -525,8 +300,9 @@ class PredictorCore:
             self.refused_for_time = time.monotonic()
             self.last_shape = (min(n, self.chunk_size(pixels)), pixels)  # what an idle probe re-measures
             cost = self.cost
+            per_step = cost.load * (cost.per_candidate_step + pixels * cost.per_pixel_step)
             raise OverBudget(f"the request would take ~{estimate:.1f} s on this machine now ({n} x {t} "
-                             f"candidate-steps at {cost.load * (cost.per_candidate_step + pixels * cost.per_pixel_step) * 1e3:.2f} ms"
+                             f"candidate-steps at {per_step * 1e3:.2f} ms"
                              + (f" with {pixels} designated pixels" if pixels else "")
                              + f", measured {max(0.0, time.monotonic() - cost.updated):.0f} s ago), over "
                                f"max_request_seconds={options.max_request_seconds:g}; ask for fewer candidates, "
@@ -577,8 +353,9 @@ class PredictorCore:
 
     def _predict(self, context: Context, request: PredictRequest, actions: np.ndarray, deadline: float,
                  observe: bool = True, weight: float = LOAD_STEP) -> PredictResult:
-        """The rollout, chunk by chunk; each chunk's time updates the cost estimate (``observe``, by
-        ``weight``), also when the deadline stops the request."""
+        """The rollout, chunk by chunk, checked against the deadline (and ``stop``) after every step; each
+        chunk's time updates the cost estimate (``observe``, by ``weight``), a chunk the deadline cut
+        short too."""
         c, goal = self.config, request.goal
         device, model = self.device, self.model
         start = time.perf_counter()
@@ -588,7 +365,7 @@ class PredictorCore:
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
         pixels = 0 if maps is None else len(maps)
-        chunk_size = self.chunk_size(pixels)
+        chunk_size, horizon = self.chunk_size(pixels), actions.shape[1]
         if observe:
             self.last_shape = (min(chunk_size, len(actions)), pixels)
         done = 0
@@ -596,39 +373,70 @@ class PredictorCore:
             count, chunk_start = len(chunk), time.perf_counter()
             if self.compiled and count < chunk_size:  # one shape for the compiled graph: pad, then drop
                 chunk = torch.cat([chunk, chunk[-1:].expand(chunk_size - count, -1, -1)])
-            prediction = model.imagine(encoded, chunk, return_masks=request.return_masks, return_transforms=False,
-                                       pixel_maps=maps)
+            last = done + count == len(actions)
+
+            def after_step(t: int, last: bool = last) -> None:
+                if self.stopping:
+                    raise Stopping("the node is stopping")
+                if time.perf_counter() > deadline and not (last and t == horizon - 1):
+                    raise _PastDeadline(t + 1)
+
+            try:
+                prediction = model.imagine(encoded, chunk, return_masks=request.return_masks,
+                                           return_transforms=False, pixel_maps=maps, after_step=after_step)
+            except _PastDeadline as cut:
+                if observe:
+                    self.cost.observe(time.perf_counter() - chunk_start, len(chunk), cut.steps, pixels, weight)
+                raise OverBudget(f"stopped after {time.perf_counter() - start:.1f} s, at step {cut.steps} of "
+                                 f"{horizon} of candidates {done}-{done + count - 1} ({done} of {len(actions)} "
+                                 f"imagined): over max_request_seconds={self.options.max_request_seconds:g} (this "
+                                 f"machine is slower now than measured); ask for fewer candidates or steps") from None
             if len(chunk) != count:
                 prediction = Prediction(*(None if v is None else v[:count] for v in
                                           (getattr(prediction, f) for f in Prediction.FIELDS)))
-            for name in ("frames", "states", "masks"):
-                finite(name, getattr(prediction, name), done)
-            parts["states"].append(prediction.states.float().cpu().numpy())
-            if request.return_frames:
-                frames = unit_to_uint8(prediction.frames).permute(0, 1, 3, 4, 2)
-                parts["frames"].append(frames.cpu().numpy())
-            if request.return_masks and prediction.masks is not None:
-                masks = prediction.masks.float()
-                masks = unit_to_uint8(masks) if request.masks_uint8 else masks
-                parts["masks"].append(masks.cpu().numpy())
-            if goal is not None:
-                scored = score(prediction, goal)
-                finite("costs", scored.costs, done)
-                parts["costs"].append(scored.costs.float().cpu().numpy())
-                if request.return_step_costs:
-                    parts["step_costs"].append(scored.step_costs.float().cpu().numpy())
-                if scored.pixel_positions is not None:
-                    parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
+            self._collect(prediction, request, parts, done)
             done += count
             self.last_work = time.monotonic()
             if observe:
-                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), actions.shape[1], pixels, weight)
-            if time.perf_counter() > deadline and done < len(actions):
-                raise OverBudget(f"stopped after {time.perf_counter() - start:.1f} s with {done} of {len(actions)} "
-                                 f"candidates imagined: over max_request_seconds={self.options.max_request_seconds:g} "
-                                 f"(this machine is slower now than measured); ask for fewer candidates or steps")
+                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), horizon, pixels, weight)
         joined = {name: np.concatenate(values) if values else None for name, values in parts.items()}
         return PredictResult(model_seconds=time.perf_counter() - start, **joined)
+
+    def _collect(self, prediction: Prediction, request: PredictRequest, parts: dict[str, list[np.ndarray]],
+                 done: int) -> None:
+        """A chunk's answer, checked finite, in the parts the request asked for."""
+        for name in ("frames", "states", "masks"):
+            finite(name, getattr(prediction, name), done)
+        parts["states"].append(prediction.states.float().cpu().numpy())
+        if request.return_frames:
+            parts["frames"].append(unit_to_uint8(prediction.frames).permute(0, 1, 3, 4, 2).cpu().numpy())
+        if request.return_masks and prediction.masks is not None:
+            masks = prediction.masks.float()
+            parts["masks"].append((unit_to_uint8(masks) if request.masks_uint8 else masks).cpu().numpy())
+        if request.goal is not None:
+            scored = score(prediction, request.goal)
+            finite("costs", scored.costs, done)
+            parts["costs"].append(scored.costs.float().cpu().numpy())
+            if request.return_step_costs:
+                parts["step_costs"].append(scored.step_costs.float().cpu().numpy())
+            if scored.pixel_positions is not None:
+                parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
+
+    def stop(self) -> None:
+        """End the request or probe under way at its next step (a node that is shutting down)."""
+        self.stopping = True
+
+
+class _PastDeadline(Exception):
+    """Raised between two steps of a chunk past its request's deadline, with the steps it finished."""
+
+    def __init__(self, steps: int):
+        super().__init__(steps)
+        self.steps = steps
+
+
+class Stopping(InputError):
+    """The node is shutting down: the request under way ends."""
 
 
 class OverBudget(InputError):

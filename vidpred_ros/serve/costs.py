@@ -10,7 +10,7 @@ by default every step 1 and the last ``FINAL_WEIGHT`` for designated pixels, the
 last step alone for a goal image.
 
 Pixels are (u, v) = (column, row) in the model's S x S image, pixel centres at
-integers; ``vidpred_ros.data.preprocess`` maps camera pixels to these.
+integers; ``vidpred_ros.robot.preprocess`` maps camera pixels to these.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vidpred_ros.data.preprocess import to_model_input
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.network import Prediction
+from vidpred_ros.robot.preprocess import to_model_input
 
 FINAL_WEIGHT = 10.0
 

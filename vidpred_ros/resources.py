@@ -1,4 +1,4 @@
-"""How this package's processes share the CPU with the rest of a robot computer.
+"""How this package's processes use a machine they share with the rest of a robot computer.
 
 PyTorch's intra-op threads are OpenMP threads. Between parallel regions GNU
 OpenMP keeps them spinning for a while before they sleep; on a machine whose
@@ -14,6 +14,7 @@ set it before anything imports torch; a user's own setting is kept.
 
 from __future__ import annotations
 
+import ctypes
 import os
 
 WAIT_POLICY = "OMP_WAIT_POLICY"
@@ -28,3 +29,18 @@ def wait_passively() -> str:
     """Make OpenMP threads sleep when idle, unless the environment already says how; the policy in force.
     Only effective before torch is imported."""
     return os.environ.setdefault(WAIT_POLICY, "PASSIVE")
+
+
+def retain_freed_memory() -> bool:
+    """Ask glibc to keep freed heap memory for the next rollout (process-wide; False where there is no glibc).
+
+    Every step of a rollout frees and reallocates the same tens of MB. By default
+    glibc hands much of it back to the kernel and page-faults it in again; with
+    the trim threshold at 1 GiB and the mmap threshold at its 32 MiB maximum the
+    rollouts keep their memory (docs/benchmarks.md). What is kept is bounded by
+    the rollout's own peak.
+    """
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return mallopt is not None and bool(mallopt(m_trim_threshold, 1 << 30)) and bool(
+        mallopt(m_mmap_threshold, 32 << 20))
