@@ -153,8 +153,11 @@ def test_a_rerecorded_bag_gives_the_same_shards(tmp_path: Path, storage: str, st
     for name in ("frames", "states", "actions", "episodes"):
         first, second = (np.load(next(d.glob(f"*/{name}.npy"))) for d in (a, b))
         assert np.array_equal(first, second), name
-    strip_source = lambda d: [{k: v for k, v in e.items() if k not in ("source_bag", "id", "shard")}  # noqa: E731
-                              for e in json.loads((d / "manifest.json").read_text())["episodes"]]
+
+    def strip_source(folder: Path) -> list[dict]:
+        return [{key: value for key, value in episode.items() if key not in ("source_bag", "id", "shard")}
+                for episode in json.loads((folder / "manifest.json").read_text())["episodes"]]
+
     assert strip_source(a) == strip_source(b) and len(strip_source(a)) == 4
 
 

@@ -24,20 +24,20 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 srv = pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
 
-from vidpred_ros import assets  # noqa: E402
-from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
-from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
-from vidpred_ros.ros.runner import Spinner  # noqa: E402
-from vidpred_ros.topics import Topics  # noqa: E402
+from vidpred_ros import assets
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.model.checkpoint import save_checkpoint
+from vidpred_ros.ros.runner import Spinner
+from vidpred_ros.topics import Topics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly  # noqa: E402
+from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 TOPICS = Topics()

@@ -17,16 +17,16 @@ from PIL import Image
 rclpy = pytest.importorskip("rclpy")
 srv = pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
-from geometry_msgs.msg import TransformStamped  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
-from sensor_msgs.msg import CompressedImage  # noqa: E402
-from tf2_msgs.msg import TFMessage  # noqa: E402
+from geometry_msgs.msg import TransformStamped
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CompressedImage
+from tf2_msgs.msg import TFMessage
 
-from vidpred_ros.model import ModelConfig, build_model  # noqa: E402
-from vidpred_ros.model.checkpoint import save_checkpoint  # noqa: E402
-from vidpred_ros.ros.conversions import set_header  # noqa: E402
-from vidpred_ros.ros.runner import Spinner  # noqa: E402
+from vidpred_ros.model import ModelConfig, build_model
+from vidpred_ros.model.checkpoint import save_checkpoint
+from vidpred_ros.ros.conversions import set_header
+from vidpred_ros.ros.runner import Spinner
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CAMERA = "/arm/camera/compressed"

@@ -19,15 +19,15 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("vidpred_ros.srv", reason="the interfaces are not built (colcon, or vidpred ros build)")
 
-from std_srvs.srv import Trigger  # noqa: E402
+from std_srvs.srv import Trigger
 
-from vidpred_ros.assets import CONFIG  # noqa: E402
-from vidpred_ros.ros.bench_mpc import GraphWatch, graph_commands  # noqa: E402
-from vidpred_ros.ros.runner import Spinner  # noqa: E402
-from vidpred_ros.sim.task import first_usable_task  # noqa: E402
+from vidpred_ros.assets import CONFIG
+from vidpred_ros.ros.bench_mpc import GraphWatch, graph_commands
+from vidpred_ros.ros.runner import Spinner
+from vidpred_ros.sim.task import first_usable_task
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly  # noqa: E402
+from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly
 
 #: The scene: one the shipped model solves in plan-demo (docs/shipped-model.md), so that the test measures the
 #: system under load rather than the model on its hardest scene (seed 0, where three objects jam and a push

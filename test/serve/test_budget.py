@@ -70,11 +70,13 @@ def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
 def test_the_deadline_holds_inside_a_chunk() -> None:
     """One candidate of thousands of steps is a single chunk: the deadline is checked after every step, so the
     request ends about one step past its budget, not when the chunk is done."""
+    unbudgeted = small_core()
+    unbudgeted.warm_up()
+    start = time.perf_counter()
+    unbudgeted.predict(context(), PredictRequest(np.zeros(50 * 5, np.float32), 1, 50, return_frames=False))
+    step = (time.perf_counter() - start) / 50
     core = small_core(max_request_seconds=0.3)
     core.warm_up()
-    start = time.perf_counter()
-    core.predict(context(), PredictRequest(np.zeros(50 * 5, np.float32), 1, 50, return_frames=False))
-    step = (time.perf_counter() - start) / 50
     core.cost.load = 1e-9  # so that it is not refused beforehand
     start = time.perf_counter()
     with pytest.raises(InputError, match=r"at step \d+ of 20000 of candidates 0-0 \(0 of 1 imagined\)"):

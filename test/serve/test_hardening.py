@@ -104,7 +104,10 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
     """A request with one or more fields of the wrong type, size or value."""
     n, t = int(rng.integers(1, 5)), int(rng.integers(1, 4))
     request = PredictRequest(rng.normal(size=n * t * 5).astype(np.float32), n, t, return_frames=False)
-    pick = lambda values: values[int(rng.integers(len(values)))]  # noqa: E731
+
+    def pick(values: list) -> object:
+        return values[int(rng.integers(len(values)))]
+
     for _ in range(int(rng.integers(1, 3))):
         field = pick(["actions", "num_candidates", "horizon", "return_frames", "return_masks", "goal",
                       "return_step_costs", "masks_uint8", "goal_pixels", "goal_weights", "goal_image", "size",

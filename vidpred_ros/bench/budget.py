@@ -4,7 +4,8 @@ The request is a planner's (N candidates x T steps, scored against designated
 pixels, no frames back), sent back to back to ``PredictorCore`` as the node's
 service thread sends them. Before each one the estimate the node would check
 its budget against is taken; busy processes (one per core by default) run from
-``load_from`` to ``load_until`` seconds. Between requests the core gets the idle
+``load_from`` to ``load_until`` seconds, and each phase gets at least one request however slow
+the machine (the load lasts until one request has run under it). Between requests the core gets the idle
 moments the node gives it (``maintain``). With ``max_request_seconds`` between
 the quiet and the loaded time, the loaded requests are refused and the report
 says how soon after the load stopped the node answered again.
@@ -51,6 +52,8 @@ class BudgetBenchOptions(RuntimeOptions):
         check(self)
         if self.load_until < self.load_from:
             raise InputError(f"load_until ({self.load_until:g}) must not come before load_from ({self.load_from:g})")
+        if self.load_from >= self.seconds:
+            raise InputError(f"load_from ({self.load_from:g}) must come before seconds ({self.seconds:g})")
 
 
 def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
@@ -67,14 +70,16 @@ def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
     request = PredictRequest(actions, o.candidates, o.horizon, return_frames=False, goal=goal)
     hogs = CPUHogs(o.hogs or cores())
     rows: list[dict[str, Any]] = []
+    load_stopped = o.load_until
     start = time.monotonic()
     try:
-        while (now := time.monotonic() - start) < o.seconds:
-            loaded = o.load_from <= now < o.load_until
+        while (now := time.monotonic() - start) < o.seconds or not _every_phase_sent(rows, o):
+            loaded = _loaded(now, rows, o)
             if loaded and not hogs.running:
                 hogs.start()
             elif not loaded and hogs.running:
                 hogs.stop()
+                load_stopped = now
             estimate = core.estimate(request)
             row = {"t": round(now, 2), "loaded": loaded, "estimate_s": estimate}
             try:
@@ -93,15 +98,29 @@ def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
             "candidates": o.candidates, "horizon": o.horizon, "designated_pixels": len(goal.designated_pixels),
             "hogs": hogs.count, "load_from_s": o.load_from, "load_until_s": o.load_until,
             "max_request_seconds": o.max_request_seconds, "probes": core.probes, **machine(),
-            "phases": _phases(rows, o), "requests": rows}
+            "load_stopped_s": round(load_stopped, 2), "phases": _phases(rows, o, load_stopped), "requests": rows}
 
 
-def _phases(rows: list[dict[str, Any]], o: BudgetBenchOptions) -> dict[str, dict[str, Any]]:
+def _loaded(now: float, rows: list[dict[str, Any]], o: BudgetBenchOptions) -> bool:
+    """Whether the next request runs under load: from ``load_from`` until ``load_until``, and until at least
+    one request has, however slow the machine (one request may outlast the whole loaded window)."""
+    if now < o.load_from:
+        return False
+    return now < o.load_until or not any(r["loaded"] for r in rows)
+
+
+def _every_phase_sent(rows: list[dict[str, Any]], o: BudgetBenchOptions) -> bool:
+    """At least one request under the load and one after it (where the run lasts past ``load_until``)."""
+    after = o.load_until >= o.seconds or any(r["t"] >= o.load_until and not r["loaded"] for r in rows)
+    return after and any(r["loaded"] for r in rows)
+
+
+def _phases(rows: list[dict[str, Any]], o: BudgetBenchOptions, load_stopped: float) -> dict[str, dict[str, Any]]:
     """Per phase (quiet, loaded, quiet again): the estimate's error once settled, refusals, and how soon
     after the load stopped a request was answered again."""
     phases = {"quiet_before": [r for r in rows if r["t"] < o.load_from],
               "loaded": [r for r in rows if r["loaded"]],
-              "quiet_after": [r for r in rows if r["t"] >= o.load_until]}
+              "quiet_after": [r for r in rows if r["t"] >= o.load_until and not r["loaded"]]}
     summary = {}
     for name, phase in phases.items():
         answered = [r for r in phase[SETTLING_REQUESTS:] if "actual_s" in r]
@@ -114,5 +133,5 @@ def _phases(rows: list[dict[str, Any]], o: BudgetBenchOptions) -> dict[str, dict
                          "settled_within_30_percent": sum(e <= 0.3 for e in errors) / len(errors) if errors
                          else None}
     first = next((r for r in phases["quiet_after"] if "actual_s" in r), None)
-    summary["quiet_after"]["answered_again_after_s"] = None if first is None else round(first["t"] - o.load_until, 2)
+    summary["quiet_after"]["answered_again_after_s"] = None if first is None else round(first["t"] - load_stopped, 2)
     return summary

@@ -13,7 +13,7 @@ import torch
 
 from vidpred_ros.bench.timing import conv5x5_reference, interleaved, machine, matmul_gflops, timer
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.config import ModelChoice
+from vidpred_ros.model.config import ModelChoice, ModelConfig
 from vidpred_ros.model.device import autocast, precision_on, resolve_device
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
 from vidpred_ros.model.layers import memory_format
@@ -42,6 +42,24 @@ class BenchOptions(ModelChoice):
                                     "(its networks.py), on the same inputs, interleaved; paper preset only")
 
 
+@dataclass(frozen=True)
+class RolloutInputs:
+    """A context (K frames, states, K-1 actions) and N candidates' actions for T steps, on the device."""
+
+    frames: torch.Tensor
+    states: torch.Tensor
+    context_actions: torch.Tensor
+    actions: torch.Tensor
+
+    @classmethod
+    def random(cls, config: ModelConfig, candidates: int, horizon: int, device: torch.device) -> RolloutInputs:
+        context, size = config.context_frames, config.image_size
+        return cls(torch.rand(context, config.image_channels, size, size, device=device),
+                   torch.randn(context, config.state_dim, device=device),
+                   torch.randn(context - 1, config.action_dim, device=device),
+                   torch.randn(candidates, horizon, config.action_dim, device=device))
+
+
 def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     """Time ``rollout`` of N candidates from one context.
 
@@ -50,66 +68,44 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     and as N separate one-candidate rollout calls.
     """
     o = options
-    candidates, horizon, warmup, repeats = o.candidates, o.horizon, o.warmup, o.repeats
+    candidates, horizon = o.candidates, o.horizon
     dev = resolve_device(o.device)
     precision = precision_on(dev, "bf16" if o.bf16 else "fp32")
-    bf16 = precision == "bf16"
     retained = retain_freed_memory()  # as the predictor serves (process-wide: the references get it too)
     config = o.config()
     torch.manual_seed(seed)
     model = inference_layout(build_model(config).to(dev).eval(), dev, precision)  # as served
-    k, size = config.context_frames, config.image_size
-    frames = torch.rand(k, config.image_channels, size, size, device=dev)
-    states = torch.randn(k, config.state_dim, device=dev)
-    context_actions = torch.randn(k - 1, config.action_dim, device=dev)
-    actions = torch.randn(candidates, horizon, config.action_dim, device=dev)
+    inputs = RolloutInputs.random(config, candidates, horizon, dev)
     mixed = autocast(dev, precision)
-    median_seconds = timer(dev)
 
     def shared() -> torch.Tensor:
         with torch.inference_mode(), mixed:
-            return model.rollout(frames, states, context_actions, actions, return_masks=False,
-                                 return_transforms=False).frames
-
-    def independent() -> None:
-        # The same work without sharing: every candidate carries its own copy of the context.
-        seq_frames = torch.cat([frames[None].expand(candidates, -1, -1, -1, -1),
-                                frames[-1:][None].expand(candidates, horizon, -1, -1, -1)], dim=1)
-        seq_states = states[:1][None].expand(candidates, k + horizon, -1)
-        seq_actions = torch.cat([context_actions[None].expand(candidates, -1, -1), actions], dim=1)
-        with torch.inference_mode(), mixed:
-            model(seq_frames, seq_states, seq_actions)
-
-    def separate_calls() -> None:
-        with torch.inference_mode(), mixed:
-            for n in range(candidates):
-                model.rollout(frames, states, context_actions, actions[n:n + 1],
-                              return_masks=False, return_transforms=False)
+            return model.rollout(inputs.frames, inputs.states, inputs.context_actions, inputs.actions,
+                                 return_masks=False, return_transforms=False).frames
 
     macs = macs_per_frame(model)
     runs: dict[str, Callable[[], Any]] = {"rollout": shared}
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
     if macs["total"]:
         s = config.lstm_sizes
         lstm7_in = s[6] + s[5] + (s[1] if config.skips else 0)
-        dtype = torch.bfloat16 if bf16 else torch.float32
-        runs["conv"], conv_flop, reference = conv5x5_reference(candidates, lstm7_in, 4 * s[6], size // 2, dev, dtype,
-                                                                memory_format(model.enc0.weight))
-    others, compared = _others(model, shared, frames, states, context_actions, actions, mixed, dev, o.baseline,
-                               o.peer) if o.baseline or o.peer else ({}, {})
-    times = interleaved(runs | others, dev, warmup, repeats)
+        runs["conv"], conv_flop, reference = conv5x5_reference(candidates, lstm7_in, 4 * s[6], config.image_size // 2,
+                                                                dev, dtype, memory_format(model.enc0.weight))
+    others, compared = _others(model, shared, inputs, mixed, dev, o.baseline, o.peer) \
+        if o.baseline or o.peer else ({}, {})
+    times = interleaved(runs | others, dev, o.warmup, o.repeats)
     seconds = statistics.median(times["rollout"])
     encoder = sum(v for name, v in macs.items() if name.split(".")[0] in ENCODER_LAYERS)
     # What the shared rollout actually executes: K-1 context steps and the first
     # step's encoder at batch 1, everything else at batch N.
-    executed = (k - 1) * macs["total"] + encoder + candidates * (horizon * macs["total"] - encoder)
-    frames_per_s = candidates * horizon / seconds
+    executed = (config.context_frames - 1) * macs["total"] + encoder + candidates * (horizon * macs["total"] - encoder)
     result: dict[str, Any] = {
-        "model": config.name, "preset": o.preset, "device": str(dev), "bf16": bf16, **machine(),
-        "precision": "bf16 autocast" if bf16 else "fp32",
+        "model": config.name, "preset": o.preset, "device": str(dev), "bf16": precision == "bf16", **machine(),
+        "precision": "bf16 autocast" if precision == "bf16" else "fp32",
         "torch_threads": torch.get_num_threads(), "retained_freed_memory": retained,
         "candidates": candidates, "horizon": horizon,
-        "warmup": warmup, "repeats": repeats,
-        "rollout_median_s": seconds, "frames_per_s": frames_per_s,
+        "warmup": o.warmup, "repeats": o.repeats,
+        "rollout_median_s": seconds, "frames_per_s": candidates * horizon / seconds,
         "gmac_per_frame": macs["total"] / 1e9,
         "achieved_gflops": 2 * executed / seconds / 1e9 if macs["total"] else 0.0,
     }
@@ -120,24 +116,53 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                   for rollout, conv in zip(times["rollout"], times["conv"], strict=True)]
         result.update(reference, conv5x5_gflops=conv_flop / statistics.median(times["conv"]) / 1e9,
                       matmul_gflops=matmul_gflops(dev, dtype), ratio_to_conv5x5=statistics.median(ratios))
-    result.update(compared)
+    result.update(compared, **_against_others(times, seconds, candidates * horizon))
+    if o.independent:
+        result.update(_unshared(model, inputs, mixed, dev, o.warmup, o.repeats, seconds))
+    return result
+
+
+def _against_others(times: dict[str, list[float]], seconds: float, frames: int) -> dict[str, float]:
+    """The plain implementation's and the port's medians, and the model's speed-up over each."""
+    result: dict[str, float] = {}
     if "plain" in times:
         result["baseline_median_s"] = statistics.median(times["plain"])
         result["speedup_over_baseline"] = result["baseline_median_s"] / seconds
     if "peer" in times:
         result["peer_median_s"] = statistics.median(times["peer"])
-        result["peer_frames_per_s"] = candidates * horizon / result["peer_median_s"]
+        result["peer_frames_per_s"] = frames / result["peer_median_s"]
         result["speedup_over_peer"] = result["peer_median_s"] / seconds
         if "plain" in times:
             result["baseline_over_peer"] = result["peer_median_s"] / result["baseline_median_s"]
-    if o.independent:
-        unshared = median_seconds(independent, warmup, repeats)
-        result["independent_median_s"] = unshared
-        result["shared_speedup"] = unshared / seconds
-        separate = median_seconds(separate_calls, 0, 1)
-        result["separate_calls_s"] = separate
-        result["batched_speedup_over_separate_calls"] = separate / seconds
     return result
+
+
+def _unshared(model, inputs: RolloutInputs, mixed, device: torch.device, warmup: int, repeats: int,
+              seconds: float) -> dict[str, float]:
+    """The same candidates without the shared context: one batched forward in which every candidate warms
+    up on its own copy, and N separate one-candidate rollout calls."""
+    candidates, horizon = inputs.actions.shape[:2]
+    frames, states, context_actions, actions = inputs.frames, inputs.states, inputs.context_actions, inputs.actions
+
+    def independent() -> None:
+        seq_frames = torch.cat([frames[None].expand(candidates, -1, -1, -1, -1),
+                                frames[-1:][None].expand(candidates, horizon, -1, -1, -1)], dim=1)
+        seq_states = states[:1][None].expand(candidates, len(frames) + horizon, -1)
+        seq_actions = torch.cat([context_actions[None].expand(candidates, -1, -1), actions], dim=1)
+        with torch.inference_mode(), mixed:
+            model(seq_frames, seq_states, seq_actions)
+
+    def separate_calls() -> None:
+        with torch.inference_mode(), mixed:
+            for n in range(candidates):
+                model.rollout(frames, states, context_actions, actions[n:n + 1],
+                              return_masks=False, return_transforms=False)
+
+    median_seconds = timer(device)
+    unshared = median_seconds(independent, warmup, repeats)
+    separate = median_seconds(separate_calls, 0, 1)
+    return {"independent_median_s": unshared, "shared_speedup": unshared / seconds,
+            "separate_calls_s": separate, "batched_speedup_over_separate_calls": separate / seconds}
 
 
 def load_peer(folder: str | Path) -> type:
@@ -155,13 +180,14 @@ def load_peer(folder: str | Path) -> type:
     return module.network
 
 
-def _others(model, rollout: Callable[[], torch.Tensor], frames, states, context_actions, actions, mixed, device,
+def _others(model, rollout: Callable[[], torch.Tensor], inputs: RolloutInputs, mixed, device,
             baseline: bool, peer: str | None) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
     """The plain implementation and the port as runs to time beside the model's ``rollout``, and the largest
     difference between its frames and the plain implementation's. The port has no shared context: each
     candidate runs the K context steps itself, as the plain implementation does."""
+    frames, states, context_actions, actions = inputs.frames, inputs.states, inputs.context_actions, inputs.actions
     config, n = model.config, actions.shape[0]
-    k, horizon = frames.shape[0], actions.shape[1]
+    context, horizon = frames.shape[0], actions.shape[1]
     runs: dict[str, Callable[[], Any]] = {}
     out: dict[str, Any] = {}
 
@@ -185,11 +211,11 @@ def _others(model, rollout: Callable[[], torch.Tensor], frames, states, context_
                              f"{config.preset}")
         network = load_peer(peer)(num_masks=config.num_transforms if config.kind != "dna" else 1,
                                   cdna=config.kind == "cdna", dna=config.kind == "dna",
-                                  stp=config.kind == "stp", context_frames=k).to(device).eval()
+                                  stp=config.kind == "stp", context_frames=context).to(device).eval()
         # Its inputs: K context frames, then one slot per predicted step (its own predictions fill them).
-        images = [frames[i][None].expand(n, -1, -1, -1).contiguous() for i in range(k)]
+        images = [frames[i][None].expand(n, -1, -1, -1).contiguous() for i in range(context)]
         images += [images[-1]] * horizon
-        steps = [context_actions[i][None].expand(n, -1) for i in range(k - 1)] + list(actions.unbind(1))
+        steps = [context_actions[i][None].expand(n, -1) for i in range(context - 1)] + list(actions.unbind(1))
         start_state = states[:1].expand(n, -1).contiguous()
         runs["peer"] = inference(lambda: network(images, steps + [steps[-1]], start_state))
     return runs, out

@@ -136,9 +136,18 @@ def _event_stamps(events: list[tuple[int, str]], image_receive: np.ndarray, imag
     return sorted(out, key=lambda item: item[0])
 
 
+@dataclass(frozen=True)
+class _Segment:
+    """One push: its start and end (header time, ns) and the fields its start event carried."""
+
+    start_ns: int
+    end_ns: int
+    push: dict[str, Any]
+
+
 def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, events: list[tuple[int, dict]] | None,
-              gap_stamps: np.ndarray, image_stamps: np.ndarray) -> tuple[str, list[tuple[int, int, dict]]]:
-    """The segmentation used and (start_ns, end_ns, push fields) of each push."""
+              gap_stamps: np.ndarray, image_stamps: np.ndarray) -> tuple[str, list[_Segment]]:
+    """The segmentation used and each push."""
     segment = options.segment
     if segment == "auto":  # markers; else the pauses of a commanded stream; else fixed windows
         segment = "events" if events is not None else "gaps" if mapping.action.source != "next_state" else "window"
@@ -152,7 +161,7 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
             if kind == "start":
                 start, meta = stamp, {k: v for k, v in event.items() if k != "event"}
             elif kind == "end" and start is not None:
-                segments.append((start, stamp, meta))
+                segments.append(_Segment(start, stamp, meta))
                 start = None
         return segment, segments
     if segment == "gaps":
@@ -161,8 +170,9 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
         breaks = np.flatnonzero(np.diff(gap_stamps) > options.gap_s * 1e9)
         starts = np.concatenate([[0], breaks + 1])
         stops = np.concatenate([breaks, [gap_stamps.size - 1]])
-        return segment, [(int(gap_stamps[a]), int(gap_stamps[b]), {}) for a, b in zip(starts, stops, strict=True)]
-    return segment, [(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
+        return segment, [_Segment(int(gap_stamps[a]), int(gap_stamps[b]), {})
+                         for a, b in zip(starts, stops, strict=True)]
+    return segment, [_Segment(int(image_stamps[0]), int(image_stamps[-1]), {})] if image_stamps.size else []
 
 
 class _CameraFrames:
@@ -315,109 +325,144 @@ def image_tolerance_ns(options: ConversionOptions, camera_period_ns: int | None)
     return max(tolerance, min(round(1.1 * camera_period_ns), options.period_ns // 2 - 1_000_000))
 
 
+@dataclass(frozen=True)
+class _Piece:
+    """One episode's grid before its images are decoded: grid times, the indices of its images among
+    the stamp-sorted camera frames, states, actions, sync errors by role, and its push's fields."""
+
+    times: np.ndarray
+    image_index: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
+    errors: dict[str, np.ndarray]
+    push: dict[str, Any]
+
+
+@dataclass
+class _Recorded:
+    """What one pass over a bag gathered: the camera frames, the state/action streams, push events."""
+
+    frames: _CameraFrames
+    streams: RobotStreams
+    events: list[tuple[int, Any]]
+
+
 def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping) -> tuple[list[Episode],
                                                                                          SourceReport]:
     with AnyReader([bag]) as reader:
         if reader.message_count == 0:
             raise InputError(f"bag {bag} is empty")
         camera = _connections(reader, bag, mapping.camera.topic, (mapping.camera.type,), "camera")
-        in_bag = {c.topic for c in reader.connections}
-        streams = RobotStreams(mapping, read_tf=any(topic in in_bag for topic in TF_TOPICS))
-        stream_connections = []
-        for topic, msgtype in streams.topics().items():
-            if topic in TF_TOPICS and topic not in in_bag and (mapping.state.source != "tf" or topic == "/tf_static"):
-                continue  # a chain may be all dynamic; transforms only where the bag has them
-            stream_connections += _connections(reader, bag, topic, (msgtype,), "state/action")
-        event_connections = [c for c in reader.connections if c.topic == mapping.events]
-        if event_connections and event_connections[0].msgtype != EVENT_TYPE:
-            raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
-                             f"expected {EVENT_TYPE}")
-
-        frames = _CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams)
-        event_ids = {c.id for c in event_connections}
-        received_events = []
-        for connection, timestamp, raw, index in _located(bag, _messages(reader, camera + stream_connections +
-                                                                             event_connections)):
-            try:
-                if connection.topic == mapping.camera.topic:
-                    frames.add(timestamp, raw)
-                elif connection.id in event_ids:
-                    received_events.append((timestamp, reader.deserialize(raw, connection.msgtype).data))
-                elif connection.msgtype == POSE_TYPE:
-                    streams.add_pose(connection.topic, *pose_stamped(raw))
-                else:
-                    streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
-            except InputError as error:
-                raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
-                                 f"ns): {error}") from None
-            except Exception as error:  # a message rosbags cannot deserialise
-                raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
-                                 f"ns) cannot be read: {type(error).__name__}: {error}") from error
-        streams.drop_isolated_jumps()
-        frames.drop_isolated_jumps()
-        frames.drop_other_formats()
+        recorded = _read_messages(reader, bag, options, mapping, camera)
+        frames, streams = recorded.frames, recorded.streams
         image_stamps, image_receive = np.array(frames.headers, np.int64), np.array(frames.received, np.int64)
         if image_stamps.size == 0:
             raise InputError(f"bag {bag}: camera topic {mapping.camera.topic!r} has no usable messages")
         for role, spec in (("state", mapping.state), ("action", mapping.action)):
             if spec.source != "next_state" and streams.count(spec) == 0:
                 raise InputError(f"bag {bag}: the {role} stream {spec.describe()} has no messages; {INSPECT_HINT}")
-        events = _event_stamps(received_events, image_receive, image_stamps, options.sync_window.tolerance_ns) \
-            if received_events else None
-
+        events = _event_stamps(recorded.events, image_receive, image_stamps, options.sync_window.tolerance_ns) \
+            if recorded.events else None
         image_order = np.argsort(image_stamps, kind="stable")
         sorted_images = image_stamps[image_order]
-        window, period = options.sync_window, options.period_ns
-        image_tolerance = image_tolerance_ns(options, frames.period_ns())
         gap_spec = mapping.action if mapping.action.source != "next_state" else mapping.state
         segment, segments = _segments(bag, options, mapping, events, streams.stamps(gap_spec), sorted_images)
-        plans = []  # (grid, image indices, states, actions, errors, push fields) per episode
-        lost = LostCounter(period)
-        covered = 0
-        for start, end, meta in segments:
-            times = grid(sorted_images, start, end, period, image_tolerance)
-            if times.size == 0:
-                continue
-            covered += times.size
-            image_index, image_error = nearest(sorted_images, times)
-            states, state_ok = streams.states(times, window)
-            actions, action_ok = streams.actions(times, window, period)
-            errors = {"image": image_error}
-            for role, spec in (("state", mapping.state), ("action", mapping.action)):
-                if spec.source != "next_state":
-                    errors[role] = nearest(streams.stamps(spec), times)[1]
-            has_image = image_error <= image_tolerance
-            lost.add("no image within the tolerance (or one camera period)", ~has_image)
-            lost.add("no state (a gap in the state stream)", has_image & ~state_ok)
-            lost.add("no action (a gap in the action stream)", has_image & state_ok & ~action_ok)
-            complete = has_image & state_ok & action_ok
-            runs, _ = complete_runs(complete, options.min_frames)
-            lost.count("a piece shorter than min_frames", int(complete.sum()) - sum(len(run) for run in runs))
-            for run in runs:
-                pieces = [(run.begin, run.stop)] if segment != "window" else \
-                    [(a, a + options.window) for a in range(run.begin, run.stop - options.window + 1, options.window)]
-                lost.count("past a piece's last full window", len(run) - sum(b - a for a, b in pieces))
-                for a, b in pieces:
-                    plans.append((times[a:b], image_index[a:b], states[a:b], actions[a:b],
-                                  {k: v[a:b] for k, v in errors.items()}, meta))
-
-        images = frames.select(reader, camera, [image_order[plan[1]] for plan in plans])
+        lost = LostCounter(options.period_ns)
+        pieces, covered = _pieces(segments, segment == "window", sorted_images, streams, options, mapping,
+                                  image_tolerance_ns(options, frames.period_ns()), lost)
+        images = frames.select(reader, camera, [image_order[piece.image_index] for piece in pieces])
 
     topics = {"image": mapping.camera.topic, "state": mapping.state.describe(), "action": mapping.action.describe()}
-    episodes = []
-    for (times, _, states, actions, errors, meta), clip in zip(plans, images, strict=True):
-        info = EpisodeInfo(source_bag=str(bag), segment=segment, topics=topics,
-                           time_range_ns=(int(times[0]), int(times[-1])), sync_error_ms=error_summary_ms(errors),
-                           push=meta or None)
-        episodes.append(Episode(clip, states.astype(np.float32), actions.astype(np.float32), info))
+    episodes = [Episode(clip, piece.states.astype(np.float32), piece.actions.astype(np.float32),
+                        EpisodeInfo(source_bag=str(bag), segment=segment, topics=topics,
+                                    time_range_ns=(int(piece.times[0]), int(piece.times[-1])),
+                                    sync_error_ms=error_summary_ms(piece.errors), push=piece.push or None))
+                for piece, clip in zip(pieces, images, strict=True)]
+    period = options.period_ns
     kept = int(sum(len(e.images) for e in episodes))
-    recorded = (int(sorted_images[-1]) - int(sorted_images[0])) / 1e9 + period / 1e9
-    lost.seconds["outside the pushes"] = max(0.0, recorded - covered * period / 1e9)
+    recorded_s = (int(sorted_images[-1]) - int(sorted_images[0])) / 1e9 + period / 1e9
+    lost.seconds["outside the pushes"] = max(0.0, recorded_s - covered * period / 1e9)
     report = SourceReport(str(bag), len(episodes), kept, int(image_stamps.size), sum(lost.frames.values()),
                           segment=segment, dropped_messages=dict(streams.dropped), lost_frames=dict(lost.frames),
-                          lost_seconds={k: round(v, 3) for k, v in lost.seconds.items()},
-                          recorded_seconds=round(recorded, 3), kept_seconds=round(kept * period / 1e9, 3))
+                          lost_seconds={reason: round(v, 3) for reason, v in lost.seconds.items()},
+                          recorded_seconds=round(recorded_s, 3), kept_seconds=round(kept * period / 1e9, 3))
     return episodes, report
+
+
+def _read_messages(reader: AnyReader, bag: Path, options: ConversionOptions, mapping: RobotMapping,
+                   camera: list) -> _Recorded:
+    """The one pass over the bag: camera frames downsampled as they come, state/action streams, events."""
+    in_bag = {c.topic for c in reader.connections}
+    streams = RobotStreams(mapping, read_tf=any(topic in in_bag for topic in TF_TOPICS))
+    stream_connections = []
+    for topic, msgtype in streams.topics().items():
+        if topic in TF_TOPICS and topic not in in_bag and (mapping.state.source != "tf" or topic == "/tf_static"):
+            continue  # a chain may be all dynamic; transforms only where the bag has them
+        stream_connections += _connections(reader, bag, topic, (msgtype,), "state/action")
+    event_connections = [c for c in reader.connections if c.topic == mapping.events]
+    if event_connections and event_connections[0].msgtype != EVENT_TYPE:
+        raise InputError(f"bag {bag}: events topic {mapping.events!r} has type {event_connections[0].msgtype}, "
+                         f"expected {EVENT_TYPE}")
+    recorded = _Recorded(_CameraFrames(bag, mapping.camera.topic, mapping.camera.type, options.image_size, streams),
+                         streams, [])
+    event_ids = {c.id for c in event_connections}
+    for connection, timestamp, raw, index in _located(bag, _messages(reader, camera + stream_connections +
+                                                                         event_connections)):
+        try:
+            if connection.topic == mapping.camera.topic:
+                recorded.frames.add(timestamp, raw)
+            elif connection.id in event_ids:
+                recorded.events.append((timestamp, reader.deserialize(raw, connection.msgtype).data))
+            elif connection.msgtype == POSE_TYPE:
+                streams.add_pose(connection.topic, *pose_stamped(raw))
+            else:
+                streams.add(connection.topic, reader.deserialize(raw, connection.msgtype))
+        except InputError as error:
+            raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
+                             f"ns): {error}") from None
+        except Exception as error:  # a message rosbags cannot deserialise
+            raise InputError(f"bag {bag}: topic {connection.topic!r}, message {index} (received at {timestamp} "
+                             f"ns) cannot be read: {type(error).__name__}: {error}") from error
+    streams.drop_isolated_jumps()
+    recorded.frames.drop_isolated_jumps()
+    recorded.frames.drop_other_formats()
+    return recorded
+
+
+def _pieces(segments: list[_Segment], windowed: bool, sorted_images: np.ndarray,
+            streams: RobotStreams, options: ConversionOptions, mapping: RobotMapping, image_tolerance: int,
+            lost: LostCounter) -> tuple[list[_Piece], int]:
+    """Each segment's synchronised grid cut into complete runs of at least ``min_frames`` (or into windows),
+    with every grid point that reaches no piece counted in ``lost`` by reason; and how many grid points the
+    segments covered."""
+    window, period = options.sync_window, options.period_ns
+    pieces, covered = [], 0
+    for segment in segments:
+        times = grid(sorted_images, segment.start_ns, segment.end_ns, period, image_tolerance)
+        if times.size == 0:
+            continue
+        covered += times.size
+        image_index, image_error = nearest(sorted_images, times)
+        states, state_ok = streams.states(times, window)
+        actions, action_ok = streams.actions(times, window, period)
+        errors = {"image": image_error}
+        for role, spec in (("state", mapping.state), ("action", mapping.action)):
+            if spec.source != "next_state":
+                errors[role] = nearest(streams.stamps(spec), times)[1]
+        has_image = image_error <= image_tolerance
+        lost.add("no image within the tolerance (or one camera period)", ~has_image)
+        lost.add("no state (a gap in the state stream)", has_image & ~state_ok)
+        lost.add("no action (a gap in the action stream)", has_image & state_ok & ~action_ok)
+        complete = has_image & state_ok & action_ok
+        runs, _ = complete_runs(complete, options.min_frames)
+        lost.count("a piece shorter than min_frames", int(complete.sum()) - sum(len(run) for run in runs))
+        for run in runs:
+            bounds = [(run.begin, run.stop)] if not windowed else \
+                [(a, a + options.window) for a in range(run.begin, run.stop - options.window + 1, options.window)]
+            lost.count("past a piece's last full window", len(run) - sum(b - a for a, b in bounds))
+            pieces += [_Piece(times[a:b], image_index[a:b], states[a:b], actions[a:b],
+                              {role: error[a:b] for role, error in errors.items()}, segment.push) for a, b in bounds]
+    return pieces, covered
 
 
 class LostCounter:

@@ -76,13 +76,11 @@ class ResizeConv(nn.Module):
     """Nearest-neighbour x2, then a 3x3 convolution: every output pixel gets the same nine taps, so no
     parity pattern is built in (unlike the 2016 code's 3x3 stride-2 transposed convolution).
 
-    Computed without the upsampled intermediate: the same function is a 4x4 stride-2 transposed
-    convolution whose taps are sums of the 3x3 weights (output row 2p takes input row p - 1 with
-    row 0 of the kernel and p with rows 1 + 2; row 2p + 1 takes p with rows 0 + 1 and p + 1 with
-    row 2): 2.25x fewer multiply-adds, 3.6x faster on a CPU. The parameter stays the 3x3 kernel.
-    Four 2x2 convolutions, one per output phase, interleaved into one buffer, do the same multiply-adds
-    and were slower: 1.2-1.5x in channels-last fp32, 2-2.7x under bf16, 1.3-3.3x for training (the
-    interleave is one more pass over the output; docs/benchmarks.md).
+    Computed without the upsampled intermediate, as one 4x4 stride-2 transposed convolution whose taps
+    are sums of the 3x3 weights (output row 2p takes input row p - 1 with row 0 of the kernel and p with
+    rows 1 + 2; row 2p + 1 takes p with rows 0 + 1 and p + 1 with row 2): fewer multiply-adds, no
+    intermediate, and PyTorch's own kernel. The parameter stays the 3x3 kernel. (docs/benchmarks.md
+    has the timings, and those of the per-phase alternative.)
     """
 
     def __init__(self, channels: int, bias: bool = True):

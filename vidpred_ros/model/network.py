@@ -484,9 +484,9 @@ class CopyLastFrame(Predictor):
 
 def inference_layout(model: Predictor, device: torch.device, precision: str = "fp32") -> Predictor:
     """The model's weights in the memory layout inference runs fastest in: channels last for fp32 on a CPU
-    (oneDNN's convolutions take it without reordering: 1.16x for the paper size at 32 x 10; the layers keep
-    the layout of their inputs, ``layers.memory_format``). Under bf16 autocast the small preset ran 1.18x
-    slower in it (docs/benchmarks.md), so it stays NCHW there, as everywhere else. The values are the same."""
+    (oneDNN's convolutions take it without reordering; the layers keep the layout of their inputs,
+    ``layers.memory_format``), NCHW under bf16 autocast, where channels last was slower, and everywhere
+    else (docs/benchmarks.md has the timings). The values are the same."""
     if device.type == "cpu" and precision == "fp32":
         model.to(memory_format=torch.channels_last)
     return model

@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vidpred_ros.errors import InputError
+from vidpred_ros.sim.camera import CameraSetup
+
 
 @contextlib.contextmanager
 def silenced_c_output():
@@ -44,9 +47,6 @@ with silenced_c_output():
     import pybullet
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient
-
-from vidpred_ros.errors import InputError  # noqa: E402
-from vidpred_ros.sim.camera import CameraSetup  # noqa: E402
 
 FRAME_RATE_HZ = 10.0
 PHYSICS_HZ = 240

@@ -248,41 +248,32 @@ def _restore(folder: Path, model: Predictor, optimizer: torch.optim.Optimizer) -
     for key, value in tensors.items():
         _, index, name = key.split(".", 2)
         state.setdefault(int(index), {})[name] = value
-    header = lambda key: typed_json.parse(meta[key], f"{folder / TRAINER_FILE}: {key}", 2**20, 8)  # noqa: E731
+
+    def header(key: str) -> Any:
+        return typed_json.parse(meta[key], f"{folder / TRAINER_FILE}: {key}", 2**20, 8)
+
     optimizer.load_state_dict({"state": state, "param_groups": header("param_groups")})
     last_val = header("extra").get("last_val")
     return int(meta["step"]), typed_json.load(Validation, last_val, f"{folder}: last_val") if last_val else None
 
 
+@dataclass(frozen=True)
+class _Process:
+    """This process's place in a ``torchrun`` group (one process without it) and its device."""
+
+    world: int
+    rank: int
+    device: torch.device
+
+
 def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> TrainReport:
     """Train (or resume) a run; returns a summary with throughput and the last validation."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    device = resolve_device(config.device, local_rank)
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    if config.threads:
-        torch.set_num_threads(config.threads)
-    if config.batch_size % world:
-        raise InputError(f"batch_size={config.batch_size} must divide evenly over {world} processes")
-    if not config.data:
-        raise InputError("no training data: set data=DIR (a shard folder) or pass --data")
+    process = _join(config)
+    device, rank, world = process.device, process.rank, process.world
     run = RunFolder(config.out)
     if not resume and run.latest() is not None:
         raise InputError(f"run folder {run.root} already holds checkpoints: pass --resume or choose another --out")
-
-    data_device = device if config.in_memory else torch.device("cpu")
-    train_set = ShardDataset(config.data, config.sequence_length, "train", config.val_fraction, config.seed,
-                             in_memory=config.in_memory, device=data_device)
-    val_set = ShardDataset(config.data, config.sequence_length, "val", config.val_fraction, config.seed,
-                           in_memory=config.in_memory, device=data_device, check=False)
-    if len(train_set) == 0 or len(val_set) == 0:
-        raise InputError(f"{config.data}: {len(train_set)} training and {len(val_set)} validation windows of "
-                         f"{config.sequence_length} frames; need both (at least two episodes of "
-                         f"sequence_length={config.sequence_length} frames or more)")
+    train_set, val_set = _datasets(config, device if config.in_memory else torch.device("cpu"))
     if rank == 0:  # only once the data is known to train on: a failed start leaves no run folder behind
         run.root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
@@ -332,28 +323,21 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
             torch.cuda.synchronize(device)
         iterating += time.perf_counter() - began
         bar.update(1)
-        if rank == 0:
-            if step % config.log_every == 0 or step == config.iterations:
-                rate = (step - start_step) * config.batch_size / max(iterating, 1e-9)
-                bar.set_postfix(loss=f"{loss.item():.5f}", samples_s=f"{rate:.1f}", gt=ground_truth)
-                writer.add_scalar("train/loss", loss.item(), step)
-                writer.add_scalar("train/image_mse", image_loss.item(), step)
-                writer.add_scalar("train/state_mse", state_loss.item(), step)
-                writer.add_scalar("train/ground_truth_inputs", ground_truth, step)
-                writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
-                writer.add_scalar("train/samples_per_s", rate, step)
-            if step % config.val_every == 0 or step == config.iterations:
-                last_val = validate(model, val_set, config, device, mixed)
-                writer.add_scalar("val/loss", last_val.loss, step)
-                for t, (p, s) in enumerate(zip(last_val.psnr, last_val.ssim, strict=True)):
-                    writer.add_scalar(f"val_psnr/step_{t + 1:02d}", p, step)
-                    writer.add_scalar(f"val_ssim/step_{t + 1:02d}", s, step)
-                writer.add_scalar("val/psnr_mean", float(np.mean(last_val.psnr)), step)
-            if step % config.image_every == 0 or step == config.iterations:
-                _log_images(writer, model, val_set, config, device, mixed, step)
-            if step % config.checkpoint_every == 0 or step == config.iterations:
-                save_training_checkpoint(run, model, optimizer, step, {"last_val": typed_json.dump(last_val)})
-                writer.flush()
+        if writer is None:
+            continue
+        if step % config.log_every == 0 or step == config.iterations:
+            rate = (step - start_step) * config.batch_size / max(iterating, 1e-9)
+            bar.set_postfix(loss=f"{loss.item():.5f}", samples_s=f"{rate:.1f}", gt=ground_truth)
+            _log_training(writer, step, (loss, image_loss, state_loss), ground_truth,
+                          optimizer.param_groups[0]["lr"], rate)
+        if step % config.val_every == 0 or step == config.iterations:
+            last_val = validate(model, val_set, config, device, mixed)
+            _log_validation(writer, step, last_val)
+        if step % config.image_every == 0 or step == config.iterations:
+            _log_images(writer, model, val_set, config, device, mixed, step)
+        if step % config.checkpoint_every == 0 or step == config.iterations:
+            save_training_checkpoint(run, model, optimizer, step, {"last_val": typed_json.dump(last_val)})
+            writer.flush()
     bar.close()
     seconds = time.perf_counter() - start_time
     if writer is not None:
@@ -363,6 +347,53 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     return TrainReport(str(run.root), model.config.name, model.config.preset, step, step - start_step, seconds,
                        str(device), world, (step - start_step) * config.batch_size / iterating if iterating else 0.0,
                        last_val, init)
+
+
+def _join(config: TrainConfig) -> _Process:
+    """This process's device, and its process group where ``torchrun`` started several."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    device = resolve_device(config.device, int(os.environ.get("LOCAL_RANK", "0")))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    if config.batch_size % world:
+        raise InputError(f"batch_size={config.batch_size} must divide evenly over {world} processes")
+    return _Process(world, rank, device)
+
+
+def _datasets(config: TrainConfig, device: torch.device) -> tuple[ShardDataset, ShardDataset]:
+    """The training and validation windows of the shards, both needed."""
+    if not config.data:
+        raise InputError("no training data: set data=DIR (a shard folder) or pass --data")
+    train_set = ShardDataset(config.data, config.sequence_length, "train", config.val_fraction, config.seed,
+                             in_memory=config.in_memory, device=device)
+    val_set = ShardDataset(config.data, config.sequence_length, "val", config.val_fraction, config.seed,
+                           in_memory=config.in_memory, device=device, check=False)
+    if len(train_set) == 0 or len(val_set) == 0:
+        raise InputError(f"{config.data}: {len(train_set)} training and {len(val_set)} validation windows of "
+                         f"{config.sequence_length} frames; need both (at least two episodes of "
+                         f"sequence_length={config.sequence_length} frames or more)")
+    return train_set, val_set
+
+
+def _log_training(writer, step: int, losses: tuple[torch.Tensor, ...], ground_truth: int, lr: float,
+                  samples_per_s: float) -> None:
+    loss, image_loss, state_loss = (value.item() for value in losses)
+    for name, value in (("loss", loss), ("image_mse", image_loss), ("state_mse", state_loss),
+                        ("ground_truth_inputs", ground_truth), ("lr", lr), ("samples_per_s", samples_per_s)):
+        writer.add_scalar(f"train/{name}", value, step)
+
+
+def _log_validation(writer, step: int, validation: Validation) -> None:
+    writer.add_scalar("val/loss", validation.loss, step)
+    for t, (p, s) in enumerate(zip(validation.psnr, validation.ssim, strict=True)):
+        writer.add_scalar(f"val_psnr/step_{t + 1:02d}", p, step)
+        writer.add_scalar(f"val_ssim/step_{t + 1:02d}", s, step)
+    writer.add_scalar("val/psnr_mean", float(np.mean(validation.psnr)), step)
 
 
 @torch.no_grad()
