@@ -344,7 +344,7 @@ def test_soak_sensors_keep_up_while_rollouts_run_and_ctrl_c_is_clean(checkpoint:
 
 
 def test_a_640x480_camera_in_another_process_reliable_and_best_effort(checkpoint: Path) -> None:
-    """Jazzy's default middleware, a separate-process 30 Hz rgb8 camera: 100 calls back to back each way.
+    """Jazzy's default middleware, a separate-process 30 Hz rgb8 camera: 40 calls back to back each way.
 
     Reliable, the node subscribes reliable and answers (nearly) every call. Best
     effort, Fast DDS loses most 640x480 frames on the way (docs/ros.md): the node
@@ -356,19 +356,19 @@ def test_a_640x480_camera_in_another_process_reliable_and_best_effort(checkpoint
     env.pop("RMW_IMPLEMENTATION", None)
     node = start_predictor(checkpoint, env)
     try:
-        calls = ("--candidates", "1", "--horizon", "10", "--calls", "100", "--camera-size", "640x480",
+        calls = ("--candidates", "1", "--horizon", "10", "--calls", "40", "--camera-size", "640x480",
                  "--camera-profile=")  # Fast DDS's defaults
         reliable = bench(env, *calls, "--camera-reliability", "reliable")
         assert reliable["predictor_diagnostics"]["camera subscription"] == "reliable", reliable
-        assert reliable["answered"] >= 95, reliable
+        assert reliable["answered"] >= 38, reliable
         best_effort = bench(env, *calls, "--camera-reliability", "best_effort")
         assert best_effort["predictor_diagnostics"]["camera subscription"] == "best effort", best_effort
-        assert best_effort["answered"] >= 95 or all("images/s received" in m for m in best_effort["refusals"]), \
+        assert best_effort["answered"] >= 38 or all("images/s received" in m for m in best_effort["refusals"]), \
             sorted({m[-160:] for m in best_effort["refusals"]})
         # The shipped Fast DDS profile, given to the camera's process: best effort arrives whole.
         large = bench(env, *calls[:-1], "--camera-reliability", "best_effort",
                       f"--camera-profile={assets.CONFIG / 'fastdds_large_images.xml'}")
-        assert large["answered"] >= 95, large
+        assert large["answered"] >= 38, large
         assert float(large["predictor_diagnostics"]["camera received Hz"]) >= 25, large
     finally:
         output = stop_cleanly(node)

@@ -93,13 +93,15 @@ def test_a_stopping_node_ends_the_request_under_way() -> None:
 
 
 def test_a_time_budget_refuses_before_work_and_stops_between_steps() -> None:
+    unbudgeted = small_core()
+    unbudgeted.warm_up()
+    start = time.perf_counter()
+    unbudgeted.predict(context(), PredictRequest(np.zeros(64 * 5, np.float32), 64, 1, return_frames=False))
+    n = int(4 / ((time.perf_counter() - start) / 64)) + 1  # ~4 s of work, measured: over the budget however
+    # much faster or slower a shared machine is a moment later
     core = small_core(max_request_seconds=0.5)
     core.warm_up()
     assert core.cost.per_candidate_step > 0 and core.cost.per_pixel_step >= 0
-    start = time.perf_counter()
-    core.predict(context(), PredictRequest(np.zeros(64 * 5, np.float32), 64, 1, return_frames=False))
-    n = int(4 / ((time.perf_counter() - start) / 64)) + 1  # ~4 s of work, measured: over the budget however
-    # much faster or slower a shared machine is a moment later
     start = time.perf_counter()
     with pytest.raises(InputError, match=rf"the request would take ~\d+\.\d s on this machine now \({n} x 1 "
                                          r"candidate-steps at .* ms, measured \d+ s ago\), over "
@@ -122,7 +124,9 @@ def test_a_node_refused_by_a_wrong_estimate_recovers_when_idle(monkeypatch) -> N
     re-measured while it is fresh."""
     monkeypatch.setattr(core_module, "PROBE_IDLE_S", 0.0)
     monkeypatch.setattr(core_module, "PROBE_RETRY_S", 0.0)
-    core = small_core(max_request_seconds=5.0)
+    # A budget far above the request's ~0.1 s: the tiny model's millisecond probes, cut into by a busy
+    # machine's time slices, may say it is several times slower than it is.
+    core = small_core(max_request_seconds=60.0)
     core.warm_up()
     assert not core.maintain()  # fresh: nothing to re-measure
     goal = Goal(np.array([[8.0, 8.0]], np.float32), np.array([[4.0, 4.0]], np.float32))
