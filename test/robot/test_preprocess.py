@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.robot.preprocess import center_crop_square, preprocess_image, to_model_input
+from vidpred_ros.robot.preprocess import center_crop_square, crop_and_resize, to_model_input
 
 
 def test_center_crop_of_a_5_to_4_frame_keeps_the_middle() -> None:
@@ -15,7 +15,7 @@ def test_center_crop_of_a_5_to_4_frame_keeps_the_middle() -> None:
 def test_downsampling_is_an_area_average() -> None:
     rng = np.random.default_rng(0)
     image = rng.integers(0, 256, size=(128, 160, 3), dtype=np.uint8)
-    out = preprocess_image(image, 64)
+    out = to_model_input(crop_and_resize(image, 64))
     assert out.shape == (3, 64, 64) and out.dtype == np.float32
     crop = image[:, 16:144].astype(np.float64) / 255.0
     expected = crop.reshape(64, 2, 64, 2, 3).mean(axis=(1, 3)).transpose(2, 0, 1)
@@ -24,11 +24,11 @@ def test_downsampling_is_an_area_average() -> None:
 
 def test_bad_image_is_named() -> None:
     with pytest.raises(InputError, match="uint8 RGB"):
-        preprocess_image(np.zeros((4, 4), dtype=np.uint8), 2)
+        crop_and_resize(np.zeros((4, 4), dtype=np.uint8), 2)
 
 
 def test_camera_pixels_map_to_where_the_resized_image_puts_them() -> None:
-    from vidpred_ros.robot.preprocess import camera_to_model_pixels, crop_and_resize, model_to_camera_pixels
+    from vidpred_ros.robot.preprocess import camera_to_model_pixels, model_to_camera_pixels
 
     image = np.zeros((128, 160, 3), dtype=np.uint8)
     image[20:22, 40:42] = 255  # a 2x2 block centred on camera pixel (u, v) = (40.5, 20.5)

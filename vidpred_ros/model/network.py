@@ -365,8 +365,8 @@ class VideoPredictor(Predictor):
         else:
             flat = hidden5.flatten(1)
             if config.kind == "cdna":
-                k = config.kernel_size
-                transforms = normalize_kernels(self.cdna_kernels(flat).view(-1, config.num_transforms, k, k),
+                kernel = config.kernel_size
+                transforms = normalize_kernels(self.cdna_kernels(flat).view(-1, config.num_transforms, kernel, kernel),
                                                dim=(2, 3))
             else:
                 hidden = F.relu(self.stp_hidden(flat))
@@ -497,17 +497,18 @@ def build_model(config: ModelConfig) -> Predictor:
     return CopyLastFrame(config) if config.kind == "copy" else VideoPredictor(config)
 
 
-def scheduled_sampling_count(iteration: int, batch_size: int, k: float = 900.0) -> int:
-    """Ground-truth inputs per batch at a training iteration: round(B k / (k + exp(iter / k))).
+def scheduled_sampling_count(iteration: int, batch_size: int, schedule_k: float = 900.0) -> int:
+    """Ground-truth inputs per batch at a training iteration: round(B k / (k + exp(iter / k))), the paper's
+    inverse sigmoid decay with k = ``schedule_k``.
 
-    ``k <= 0`` switches scheduled sampling off (all ground truth), as k = -1 did in
+    ``schedule_k <= 0`` switches scheduled sampling off (all ground truth), as k = -1 did in
     the original. Python's round, like tf.round, rounds halves to even.
     """
-    if k <= 0:
+    if schedule_k <= 0:
         return batch_size
-    if iteration / k > 700:  # exp would overflow; the count has long been zero
+    if iteration / schedule_k > 700:  # exp would overflow; the count has long been zero
         return 0
-    return int(round(batch_size * k / (k + math.exp(iteration / k))))
+    return int(round(batch_size * schedule_k / (schedule_k + math.exp(iteration / schedule_k))))
 
 
 def _scheduled_input(truth: torch.Tensor, predicted: torch.Tensor, num_ground_truth: int | None,

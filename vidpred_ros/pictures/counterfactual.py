@@ -57,11 +57,11 @@ class Picture:
     def frames(self) -> tuple[list[np.ndarray], list[str]]:
         """The columns with the context first (in every column: what each prediction starts from; masks
         grey), and a caption per frame."""
-        k, horizon = len(self.context), len(self.rows[0])
+        context_frames, horizon = len(self.context), len(self.rows[0])
         grey = np.full_like(self.context, 128)
         rows = [np.concatenate([grey if "mask" in label else self.context, row])
                 for row, label in zip(self.rows, self.labels, strict=True)]
-        captions = [f"context frame {i + 1} of {k}: the model's input" for i in range(k)]
+        captions = [f"context frame {i + 1} of {context_frames}: the model's input" for i in range(context_frames)]
         captions += [f"predicted step {t + 1} of {horizon}" for t in range(horizon)]
         return rows, captions
 
@@ -69,17 +69,19 @@ class Picture:
 def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
                       action_sets: tuple[str, ...], horizon: int) -> Picture:
     """The picture's rows and their labels, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
-    k = model.config.context_frames
-    if len(images) < k + horizon:
-        raise InputError(f"the episode has {len(images)} frames, fewer than context {k} + horizon {horizon}")
-    frames = to_model_input(images[:k + horizon])
-    recorded = actions[k - 1:k - 1 + horizon]
-    origin = counterfactual_origin(states, actions, k)
+    context_frames = model.config.context_frames
+    if len(images) < context_frames + horizon:
+        raise InputError(f"the episode has {len(images)} frames, fewer than context {context_frames} + horizon "
+                         f"{horizon}")
+    frames = to_model_input(images[:context_frames + horizon])
+    recorded = actions[context_frames - 1:context_frames - 1 + horizon]
+    origin = counterfactual_origin(states, actions, context_frames)
     candidates = np.stack([counterfactual(kind, recorded, origin) for kind in action_sets])
-    prediction = model.rollout(torch.from_numpy(frames[:k]), torch.from_numpy(states[:k].astype(np.float32)),
-                               torch.from_numpy(actions[:k - 1].astype(np.float32)),
+    prediction = model.rollout(torch.from_numpy(frames[:context_frames]),
+                               torch.from_numpy(states[:context_frames].astype(np.float32)),
+                               torch.from_numpy(actions[:context_frames - 1].astype(np.float32)),
                                torch.from_numpy(candidates.astype(np.float32)))
-    rows = [to_uint8(frames[k:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
+    rows = [to_uint8(frames[context_frames:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
                                      for i in range(len(action_sets))]
     labels = ["ground truth", *(column_label(kind) for kind in action_sets)]
     if prediction.masks is not None:
@@ -89,7 +91,7 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
         if masks.shape[1] > 1:
             rows.append(to_uint8(masks[:, 1:].max(axis=1, keepdims=True)))
             labels.append("top mask")
-    return Picture(rows, labels, prediction, to_uint8(frames[:k]))
+    return Picture(rows, labels, prediction, to_uint8(frames[:context_frames]))
 
 
 def write_video(path: Path, picture: Picture, fps: float = 5.0) -> None:

@@ -84,7 +84,3 @@ def unit_to_uint8(values):
     scaled = values.clip(0, 1) * 255 + 0.5
     return scaled.astype(np.uint8) if isinstance(scaled, np.ndarray) else scaled.byte()
 
-
-def preprocess_image(image: np.ndarray, size: int) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (3, size, size) float32 in [0, 1]."""
-    return to_model_input(crop_and_resize(image, size))

@@ -180,17 +180,18 @@ class PredictorNode(Node):
             with self.lock:
                 return self.buffer.context(now, self.max_age_ns)
         config = self.core.config
-        k = config.context_frames
+        context_frames = config.context_frames
         if self.mapping.state.source == "joints":
             raise InputError("an explicit context takes poses, but this robot's state is joint positions; "
                              "leave context_images and context_poses empty to use the live context")
-        if len(request.context_images) != k or len(request.context_poses) != k:
-            raise InputError(f"explicit context needs {k} context_images and {k} context_poses, got "
+        if len(request.context_images) != context_frames or len(request.context_poses) != context_frames:
+            raise InputError(f"explicit context needs {context_frames} context_images and {context_frames} "
+                             f"context_poses, got "
                              f"{len(request.context_images)} and {len(request.context_poses)}")
         actions = np.frombuffer(request.context_actions, dtype=np.float32) if len(request.context_actions) else None
-        if actions is not None and actions.size != (k - 1) * config.action_dim:
+        if actions is not None and actions.size != (context_frames - 1) * config.action_dim:
             raise InputError(f"context_actions has {actions.size} values, expected (K-1) x A = "
-                             f"{k - 1} x {config.action_dim}")
+                             f"{context_frames - 1} x {config.action_dim}")
         return explicit_context([image_to_rgb(m) for m in request.context_images],
                                 [stamp_to_ns(m.header.stamp) for m in request.context_images],
                                 np.stack([pose_message_to_vector(m) for m in request.context_poses]), actions,

@@ -81,8 +81,8 @@ class RateMeter:
         quartile = np.percentile(gaps, 25)
         gaps = gaps[gaps >= 0.3 * quartile]
         shortest = float(gaps.min())
-        for k in range(1, 51):  # the sender's period divides the shortest gap, when frames are lost
-            period = shortest / k
+        for divisor in range(1, 51):  # the sender's period divides the shortest gap, when frames are lost
+            period = shortest / divisor
             if period < 1e6:
                 break
             multiples = gaps / period
@@ -169,12 +169,12 @@ class ContextBuffer:
         if fresh.size == 0:
             raise InputError(f"context is stale: the newest image is {(now_ns - stamps[-1]) / 1e9:.2f} s old "
                              f"(limit {max_age_ns / 1e9:.2f} s)")
-        k, tolerance = self.context_frames, self.window.tolerance_ns
+        context_frames, tolerance = self.context_frames, self.window.tolerance_ns
         problem = ""
         for anchor in fresh:
             ends = iter(self.grid_ends(stamps, int(anchor)))
             for end in ends:  # the grid at the anchor, else the nearest shifted one whose images all arrived
-                grid = end - self.period_ns * np.arange(k - 1, -1, -1, dtype=np.int64)
+                grid = end - self.period_ns * np.arange(context_frames - 1, -1, -1, dtype=np.int64)
                 index, error = nearest(stamps, grid)
                 if not np.any(error > tolerance):
                     break
@@ -207,10 +207,10 @@ def explicit_context(images: list[np.ndarray], stamps_ns: list[int], states: np.
     """A context a request brings itself: K camera images (oldest first) with their stamps, K states and
     K-1 actions (None: the next measured state). Refused, naming the problem, unless the images share
     one size at least the model's, the stamps step at the training rate, and the newest is fresh."""
-    k = len(images)
+    context_frames = len(images)
     states = np.asarray(states, dtype=np.float32)
-    if len(stamps_ns) != k or len(states) != k:
-        raise InputError(f"an explicit context needs as many stamps and states as images, got {k} images, "
+    if len(stamps_ns) != context_frames or len(states) != context_frames:
+        raise InputError(f"an explicit context needs as many stamps and states as images, got {context_frames} images, "
                          f"{len(stamps_ns)} stamps and {len(states)} states")
     sizes = {image.shape[:2] for image in images}
     if len(sizes) != 1:
@@ -226,6 +226,7 @@ def explicit_context(images: list[np.ndarray], stamps_ns: list[int], states: np.
         raise InputError(f"the newest context image is {when} (limit {max_age_ns / 1e9:.2f} s old): a context "
                          f"must be current")
     frames = np.stack([crop_and_resize(image, image_size) for image in images])
-    actions = next_state_actions(states) if actions is None else np.asarray(actions, np.float32).reshape(k - 1, -1)
+    actions = next_state_actions(states) if actions is None else \
+        np.asarray(actions, np.float32).reshape(context_frames - 1, -1)
     height, width = next(iter(sizes))
     return Context(frames, states, actions, int(stamps[-1]), 0.0, (int(width), int(height)))

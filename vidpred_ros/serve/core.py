@@ -155,9 +155,10 @@ class PredictorCore:
     def _mean_context(self) -> Context:
         """A context at the training data's mean state and actions, for the warm-up and the probes."""
         c = self.config
-        k, s = c.context_frames, c.image_size
-        return Context(np.full((k, s, s, 3), 128, np.uint8), np.tile(np.float32(c.state_mean), (k, 1)),
-                       np.tile(np.float32(c.action_mean), (k - 1, 1)), 0, 0.0, (s, s))
+        context_frames, s = c.context_frames, c.image_size
+        return Context(np.full((context_frames, s, s, 3), 128, np.uint8),
+                       np.tile(np.float32(c.state_mean), (context_frames, 1)),
+                       np.tile(np.float32(c.action_mean), (context_frames - 1, 1)), 0, 0.0, (s, s))
 
     def _mean_request(self, candidates: int, steps: int, pixels: int) -> PredictRequest:
         c = self.config
@@ -319,16 +320,17 @@ class PredictorCore:
 
     def check_context(self, context: Context) -> None:
         c = self.config
-        k, s = c.context_frames, c.image_size
+        context_frames, s = c.context_frames, c.image_size
         if not isinstance(context, Context):
             raise InputError(f"a context must be a Context, got {type(context).__name__}")
         frames = context.frames
-        if not isinstance(frames, np.ndarray) or frames.shape != (k, s, s, 3) or frames.dtype != np.uint8:
-            raise InputError(f"context frames must be ({k}, {s}, {s}, 3) uint8, got "
+        if not isinstance(frames, np.ndarray) or frames.shape != (context_frames, s, s, 3) or frames.dtype != np.uint8:
+            raise InputError(f"context frames must be ({context_frames}, {s}, {s}, 3) uint8, got "
                              f"{getattr(frames, 'shape', None)} {getattr(frames, 'dtype', type(frames).__name__)}")
         for name, value, shape, stats in (
-                ("states", context.states, (k, c.state_dim), (c.state_mean, c.state_std, c.state_names)),
-                ("actions", context.actions, (k - 1, c.action_dim), (c.action_mean, c.action_std, c.action_names))):
+                ("states", context.states, (context_frames, c.state_dim), (c.state_mean, c.state_std, c.state_names)),
+                ("actions", context.actions, (context_frames - 1, c.action_dim),
+                 (c.action_mean, c.action_std, c.action_names))):
             array = numbers(f"context {name}", value)
             if array.shape != shape:
                 raise InputError(f"context {name} have shape {array.shape}, the model needs {shape}")

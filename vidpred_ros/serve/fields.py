@@ -37,12 +37,13 @@ def check_range(name: str, values: np.ndarray, mean: tuple[float, ...], std: tup
     far = np.abs((values - mean_) / std_) > deviations
     if far.any():
         index = np.unravel_index(int(np.flatnonzero(far)[0]), values.shape)
-        k = index[-1]
-        what = f" ({names[k]})" if names else ""
-        low, high = mean_[k] - deviations * std_[k], mean_[k] + deviations * std_[k]
+        column = index[-1]
+        what = f" ({names[column]})" if names else ""
+        low, high = mean_[column] - deviations * std_[column], mean_[column] + deviations * std_[column]
         raise InputError(f"{name}{list(map(int, index))}{what} = {float(values[index]):.6g} is far outside what the "
-                         f"model was trained on: {abs(float(values[index]) - mean_[k]) / std_[k]:.3g} standard "
-                         f"deviations from the mean {mean_[k]:.4g}; accepted {low:.4g} to {high:.4g} "
+                         f"model was trained on: {abs(float(values[index]) - mean_[column]) / std_[column]:.3g} "
+                         f"standard "
+                         f"deviations from the mean {mean_[column]:.4g}; accepted {low:.4g} to {high:.4g} "
                          f"(max_input_deviation={deviations:g})")
 
 

@@ -107,8 +107,8 @@ def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Te
         centre = transforms[:, :, transforms.shape[2] // 2]
         return transformed[:, :, 0] * (centre >= IDENTITY)
     if config.kind == "cdna":                 # (B, T, K, k, k)
-        k = config.kernel_size
-        flags = transforms[:, :, :, k // 2, k // 2] >= IDENTITY
+        kernel = config.kernel_size
+        flags = transforms[:, :, :, kernel // 2, kernel // 2] >= IDENTITY
     else:                                     # stp (B, T, K, 2, 3): within a tenth of a pixel of the identity
         identity = torch.tensor([[1.0, 0, 0], [0, 1.0, 0]], device=transforms.device)
         flags = (transforms - identity).abs().amax(dim=(-2, -1)) < 0.2 / config.image_size

@@ -405,6 +405,6 @@ def _log_images(writer, model: Predictor, dataset: ShardDataset, config: TrainCo
     with mixed:
         out = model(batch["frames"], batch["states"], batch["actions"])
     model.train()
-    k = config.context_frames
-    truth, predicted = batch["frames"][0, k:], out.frames[0, k - 1:].float().clamp(0, 1)
+    context_frames = config.context_frames
+    truth, predicted = batch["frames"][0, context_frames:], out.frames[0, context_frames - 1:].float().clamp(0, 1)
     writer.add_images("val/ground_truth_over_prediction", torch.cat([truth, predicted], dim=2), step)
