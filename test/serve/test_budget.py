@@ -161,3 +161,14 @@ def test_probes_back_off_while_the_refusals_are_right(monkeypatch) -> None:
     with pytest.raises(InputError, match="the request would take"):
         core.predict(context(), request)
     assert core.retry_s == 8.0  # at most: a load that has gone is noticed within seconds
+
+
+def test_an_encoding_held_up_at_warm_up_leaves_every_cost_positive(monkeypatch) -> None:
+    """On a busy machine the encoding's own timing may come out longer than a whole request: the steps'
+    costs stay positive (a negative cost would refuse nothing and estimate nothing)."""
+    core = small_core()
+    monkeypatch.setattr(core, "_time_encoding", lambda context: 10.0)
+    core.warm_up()
+    assert core.cost.per_candidate_step > 0 and core.cost.reference > 0 and core.cost.per_step >= 0
+    request = PredictRequest(np.zeros(20 * 4 * 5, np.float32), 20, 4, return_frames=False)
+    assert core.estimate(request) > 10.0

@@ -193,10 +193,17 @@ class PredictorCore:
                 self.compiled = not self.model.compile_steps(False)
                 self._timed(context, self._mean_request(width, 1, 0))
             encode = self._time_encoding(context)
-            wide_s = self._timed(context, self._mean_request(width, WARM_UP_STEPS, 0)) - encode
-            narrow_s = self._timed(context, self._mean_request(narrow, WARM_UP_STEPS, 0)) - encode
+
+            def steps_of(request: PredictRequest) -> float:
+                # The request less its encoding; on a busy machine the encoding alone may have been held up
+                # longer than the whole request, so never less than half the request.
+                total = self._timed(context, request)
+                return max(total - encode, total / 2)
+
+            wide_s = steps_of(self._mean_request(width, WARM_UP_STEPS, 0))
+            narrow_s = steps_of(self._mean_request(narrow, WARM_UP_STEPS, 0))
             pixel_width = min(width, self.chunk_size(pixels))
-            pixels_s = self._timed(context, self._mean_request(pixel_width, WARM_UP_STEPS, pixels)) - encode
+            pixels_s = steps_of(self._mean_request(pixel_width, WARM_UP_STEPS, pixels))
         except NotFinite as error:
             raise InputError(f"the model answers its own warm-up (the training data's mean state and actions) "
                              f"with {error}: refusing to serve it") from None
