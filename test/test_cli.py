@@ -194,9 +194,12 @@ def test_the_device_benchmark_runs_on_a_cpu(capsys) -> None:
 
 def test_the_budget_benchmark_sends_requests_through_a_load_that_comes_and_goes(capsys) -> None:
     result = run_json(capsys, "bench-budget", "--candidates", "4", "--horizon", "2", "--seconds", "4",
-                      "--load-from", "1.5", "--load-until", "3", "--hogs", "1")
+                      "--load-from", "1.5", "--load-until", "3", "--hogs", "1", "--deadline-seconds", "0.3")
     phases = result["phases"]
     assert set(phases) == {"quiet_before", "loaded", "quiet_after"} and result["designated_pixels"] == 1
     assert all(phase["requests"] > 0 for phase in phases.values()) and result["omp_wait_policy"] == "PASSIVE"
     assert all(r["estimate_s"] > 0 and r["actual_s"] > 0 for r in result["requests"])
     assert phases["quiet_after"]["answered_again_after_s"] is not None
+    # With the estimate forced low, each shape starts and is stopped at its deadline, one step or so late.
+    assert [(row["candidates"], row["horizon"]) for row in result["deadline"]] == [(1, 2000), (100, 200), (2000, 10)]
+    assert all(row["stopped"].startswith("stopped after") and row["step_s"] > 0 for row in result["deadline"])

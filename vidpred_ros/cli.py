@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import re
 import sys
@@ -20,13 +19,13 @@ from typing import Any, Callable, ClassVar
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import add_flags, from_flags
 from vidpred_ros.resources import wait_passively
-from vidpred_ros.typed_json import dump
+from vidpred_ros.typed_json import dump, to_text
 
 
 def _print(result: Any, as_json: bool) -> None:
     result = dump(result)
     if as_json:
-        print(json.dumps(result, indent=2))
+        print(to_text(result, indent=2))
         return
     for key, value in result.items():
         if isinstance(value, float):
@@ -122,6 +121,11 @@ def _print_conversion(report: Any, as_json: bool) -> int:
     _print(result, as_json)
     for error in report.failed.values():
         print(f"failed: {error}", file=sys.stderr)
+    unchecked = [r.bag for r in report.reports if r.checksums is False]
+    if unchecked:
+        print(f"note: {len(unchecked)} sqlite3 bag(s) carry no checksums ({', '.join(unchecked[:3])}"
+              f"{', ...' if len(unchecked) > 3 else ''}): a flipped bit in a stored number is caught only where "
+              f"it makes a value, stamp or size implausible (docs/data.md)", file=sys.stderr)
     return 1 if report.failed else 0
 
 
@@ -416,7 +420,7 @@ class Demo(Verb):
 
         result = run_demo(args.out, from_flags(DemoOptions, args), progress=not args.json)
         if args.json:
-            print(json.dumps(result, indent=2))
+            print(to_text(result, indent=2))
             return
         print(result.pop("table"))
         _print(result, False)
@@ -512,7 +516,7 @@ class PlanDemo(Verb):
         summary = run_plan_demo(args.out, args.checkpoint, options, from_flags(RuntimeOptions, args),
                                 progress=not args.quiet)
         if args.json:
-            print(json.dumps(summary, indent=2))
+            print(to_text(summary, indent=2))
             return
         print(plan_demo_table(summary))
         print(f"GIF (first trial; columns {', '.join(summary['gif_columns'])}): {summary['gif']}")

@@ -6,6 +6,7 @@ checkpoint, shard or bag under its final name.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import shutil
@@ -13,20 +14,62 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
+from vidpred_ros.errors import InputError
+
+#: Free bytes under which a failed write is put down to a full file system: NumPy's and safetensors'
+#: short writes say only how much was written, not why.
+NEARLY_FULL_BYTES = 64 << 20
+_CAUSES = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "the disk quota is exceeded",
+           errno.EACCES: "permission denied", errno.EPERM: "permission denied",
+           errno.EROFS: "the file system is read-only"}
+
+
+def write_failure(path: Path, error: BaseException) -> InputError | None:
+    """A one-line InputError naming ``path`` and the cause of a failed write (a full disk, no permission, a
+    read-only file system), or None where ``error`` is not a failed write (a bug, bad input)."""
+    text = str(error)
+    cause = _CAUSES.get(getattr(error, "errno", None) or 0)
+    if cause is None and "No space left on device" in text:
+        cause = _CAUSES[errno.ENOSPC]
+    if cause is None and not isinstance(error, OSError):
+        return None
+    free = _free_bytes(Path(path))
+    if cause is None and free is not None and free < NEARLY_FULL_BYTES:
+        cause = _CAUSES[errno.ENOSPC]
+    where = f"; {free / 2**20:.1f} MiB free there" if free is not None else ""
+    return InputError(f"{path}: cannot be written: {cause or text}{where}")
+
+
+def _free_bytes(path: Path) -> int | None:
+    for folder in (path, *path.parents):
+        if folder.exists():
+            try:
+                return shutil.disk_usage(folder).free
+            except OSError:
+                return None
+    return None
+
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it into place."""
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it into place. A write that
+    fails for want of space or permission is an InputError naming ``path`` and the cause."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary name keeps the suffix, for writers that choose a format by it.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # The temporary name keeps the suffix, for writers that choose a format by it.
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    except OSError as error:
+        raise write_failure(path, error) from error
     os.close(fd)
     try:
         write(Path(tmp))
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; a result is for everyone to read
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
+        failure = write_failure(path, error) if isinstance(error, Exception) else None
+        if failure is not None:
+            raise failure from error
         raise
 
 
@@ -37,8 +80,11 @@ def atomic_write_text(path: Path, text: str) -> None:
 def atomic_directory(path: Path, fill: Callable[[Path], None]) -> None:
     """Fill a staging folder beside ``path``, then rename it to ``path``, replacing an older one."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    except OSError as error:
+        raise write_failure(path, error) from error
     try:
         fill(staging)
         os.chmod(staging, 0o755)  # mkdtemp makes 0700
@@ -49,8 +95,11 @@ def atomic_directory(path: Path, fill: Callable[[Path], None]) -> None:
             shutil.rmtree(stale, ignore_errors=True)
         else:
             os.rename(staging, path)
-    except BaseException:
+    except BaseException as error:
         shutil.rmtree(staging, ignore_errors=True)
+        failure = write_failure(path, error) if isinstance(error, Exception) else None
+        if failure is not None:
+            raise failure from error
         raise
 
 

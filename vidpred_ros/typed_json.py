@@ -47,6 +47,22 @@ def parse(text: str, where: str, max_bytes: int, max_depth: int = 32) -> Any:
         raise InputError(f"{where} is not valid JSON: {error}") from None
 
 
+def to_text(instance: Any, indent: int | None = 2) -> str:
+    """Strict JSON (RFC 8259) of a result: ``dump``, with non-finite floats as null, since JSON has no NaN
+    or Infinity and strict parsers refuse Python's ``NaN``."""
+    return json.dumps(_finite(dump(instance)), indent=indent, allow_nan=False)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, dict):
+        return {key: _finite(v) for key, v in value.items()}
+    return value
+
+
 def dump(instance: Any) -> Any:
     """A dataclass (or nested values) as JSON-ready values; fields that are None are left out."""
     if dataclasses.is_dataclass(instance):

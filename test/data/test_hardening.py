@@ -155,16 +155,31 @@ def test_flipped_bits_in_a_sqlite3_bag_are_caught_where_they_are_implausible(wri
     for got, want in zip(episodes, reference, strict=True):  # the dropped pose is interpolated: the same data, nearly
         np.testing.assert_allclose(got.states, want.states, atol=1e-4)
     assert read_episodes(clean, OPTIONS)[1].dropped_messages == {}
+    assert report.checksums is False and read_episodes(write_bag("checked"), OPTIONS)[1].checksums is True
 
 
-def test_a_failing_later_bag_leaves_a_manifest_of_every_finished_shard(write_bag, tmp_path: Path) -> None:
+def test_converting_a_sqlite3_bag_says_it_carries_no_checksums(write_bag, tmp_path: Path, capsys) -> None:
+    from vidpred_ros.cli import main
+    bag = write_bag("unchecked", storage="sqlite3")
+    assert main(["bag2shards", str(bag), "--out", str(tmp_path / "shards"), "--image-size", "16", "--quiet"]) == 0
+    assert f"note: 1 sqlite3 bag(s) carry no checksums ({bag})" in capsys.readouterr().err
+
+
+def test_a_failing_later_bag_leaves_a_folder_refused_until_the_conversion_is_resumed(write_bag,
+                                                                                     tmp_path: Path) -> None:
     good, broken = write_bag("good"), write_bag("broken")
     mcap = broken / "broken.mcap"
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     out = tmp_path / "shards"
     with pytest.raises(InputError, match="broken"):
         convert_all([good, broken], out, OPTIONS, progress=False)
-    assert verify(out) == [] and len(load_manifest(out).episodes) == 2  # good's shard is listed
+    assert json.loads((out / "manifest.json").read_text())["frames"] > 0  # good's shard is kept, for the resume
+    for check in (verify, load_manifest, lambda folder: ShardDataset(folder, sequence_length=4, split="all")):
+        with pytest.raises(InputError, match="a conversion into it did not finish"):
+            check(out)
+    resumed = convert_all([good, broken], out, OPTIONS, BatchOptions(keep_going=True), progress=False)
+    assert resumed.skipped == (str(good),) and str(broken) in resumed.failed
+    assert verify(out) == [] and len(load_manifest(out).episodes) == 2
 
 
 def test_staging_left_by_a_killed_run_is_removed(shards: Path, tmp_path: Path) -> None:

@@ -93,3 +93,33 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"garbled.tfrecord: example 0: 'move/0/image/encoded', an image of 13 "
                                          r"bytes cannot be decoded"):
         read_tfrecord(garbled, FORMATS["push"], 64)
+
+
+def test_states_that_are_not_finite_or_absurd_are_named(tmp_path: Path) -> None:
+    from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
+    for value, shown in ((float("nan"), "nan"), (3e5, "300000")):
+        path = tmp_path / "bad.tfrecord"
+        writer = TFRecordWriter(str(path))
+        writer.write({"move/0/image/encoded": (jpeg(5), "byte"),
+                      "move/0/endeffector/vec_pitch_yaw": ([0.0, 0.0, value, 0.0, 0.0], "float"),
+                      "move/0/commanded_pose/vec_pitch_yaw": ([0.0] * 5, "float")})
+        writer.close()
+        with pytest.raises(InputError, match=rf"bad.tfrecord: example 0: 'move/0/endeffector/vec_pitch_yaw'\[2\] = "
+                                             rf"{shown}.*: every value must be finite and within \+-1000"):
+            read_tfrecord(path, FORMATS["push"], 64)
+
+
+def test_an_import_that_cannot_write_names_the_file_and_the_cause(tmp_path: Path, monkeypatch, capsys) -> None:
+    from vidpred_ros.cli import main
+    source = tmp_path / "push.tfrecord"
+    write_push(source)
+
+    def no_space(source, target):
+        raise OSError(28, "No space left on device", str(target))
+
+    monkeypatch.setattr("vidpred_ros.fileio.os.rename", no_space)
+    assert main(["import-tfrecord", str(source), "--format", "push", "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot be written: no space left on the device" in err, err
+    with pytest.raises(InputError, match="did not finish"):  # nothing was written: no manifest
+        verify(tmp_path / "out")

@@ -42,3 +42,23 @@ def test_counterfactuals_start_at_the_last_commanded_pose() -> None:
     np.testing.assert_array_equal(counterfactual_origin(states, actions, context_frames=1), states[0])
     with pytest.raises(InputError, match="unknown action set 'reverse'"):
         counterfactual("reverse", recorded, origin)
+
+
+def test_poses_that_arrive_one_by_one_are_refused_naming_the_pose_and_the_value() -> None:
+    from types import SimpleNamespace
+
+    from vidpred_ros.robot.vectors import checked_pose_vectors, pose_message_to_vector
+    down = np.array([1.0, 0.0, 0.0, 0.0])  # half a turn about x: the tool pointing down, pitch +pi/2
+    vector = checked_pose_vectors(np.zeros((2, 3)), np.stack([down, down]), "context_poses")
+    np.testing.assert_allclose(vector[:, 3], np.pi / 2, atol=1e-6)
+    for quaternion, norm in (([1e300, 0.0, 0.0, 0.0], "inf"), ([0.0, 0.0, 0.0, 0.0], "0"),
+                             ([0.75, 0.0, 0.0, 0.75], "1.06066")):
+        with pytest.raises(InputError, match=rf"context_poses\[1\]\.orientation = .* \(x, y, z, w\) is not a unit "
+                                             rf"quaternion: norm {norm}, must be 1 within 1%"):
+            checked_pose_vectors(np.zeros((2, 3)), np.stack([down, quaternion]), "context_poses")
+    with pytest.raises(InputError, match=r"context_poses\[0\]\.position = \[nan, 0.0, 0.0\]: every value must be"):
+        checked_pose_vectors(np.array([[np.nan, 0, 0], [0, 0, 0]]), np.stack([down, down]), "context_poses")
+    message = SimpleNamespace(pose=SimpleNamespace(position=SimpleNamespace(x=0.0, y=0.0, z=0.0),
+                                                   orientation=SimpleNamespace(x=1e300, y=0.0, z=0.0, w=0.0)))
+    with pytest.raises(InputError, match=r"^the gripper pose\.orientation = \[1e\+300"):
+        pose_message_to_vector(message, "the gripper pose")

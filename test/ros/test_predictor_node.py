@@ -266,6 +266,18 @@ def test_a_bad_request_gets_its_own_error_whatever_the_sensors_do(ros_graph) -> 
         request.designated_pixels, request.goal_pixels = designated, designated
         answer = call(peer, request)
         assert not answer.success and message in answer.message, answer.message
+    node = ros_graph[0]
+    explicit = srv.PredictActions.Request()
+    explicit.actions, explicit.num_candidates, explicit.horizon = [0.0] * 5, 1, 1
+    for index in range(node.core.config.context_frames):
+        image = Image(height=64, width=64, encoding="rgb8", step=64 * 3, data=bytes(64 * 64 * 3))
+        pose = PoseStamped()
+        pose.pose.orientation.x, pose.pose.orientation.w = (1e300, 0.0) if index == 1 else (1.0, 0.0)
+        explicit.context_images.append(image)
+        explicit.context_poses.append(pose)
+    answer = call(peer, explicit)  # a quaternion whose norm overflows: named, not read as a pitch
+    assert not answer.success and answer.message.startswith("context_poses[1].pose.orientation = [1e+300"), \
+        answer.message
     good = srv.PredictActions.Request()
     good.actions, good.num_candidates, good.horizon = [0.0] * 5, 1, 1
     answer = call(peer, good)

@@ -111,7 +111,7 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
     for _ in range(int(rng.integers(1, 3))):
         field = pick(["actions", "num_candidates", "horizon", "return_frames", "return_masks", "goal",
                       "return_step_costs", "masks_uint8", "goal_pixels", "goal_weights", "goal_image", "size",
-                      "far", "far"])
+                      "far", "far", "heavy_weights"])
         if field == "far":  # finite, but nothing the model was trained on: float32's largest, 1e30, 2^62
             far = pick([np.float32(3.4e38), 1e30, -1e30, 2.0 ** 62, 1e4])
             request.actions = rng.normal(size=n * t * 5).astype(np.int64 if far == 2.0 ** 62 else np.float64)
@@ -132,6 +132,9 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
         elif field == "goal_weights":
             request.goal = Goal(np.ones((1, 2)), np.ones((1, 2)), step_weights=pick(
                 [np.ones(t + 1), np.array([-1.0] * t), "w", np.full(t, np.nan), [1.0] * t]))
+        elif field == "heavy_weights":  # finite weights whose weighted sum would overflow float32
+            request.goal = Goal(np.ones((1, 2)), np.ones((1, 2)), step_weights=np.full(
+                t, pick([np.float32(3.4e38), 1e30, 1e7, 2e6]), np.float32))
         elif field == "goal_image":
             request.goal = Goal(goal_image=pick([np.zeros((16, 16, 3)), np.zeros((8, 8, 3), np.uint8), "img", None]))
         else:  # too large: answer or pixel count
@@ -141,7 +144,27 @@ def bad_request(rng: np.random.Generator) -> PredictRequest:
     return request
 
 
-def test_1500_bad_requests_get_clean_refusals_and_valid_ones_stay_identical(core: PredictorCore) -> None:
+#: What a refusal names: the request's fields, or the limits that bound them.
+FIELDS = ("actions", "num_candidates", "horizon", "return_frames", "return_masks", "return_step_costs", "masks_uint8",
+          "goal", "designated_pixels", "goal_pixels", "step_weights", "goal_image", "max_answer_bytes",
+          "max_candidate_steps", "max_request_seconds")
+
+
+def bad_context(rng: np.random.Generator, good: Context) -> Context:
+    """The live context with one array of the wrong shape, type or value."""
+    name = ("frames", "states", "actions")[int(rng.integers(3))]
+    value = getattr(good, name)
+    bad = [value[:1], value.astype(np.float64) if name == "frames" else value.astype(np.int8),
+           np.full_like(value, np.nan) if name != "frames" else value[..., :1], None, "x"]
+    if name != "frames":
+        far = value.copy()
+        with np.errstate(over="ignore"):  # 1e300 in a float32 array is infinite: refused as such
+            far.reshape(-1)[int(rng.integers(far.size))] = rng.choice([1e300, -1e300, 3.4e38, 1e6])
+        bad.append(far)
+    return dataclasses.replace(good, **{name: bad[int(rng.integers(len(bad)))]})
+
+
+def test_2300_bad_requests_name_their_field_and_valid_ones_stay_identical(core: PredictorCore) -> None:
     rng = np.random.default_rng(0)
     ctx = context()
     valid = PredictRequest(rng.normal(size=4 * 3 * 5).astype(np.float32), 4, 3, return_masks=True,
@@ -149,21 +172,28 @@ def test_1500_bad_requests_get_clean_refusals_and_valid_ones_stay_identical(core
     reference = core.predict(ctx, valid)
     refused = accepted = 0
     peak = []
-    for index in range(1700):
+    for index in range(2600):
         if index % 10 == 0:
             again = core.predict(ctx, valid)
             for name in ("frames", "masks", "states", "costs", "step_costs", "pixel_positions"):
                 np.testing.assert_array_equal(getattr(again, name), getattr(reference, name), err_msg=name)
             peak.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
             continue
+        in_context = index % 10 == 5
         try:
-            core.predict(ctx, bad_request(rng))
-            accepted += 1  # a "bad" change that happens to be valid (e.g. return_frames 0 -> a bool) is fine
+            answer = core.predict(bad_context(rng, ctx), valid) if in_context else core.predict(ctx, bad_request(rng))
+            # A "bad" change that happens to be valid (return_frames 0 -> a bool) is fine, answered finitely.
+            for name in ("frames", "masks", "states", "costs", "step_costs"):
+                values = getattr(answer, name)
+                assert values is None or np.isfinite(values.astype(np.float64)).all(), name
+            accepted += 1
         except InputError as error:
-            assert str(error) and "\n" not in str(error)
+            message = str(error)
+            assert message and "\n" not in message
+            assert message.startswith("context") if in_context else any(f in message for f in FIELDS), message
             refused += 1
     print(f"fuzz: {refused} refused, {accepted} accepted of {refused + accepted} bad requests")
-    assert refused >= 1500 and refused + accepted == 1530
+    assert refused >= 2000 and refused + accepted == 2340
     assert peak[-1] - peak[5] < 200_000  # kB: no growth once warm
 
 

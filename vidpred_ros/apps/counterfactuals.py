@@ -129,8 +129,11 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
             for kind in COUNTERFACTUALS}
     predicted = {kind: [] for kind in COUNTERFACTUALS}
     for w in windows:
-        prediction = predict_sequences(model, w.futures["recorded"], w.states, w.actions, COUNTERFACTUALS,
-                                       options.horizon).prediction
+        try:
+            prediction = predict_sequences(model, w.futures["recorded"], w.states, w.actions, COUNTERFACTUALS,
+                                           options.horizon).prediction
+        except InputError as error:  # a model that answers NaN
+            raise InputError(f"{checkpoint}: {error}") from None
         for kind, frames in zip(COUNTERFACTUALS, prediction.frames.float().clamp(0, 1), strict=True):
             predicted[kind].append(frames)
     predicted_frames = {kind: torch.stack(p) for kind, p in predicted.items()}

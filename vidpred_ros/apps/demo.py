@@ -9,7 +9,6 @@ motion, 1.5x motion) with ``vidpred predict``'s code.
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from vidpred_ros.train.evaluate import (
     metrics_table,
     plot_metrics,
 )
-from vidpred_ros.typed_json import dump
+from vidpred_ros.typed_json import to_text
 
 
 @dataclass(frozen=True)
@@ -64,7 +63,7 @@ def run_demo(out: Path, options: DemoOptions = DemoOptions(), progress: bool = F
     results = evaluate(checkpoint, [shards], EvalOptions(horizon=options.horizon), progress=progress)
     table = metrics_table(results)
     atomic_write_text(out / "metrics.txt", table + "\n")
-    atomic_write_text(out / "metrics.json", json.dumps(dump(results), indent=1) + "\n")
+    atomic_write_text(out / "metrics.json", to_text(results, indent=1) + "\n")
     plot_metrics(results, out / "metrics.png")
     episode = load_episode(shards, 0)
     picture = predict_sequences(model, episode.images, episode.states, episode.actions, COUNTERFACTUALS,

@@ -21,7 +21,6 @@ centre projected into the camera), a stand-in for a tracker.
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -59,6 +58,7 @@ from vidpred_ros.sim.task import (
     PushTaskOptions,
     first_usable_task,
 )
+from vidpred_ros.typed_json import to_text
 
 POLICIES = ("cem", "random", "none", "scripted")
 SIM = RobotMapping.load("sim")
@@ -233,7 +233,7 @@ def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOp
         "policies": {policy: _policy_summary([t for t in trials if t.policy == policy]) for policy in options.policies},
         "trials": [t.summary() for t in trials], "seconds": time.perf_counter() - start,
     }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    atomic_write_text(out / "summary.json", to_text(summary, indent=1) + "\n")
     return summary
 
 

@@ -47,6 +47,8 @@ class BudgetBenchOptions(RuntimeOptions):
     hogs: int = option(0, "busy processes (0: one per core)", low=0)
     max_request_seconds: float = option(1e9, "the node's time budget (default: none, every request runs)",
                                         above=0.0)
+    deadline_seconds: float = option(0.0, "then, with the estimate forced low, how far past a budget of this "
+                                          "many seconds requests of several shapes run (0: skip)", low=0.0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -94,11 +96,44 @@ def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
             rows.append(row)
     finally:
         hogs.stop()
+    deadline = _deadline_overruns(core, context, goal, o.deadline_seconds) if o.deadline_seconds else None
     return {"model": f"{core.config.name}/{core.config.preset}", "threads": torch.get_num_threads(),
             "candidates": o.candidates, "horizon": o.horizon, "designated_pixels": len(goal.designated_pixels),
             "hogs": hogs.count, "load_from_s": o.load_from, "load_until_s": o.load_until,
             "max_request_seconds": o.max_request_seconds, "probes": core.probes, **machine(),
-            "load_stopped_s": round(load_stopped, 2), "phases": _phases(rows, o, load_stopped), "requests": rows}
+            "load_stopped_s": round(load_stopped, 2), "phases": _phases(rows, o, load_stopped), "deadline": deadline,
+            "requests": rows}
+
+
+#: Request shapes (candidates, steps) for the deadline check: one long candidate (a single chunk), a planner's
+#: width over many steps, and many candidates of a few steps (many chunks).
+DEADLINE_SHAPES = ((1, 2000), (100, 200), (2000, 10))
+
+
+def _deadline_overruns(core: PredictorCore, context: Any, goal: Any, budget: float) -> list[dict[str, Any]]:
+    """Each shape's time past ``budget`` when a too-low estimate lets it start (a machine slower than
+    measured), against the time of one of its steps (a 4-step request of its chunk's width, per step)."""
+    core.options = dataclasses.replace(core.options, max_request_seconds=budget)
+    action_dim, pixels = core.config.action_dim, len(goal.designated_pixels)
+    rows = []
+    for candidates, steps in DEADLINE_SHAPES:
+        width = min(core.chunk_size(pixels), candidates)
+        start = time.perf_counter()
+        core.predict(context, PredictRequest(np.zeros(width * 4 * action_dim, np.float32), width, 4,
+                                             return_frames=False, goal=goal))
+        step = (time.perf_counter() - start) / 4
+        core.cost.load = 1e-6  # an estimate far too low: the request starts and meets its deadline
+        start = time.perf_counter()
+        try:
+            core.predict(context, PredictRequest(np.zeros(candidates * steps * action_dim, np.float32), candidates,
+                                                 steps, return_frames=False, goal=goal))
+            stopped = None
+        except InputError as error:
+            stopped = str(error)
+        past = time.perf_counter() - start - budget
+        rows.append({"candidates": candidates, "horizon": steps, "past_budget_s": round(past, 3),
+                     "step_s": round(step, 3), "past_budget_in_steps": round(past / step, 2), "stopped": stopped})
+    return rows
 
 
 def _loaded(now: float, rows: list[dict[str, Any]], o: BudgetBenchOptions) -> bool:

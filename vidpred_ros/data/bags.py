@@ -385,8 +385,14 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
     report = SourceReport(str(bag), len(episodes), kept, int(image_stamps.size), sum(lost.frames.values()),
                           segment=segment, dropped_messages=dict(streams.dropped), lost_frames=dict(lost.frames),
                           lost_seconds={reason: round(v, 3) for reason, v in lost.seconds.items()},
-                          recorded_seconds=round(recorded_s, 3), kept_seconds=round(kept * period / 1e9, 3))
+                          recorded_seconds=round(recorded_s, 3), kept_seconds=round(kept * period / 1e9, 3),
+                          checksums=not _stored_in_sqlite3(bag))
     return episodes, report
+
+
+def _stored_in_sqlite3(bag: Path) -> bool:
+    files = [bag] if bag.is_file() else list(bag.iterdir())
+    return any(path.suffix == ".db3" for path in files)
 
 
 def _read_messages(reader: AnyReader, bag: Path, options: ConversionOptions, mapping: RobotMapping,

@@ -24,8 +24,10 @@ import cv2
 import xxhash
 from tqdm import tqdm
 
+from vidpred_ros import typed_json
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.data.format import (
+    INCOMPLETE,
     ConversionReport,
     Episode,
     ShardMeta,
@@ -40,7 +42,7 @@ from vidpred_ros.data.shards import (
 )
 from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
 from vidpred_ros.errors import InputError
-from vidpred_ros.fileio import remove_staging
+from vidpred_ros.fileio import atomic_write_text, remove_staging, write_failure
 from vidpred_ros.options import check, option
 
 
@@ -141,8 +143,12 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     workers, keep_going = batch.workers, batch.keep_going
     if not sources:
         raise InputError("no input file or bag given")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise write_failure(out, error) from error
     remove_staging(out)  # what a killed run left
+    atomic_write_text(out / INCOMPLETE, typed_json.to_text({"sources": [str(s) for s in sources]}) + "\n")
     finished = shard_records(out)
     todo, skipped = [], []
     for bag in sources:
@@ -169,8 +175,12 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     finally:
         if pool is not None:
             pool.terminate()
-        # The manifest always lists every finished shard, also when a later source failed.
+        # The manifest always lists every finished shard, also when a later source failed (the
+        # folder is refused until the conversion finishes, but resuming skips those sources).
         manifest = write_manifest(out) if shard_records(out) else None
+        if manifest is None:
+            (out / INCOMPLETE).unlink(missing_ok=True)  # nothing written: nothing to resume
+    (out / INCOMPLETE).unlink(missing_ok=True)  # every source converted or, with keep_going, reported
     seconds = time.perf_counter() - start
     frames = sum(r.frames for r in reports)
     inputs = sum(r.images_in_bag for r in reports)

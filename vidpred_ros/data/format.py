@@ -26,6 +26,9 @@ FORMAT = "vidpred-shards"
 VERSION = 2   # 2: the vector layouts (state_fields, action_fields)
 MANIFEST = "manifest.json"
 SHARD_RECORD = "shard.json"
+#: Present while a conversion into the folder runs, and left by one that stopped: the folder is refused
+#: (verify, loaders) until the same conversion, run again, resumes and finishes.
+INCOMPLETE = "conversion.incomplete"
 ARRAYS = ("frames", "states", "actions", "episodes")
 
 
@@ -166,6 +169,9 @@ class SourceReport:
     recorded_seconds: float | None = None   # the camera's first to last stamp, plus one grid step
     kept_seconds: float | None = None
     seconds: float = 0.0
+    #: Whether the bag's storage checks its own bytes: mcap carries CRCs; sqlite3 does not, so a flipped bit
+    #: in a stored number is caught only where it makes a value, stamp or size implausible (above).
+    checksums: bool | None = None
 
 
 @dataclass(frozen=True)

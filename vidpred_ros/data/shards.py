@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from vidpred_ros import typed_json
 from vidpred_ros.data.format import (
     ARRAYS,
     FORMAT,
+    INCOMPLETE,
     MANIFEST,
     SHARD_RECORD,
     VERSION,
@@ -123,6 +125,9 @@ def write_manifest(out: Path) -> ShardManifest:
 
 def load_manifest(out: Path) -> ShardManifest:
     path = Path(out) / MANIFEST
+    if (Path(out) / INCOMPLETE).exists():
+        raise InputError(f"{out}: a conversion into it did not finish (it stopped, or runs now: "
+                         f"{out / INCOMPLETE}); run the same conversion again to resume it")
     if not path.is_file():
         raise InputError(f"{out} has no {MANIFEST}: not a shard folder (or the conversion did not finish)")
     raw = _read_json(path)
@@ -137,9 +142,66 @@ def load_manifest(out: Path) -> ShardManifest:
     return manifest
 
 
+def expected_layout(meta: ShardMeta) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """Each array's dtype and shape after its row count, as the folder's meta says."""
+    size = meta.image_size
+    return {"frames": ("uint8", (size, size, 3)), "states": ("float32", (len(meta.state_fields),)),
+            "actions": ("float32", (len(meta.action_fields),)), "episodes": ("int32", ())}
+
+
+def path_problems(out: Path, manifest: ShardManifest) -> list[str]:
+    """Names and paths that would lead a reader out of the shard folder: a shard name that is not one plain
+    folder name, a file that is not one of its shard's arrays (an absolute path, ``..``), or a link."""
+    problems = []
+    root = Path(out).resolve()
+    for name, shard in manifest.shards.items():
+        if not name or name in (".", "..") or name.startswith(".") or "/" in name or "\\" in name:
+            problems.append(f"{out / MANIFEST}: shard name {name!r} is not a folder of the shard folder")
+            continue
+        arrays = {f"{name}/{key}.npy" for key in ARRAYS}
+        for relative in shard.files:
+            if relative not in arrays:
+                problems.append(f"{out / MANIFEST}: shard {name!r} lists {relative!r}, which is not one of its "
+                                f"arrays ({', '.join(sorted(arrays))}); refused")
+        for path in (Path(out) / name, *(Path(out) / relative for relative in shard.files if relative in arrays)):
+            if path.is_symlink() or (path.exists() and not path.resolve().is_relative_to(root)):
+                problems.append(f"{path}: a link (or a path out of {out}); shard files must be plain files in "
+                                f"the shard folder")
+    return problems
+
+
+def layout_problems(out: Path, manifest: ShardManifest) -> list[str]:
+    """Manifest fields that disagree with each other: the arrays' listed shapes and dtypes against the meta
+    (image size, vector layouts), the frame count against the arrays, a rate that is not a rate."""
+    problems = []
+    meta, layout = manifest.meta, expected_layout(manifest.meta)
+    if not (meta.image_size > 0 and math.isfinite(meta.frame_rate_hz) and meta.frame_rate_hz > 0):
+        problems.append(f"{out / MANIFEST}: meta.image_size={meta.image_size}, meta.frame_rate_hz="
+                        f"{meta.frame_rate_hz}: a positive size and rate are needed")
+    rows = 0
+    for name, shard in manifest.shards.items():
+        for key, (dtype, tail) in layout.items():
+            entry = shard.files.get(f"{name}/{key}.npy")
+            if entry is None:
+                continue
+            if entry.dtype != dtype or tuple(entry.shape[1:]) != tail or len(entry.shape) != 1 + len(tail):
+                wanted = "[rows" + "".join(f", {n}" for n in tail) + "]"
+                problems.append(f"{out / MANIFEST}: {name}/{key}.npy is listed as {list(entry.shape)} {entry.dtype}; "
+                                f"meta (image_size={meta.image_size}, {len(meta.state_fields)} state and "
+                                f"{len(meta.action_fields)} action fields) needs {wanted} {dtype}")
+        if f"{name}/frames.npy" in shard.files:
+            rows += shard.files[f"{name}/frames.npy"].shape[0]
+    if rows != manifest.frames:
+        problems.append(f"{out / MANIFEST}: frames={manifest.frames}, but its shards' arrays hold {rows} rows")
+    return problems
+
+
 def structure_problems(out: Path, manifest: ShardManifest) -> list[str]:
     """What the manifest's own structure gets wrong, and shards on disk it does not know."""
-    problems = []
+    problems = path_problems(out, manifest)
+    if problems:
+        return problems  # nothing else is read from a manifest that points outside its folder
+    problems += layout_problems(out, manifest)
     for name, shard in manifest.shards.items():
         listed = {relative.split("/", 1)[1] for relative in shard.files}
         missing = sorted(f"{key}.npy" for key in ARRAYS if f"{key}.npy" not in listed)
@@ -208,6 +270,9 @@ def content_problems(out: Path, manifest: ShardManifest) -> list[str]:
                             f"{listed_rows[:8]}")
         if {f"{name}/{f}": entry for f, entry in record.files.items()} != shard.files:
             problems.append(f"{out / name / SHARD_RECORD}: its files' hashes are not the manifest's")
+        if record.meta != manifest.meta:
+            problems.append(f"{out / name / SHARD_RECORD}: its meta {record.meta} is not the manifest's "
+                            f"{manifest.meta}")
         try:
             rows = np.load(out / name / "episodes.npy", allow_pickle=False)
             states.append(np.load(out / name / "states.npy", allow_pickle=False))

@@ -61,11 +61,22 @@ def split_of(path: Path) -> dict[str, str]:
     return {"split": "unknown"}
 
 
+#: The largest state or action value a record may hold (metres or radians).
+MAX_VECTOR_MAGNITUDE = 1e3
+
+
 def _floats(example: Any, key: str, dim: int, path: Path, index: int) -> np.ndarray:
     values = example.features.feature[key].float_list.value
     if len(values) != dim:
         raise InputError(f"{path}: example {index}: {key!r} has {len(values)} floats, expected {dim}")
-    return np.array(values, dtype=np.float32)
+    array = np.array(values, dtype=np.float32)
+    # Poses in metres and radians, joint angles in radians: anything past the bound is a corrupt record.
+    bad = ~np.isfinite(array) | (np.abs(array) > MAX_VECTOR_MAGNITUDE)
+    if bad.any():
+        at = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{path}: example {index}: {key!r}[{at}] = {array[at]}: every value must be finite and "
+                         f"within +-{MAX_VECTOR_MAGNITUDE:g}")
+    return array
 
 
 def _image(example: Any, key: str, fmt: TFRecordFormat, path: Path, index: int, size: int) -> np.ndarray:

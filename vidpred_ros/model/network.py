@@ -64,6 +64,18 @@ class Prediction:
 
     FIELDS = ("frames", "states", "masks", "transforms", "pixel_maps")
 
+    def finite(self) -> Prediction:
+        """Itself, or InputError if its frames or states hold NaN or infinities: a model whose weights are
+        broken (or overflow on these inputs) answers that, and no score or picture should be made of it."""
+        for name in ("frames", "states"):
+            values = getattr(self, name)
+            if not bool(torch.isfinite(values).all()):
+                count = int((~torch.isfinite(values)).sum())
+                raise InputError(f"the model's predicted {name} hold {count} non-finite values (NaN or "
+                                 f"infinite) of {values.numel()}: its weights are broken or overflow on these "
+                                 f"inputs; refusing to score it")
+        return self
+
     @classmethod
     def concatenate(cls, parts: list[Prediction]) -> Prediction:
         """Candidates of several chunks, in order."""

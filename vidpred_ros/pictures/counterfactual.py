@@ -80,9 +80,9 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
     prediction = model.rollout(torch.from_numpy(frames[:context_frames]),
                                torch.from_numpy(states[:context_frames].astype(np.float32)),
                                torch.from_numpy(actions[:context_frames - 1].astype(np.float32)),
-                               torch.from_numpy(candidates.astype(np.float32)))
+                               torch.from_numpy(candidates.astype(np.float32))).finite()
     rows = [to_uint8(frames[context_frames:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
-                                     for i in range(len(action_sets))]
+                                                  for i in range(len(action_sets))]
     labels = ["ground truth", *(column_label(kind) for kind in action_sets)]
     if prediction.masks is not None:
         masks = prediction.masks[0].numpy()

@@ -29,7 +29,7 @@ from vidpred_ros.robot.tracks import (
     quaternion_multiply,
     rotate,
 )
-from vidpred_ros.robot.vectors import next_state_actions, pose_to_vector
+from vidpred_ros.robot.vectors import next_state_actions, pose_to_vector, unit_quaternions
 
 
 class _Samples:
@@ -104,7 +104,7 @@ class RobotStreams:
         if not np.isfinite(row).all():
             self.drop(topic, "not finite")
             return False
-        if pose and abs(float(np.sqrt(row[3:7] @ row[3:7])) - 1.0) > 0.01:
+        if pose and not unit_quaternions(row[3:7]):
             self.drop(topic, "not a unit quaternion")
             return False
         return True

@@ -87,9 +87,42 @@ def pose_to_vector(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
                           axis=-1).astype(np.float32)
 
 
-def pose_message_to_vector(msg) -> np.ndarray:
-    """A geometry_msgs PoseStamped (rosbags' or rclpy's class) to its 5-D vector."""
-    return pose_to_vector(*pose_to_arrays(msg))
+#: How far from 1 a pose's quaternion norm may be: float32 rounding and a driver's own normalisation
+#: stay far inside it; a norm farther off is a corrupt value or an unset orientation, not a rotation.
+UNIT_QUATERNION_TOLERANCE = 0.01
+
+
+def unit_quaternions(quaternions: np.ndarray) -> np.ndarray:
+    """Which (..., 4) quaternions are finite and of norm 1 within ``UNIT_QUATERNION_TOLERANCE`` (a norm
+    that overflows float64 is not)."""
+    q = np.asarray(quaternions, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.sqrt(np.sum(q * q, axis=-1))
+    return np.isfinite(q).all(axis=-1) & (np.abs(norm - 1.0) <= UNIT_QUATERNION_TOLERANCE)
+
+
+def checked_pose_vectors(positions: np.ndarray, quaternions: np.ndarray, what: str) -> np.ndarray:
+    """``pose_to_vector`` of poses that arrive one by one (a request's context, a planner's gripper pose), or
+    InputError naming ``what`` (with the index of the pose, for a stack of them) and the bad value."""
+    positions = np.asarray(positions, dtype=np.float64)
+    quaternions = np.asarray(quaternions, dtype=np.float64)
+    flat_positions, flat_quaternions = positions.reshape(-1, 3), quaternions.reshape(-1, 4)
+    for index, (position, quaternion) in enumerate(zip(flat_positions, flat_quaternions, strict=True)):
+        where = what if positions.ndim == 1 else f"{what}[{index}]"
+        if not np.isfinite(position).all():
+            raise InputError(f"{where}.position = {position.tolist()}: every value must be finite")
+        if not unit_quaternions(quaternion):
+            with np.errstate(over="ignore", invalid="ignore"):
+                norm = float(np.sqrt(np.sum(quaternion * quaternion)))
+            raise InputError(f"{where}.orientation = {quaternion.tolist()} (x, y, z, w) is not a unit quaternion: "
+                             f"norm {norm:.6g}, must be 1 within {UNIT_QUATERNION_TOLERANCE:.0%}")
+    return pose_to_vector(positions, quaternions)
+
+
+def pose_message_to_vector(msg, what: str = "pose") -> np.ndarray:
+    """A geometry_msgs PoseStamped (rosbags' or rclpy's class) to its 5-D vector; InputError naming ``what``
+    for a non-finite position or an orientation that is not a unit quaternion."""
+    return checked_pose_vectors(*pose_to_arrays(msg), what)
 
 
 def next_state_actions(states: np.ndarray) -> np.ndarray:

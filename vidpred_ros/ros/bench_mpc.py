@@ -15,7 +15,6 @@ its distance closer.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import threading
@@ -37,6 +36,7 @@ from vidpred_ros.plan.mpc import PlannerOptions
 from vidpred_ros.ros.processes import ROS2, interrupt, node_command, start
 from vidpred_ros.ros.runner import Spinner
 from vidpred_ros.topics import Topics
+from vidpred_ros.typed_json import to_text
 
 TOPICS = Topics()
 NODES = ("sim_robot", "predictor", "planner")
@@ -186,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     report = watch.report()
     closest = 1.0 - report["distance_min_m"] / report["distance_start_m"] if report["distance_start_m"] else None
     call = report["predictor_call_model_s_median"]
-    print(json.dumps({"started_by": "ros2 launch" if args.launch else "processes", "hogs": args.hogs,
+    print(to_text({"started_by": "ros2 launch" if args.launch else "processes", "hogs": args.hogs,
                       "seed": args.seed, "seconds": round(elapsed, 1), "exit_codes": codes,
                       "closest_fraction": closest, "quiet_request_s": [before, after],
-                      "loaded_over_quiet": call / reference if call and reference else None, **report}, indent=2))
+                      "loaded_over_quiet": call / reference if call and reference else None, **report}))
     return 0 if all(code == 0 for code in codes) else 1

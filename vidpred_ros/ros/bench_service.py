@@ -16,7 +16,6 @@ profile.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -40,6 +39,7 @@ from vidpred_ros.ros.runner import Spinner
 from vidpred_ros.ros.subscriptions import POLICIES
 from vidpred_ros.srv import PredictActions
 from vidpred_ros.topics import Topics
+from vidpred_ros.typed_json import to_text
 
 TOPICS = Topics()
 CALL_TIMEOUT_S = 120.0
@@ -234,6 +234,6 @@ def main(argv: list[str] | None = None) -> int:
         spinner.stop()
         node.destroy_node()
         rclpy.shutdown()
-    print(json.dumps({"service": args.service, "return_frames": args.return_frames, **camera.describe(),
-                      "hogs": args.hogs, "results": [{**camera.describe(), **r} for r in results]}, indent=2))
+    print(to_text({"service": args.service, "return_frames": args.return_frames, **camera.describe(),
+                      "hogs": args.hogs, "results": [{**camera.describe(), **r} for r in results]}))
     return 0

@@ -154,7 +154,7 @@ class PlannerNode(Node):
         """One CEM plan from the latest pose and goal, within ``plan_seconds``: the actions to execute now."""
         with self.lock:
             pose, goal = self.pose, self.goal
-        start = self.commanded if self.commanded is not None else pose_message_to_vector(pose)
+        start = self.commanded if self.commanded is not None else pose_message_to_vector(pose, "the gripper pose")
         budget = PlanBudget(self.own.plan_seconds, self.planner.samples,
                             min(self.planner.samples, 2 * self.planner.elites),
                             lambda n: self.estimate(goal, n, stop)[0])

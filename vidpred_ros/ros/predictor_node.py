@@ -194,7 +194,8 @@ class PredictorNode(Node):
                              f"{context_frames - 1} x {config.action_dim}")
         return explicit_context([image_to_rgb(m) for m in request.context_images],
                                 [stamp_to_ns(m.header.stamp) for m in request.context_images],
-                                np.stack([pose_message_to_vector(m) for m in request.context_poses]), actions,
+                                np.stack([pose_message_to_vector(m, f"context_poses[{i}].pose")
+                                          for i, m in enumerate(request.context_poses)]), actions,
                                 config.image_size, self.period_ns, self.buffer.window.tolerance_ns,
                                 self.now_ns(), self.max_age_ns)
 

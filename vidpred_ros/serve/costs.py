@@ -25,6 +25,9 @@ from vidpred_ros.model.network import Prediction
 from vidpred_ros.robot.preprocess import to_model_input
 
 FINAL_WEIGHT = 10.0
+#: The largest step weight: a step's cost (at most a few thousand squared pixels, or a mean squared
+#: error under 1) times it stays far inside float32, so a weighted sum cannot overflow to infinity.
+MAX_STEP_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -81,10 +84,10 @@ class Goal:
             weights = self.step_weights
             if not isinstance(weights, np.ndarray) or weights.shape != (horizon,) or \
                     not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)) or \
-                    (weights < 0).any():
+                    (weights < 0).any() or (weights > MAX_STEP_WEIGHT).any():
                 shown = np.asarray(weights).tolist()[:8] if isinstance(weights, np.ndarray) else weights
-                raise InputError(f"step_weights must be {horizon} finite non-negative values (one per step), "
-                                 f"got {shown!r:.40}")
+                raise InputError(f"step_weights must be {horizon} values from 0 to {MAX_STEP_WEIGHT:g} (one per "
+                                 f"step), got {shown!r:.60}")
 
     def weights(self, horizon: int) -> np.ndarray:
         if self.step_weights is not None:

@@ -92,7 +92,7 @@ def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batc
     psnrs, ssims = [], []
     for batch in batches(dataset, batch_size, progress):
         frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
-        predicted = model(frames, states, actions).frames[:, context - 1:].float().clamp(0, 1)
+        predicted = model(frames, states, actions).finite().frames[:, context - 1:].float().clamp(0, 1)
         psnrs.append(psnr(predicted, frames[:, context:]).cpu())
         ssims.append(ssim(predicted, frames[:, context:]).cpu())
     return StepMetrics(tuple(torch.cat(psnrs).mean(0).tolist()), tuple(torch.cat(ssims).mean(0).tolist()))
@@ -131,7 +131,8 @@ def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: 
             varied = actions.clone()
             future = counterfactual(kind, actions[:, context - 1:].cpu().numpy(), origin)
             varied[:, context - 1:] = torch.from_numpy(np.ascontiguousarray(future, np.float32)).to(device)
-            out = model(frames, states, varied, return_masks=kind == "recorded", return_transforms=kind == "recorded")
+            out = model(frames, states, varied, return_masks=kind == "recorded",
+                        return_transforms=kind == "recorded").finite()
             predicted = out.frames[:, context - 1:].float().clamp(0, 1)
             energy[kind].append(motion_energy(last, predicted).cpu())
             action_psnr[kind].append(psnr(predicted, frames[:, context:]).cpu())
@@ -189,12 +190,15 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
             key = group if group not in groups else f"{group}:{root.name}"
             dev = torch.device(device)
             label = {what: f"{key}: {what}" if progress else None for what in ("model", "copy", "counterfactuals")}
-            groups[key] = GroupResult(
-                str(root), len(dataset),
-                per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"]),
-                per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label["copy"]),
-                fidelity(model, dataset, config.context_frames, batch_size, dev, label["counterfactuals"])
-                if config.kind != "copy" else None)
+            try:
+                groups[key] = GroupResult(
+                    str(root), len(dataset),
+                    per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"]),
+                    per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label["copy"]),
+                    fidelity(model, dataset, config.context_frames, batch_size, dev, label["counterfactuals"])
+                    if config.kind != "copy" else None)
+            except InputError as error:  # a model that answers NaN: name it and the data
+                raise InputError(f"{checkpoint} on {root} ({key} objects): {error}") from None
     if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
                          f"horizon {horizon}) in {[str(d) for d in data]}")
