@@ -278,14 +278,7 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         run.root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
 
-    torch.manual_seed(config.seed)
-    model = build_model(model_config_for(config, train_set)).to(device)
-    if not any(True for _ in model.parameters()):
-        raise InputError(f"model {config.model!r} has no parameters to train")
-    # A fine-tuning run starts from the given weights; resumed, from its own checkpoint.
-    init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
+    model, optimizer, step, last_val, init = _start(config, train_set, run, resume, device)
     if rank == 0 and run.checkpoints.is_dir():
         remove_staging(run.checkpoints)  # what a killed run left
     trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
@@ -347,6 +340,20 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     return TrainReport(str(run.root), model.config.name, model.config.preset, step, step - start_step, seconds,
                        str(device), world, (step - start_step) * config.batch_size / iterating if iterating else 0.0,
                        last_val, init)
+
+
+def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume: bool, device: torch.device
+           ) -> tuple[Predictor, torch.optim.Optimizer, int, Validation | None, Initialisation | None]:
+    """The model and optimiser at the run's first step: fresh, from ``init`` weights (fine-tuning), or as
+    the run's newest checkpoint left them (resumed); the step and the last validation."""
+    torch.manual_seed(config.seed)
+    model = build_model(model_config_for(config, train_set)).to(device)
+    if not any(True for _ in model.parameters()):
+        raise InputError(f"model {config.model!r} has no parameters to train")
+    init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
+    return model, optimizer, step, last_val, init
 
 
 def _join(config: TrainConfig) -> _Process:
