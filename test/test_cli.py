@@ -194,7 +194,7 @@ def test_the_device_benchmark_runs_on_a_cpu(capsys) -> None:
 
 def test_the_budget_benchmark_sends_requests_through_a_load_that_comes_and_goes(capsys) -> None:
     result = run_json(capsys, "bench-budget", "--candidates", "4", "--horizon", "2", "--seconds", "4",
-                      "--load-from", "1.5", "--load-until", "3", "--hogs", "1", "--deadline-seconds", "0.3")
+                      "--load-from", "1.5", "--load-until", "3", "--hogs", "1", "--deadline-seconds", "0.5")
     phases = result["phases"]
     assert set(phases) == {"quiet_before", "loaded", "quiet_after"} and result["designated_pixels"] == 1
     assert all(phase["requests"] > 0 for phase in phases.values()) and result["omp_wait_policy"] == "PASSIVE"

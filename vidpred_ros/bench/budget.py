@@ -113,15 +113,18 @@ DEADLINE_SHAPES = ((1, 2000), (100, 200), (2000, 10))
 def _deadline_overruns(core: PredictorCore, context: Any, goal: Any, budget: float) -> list[dict[str, Any]]:
     """Each shape's time past ``budget`` when a too-low estimate lets it start (a machine slower than
     measured), against the time of one of its steps (a 4-step request of its chunk's width, per step)."""
-    core.options = dataclasses.replace(core.options, max_request_seconds=budget)
+    unbudgeted, budgeted = (dataclasses.replace(core.options, max_request_seconds=seconds)
+                            for seconds in (float("inf"), budget))
     action_dim, pixels = core.config.action_dim, len(goal.designated_pixels)
     rows = []
     for candidates, steps in DEADLINE_SHAPES:
         width = min(core.chunk_size(pixels), candidates)
+        core.options = unbudgeted  # the step's time, however slow the machine is now
         start = time.perf_counter()
         core.predict(context, PredictRequest(np.zeros(width * 4 * action_dim, np.float32), width, 4,
                                              return_frames=False, goal=goal))
         step = (time.perf_counter() - start) / 4
+        core.options = budgeted
         core.cost.load = 1e-6  # an estimate far too low: the request starts and meets its deadline
         start = time.perf_counter()
         try:
