@@ -108,3 +108,14 @@ def test_a_short_write_on_a_nearly_full_disk_is_called_a_full_disk(trained, tmp_
     assert main(["bag2shards", BAGS[1], "--out", str(tmp_path / "more"), "--quiet"]) == 2
     err = one_error_line(capsys, "bag2shards")
     assert "cannot be written: no space left on the device; 0.9 MiB free there" in err, err
+
+
+def test_an_error_that_is_not_a_failed_write_keeps_its_own_message(tmp_path: Path) -> None:
+    from vidpred_ros.fileio import atomic_directory
+
+    def fill(staging: Path) -> None:
+        raise FileNotFoundError(2, "No such file or directory", "cmake")
+
+    with pytest.raises(FileNotFoundError, match="cmake"):
+        atomic_directory(tmp_path / "built", fill)
+    assert list(tmp_path.iterdir()) == []  # the staging folder is gone

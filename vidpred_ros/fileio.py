@@ -12,7 +12,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NoReturn
 
 from vidpred_ros.errors import InputError
 
@@ -26,18 +26,27 @@ _CAUSES = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "the disk 
 
 def write_failure(path: Path, error: BaseException) -> InputError | None:
     """A one-line InputError naming ``path`` and the cause of a failed write (a full disk, no permission, a
-    read-only file system), or None where ``error`` is not a failed write (a bug, bad input)."""
-    text = str(error)
-    cause = _CAUSES.get(getattr(error, "errno", None) or 0)
-    if cause is None and "No space left on device" in text:
+    read-only file system), or None where ``error`` is something else (a missing program, a bug, bad
+    input), which then keeps its own message."""
+    code = getattr(error, "errno", None)
+    cause = _CAUSES.get(code or 0)
+    if cause is None and "No space left on device" in str(error):
         cause = _CAUSES[errno.ENOSPC]
-    if cause is None and not isinstance(error, OSError):
-        return None
     free = _free_bytes(Path(path))
-    if cause is None and free is not None and free < NEARLY_FULL_BYTES:
-        cause = _CAUSES[errno.ENOSPC]
+    if cause is None and isinstance(error, OSError) and code is None and free is not None \
+            and free < NEARLY_FULL_BYTES:
+        cause = _CAUSES[errno.ENOSPC]  # a short write (no errno) on a nearly full file system
+    if cause is None:
+        return None
     where = f"; {free / 2**20:.1f} MiB free there" if free is not None else ""
-    return InputError(f"{path}: cannot be written: {cause or text}{where}")
+    return InputError(f"{path}: cannot be written: {cause}{where}")
+
+
+def _raise_for(path: Path, error: OSError) -> NoReturn:
+    failure = write_failure(path, error)
+    if failure is None:
+        raise error
+    raise failure from error
 
 
 def _free_bytes(path: Path) -> int | None:
@@ -59,7 +68,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
         # The temporary name keeps the suffix, for writers that choose a format by it.
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     except OSError as error:
-        raise write_failure(path, error) from error
+        _raise_for(path, error)
     os.close(fd)
     try:
         write(Path(tmp))
@@ -84,7 +93,7 @@ def atomic_directory(path: Path, fill: Callable[[Path], None]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     except OSError as error:
-        raise write_failure(path, error) from error
+        _raise_for(path, error)
     try:
         fill(staging)
         os.chmod(staging, 0o755)  # mkdtemp makes 0700

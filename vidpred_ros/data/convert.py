@@ -146,7 +146,10 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise write_failure(out, error) from error
+        failure = write_failure(out, error)
+        if failure is None:
+            raise
+        raise failure from error
     remove_staging(out)  # what a killed run left
     atomic_write_text(out / INCOMPLETE, typed_json.to_text({"sources": [str(s) for s in sources]}) + "\n")
     finished = shard_records(out)
