@@ -19,8 +19,8 @@ def node_command(executable: str) -> list[str]:
 
 
 def start(command: list[str], env: dict[str, str] | None = None, output=subprocess.PIPE) -> subprocess.Popen:
-    """In a session of its own, so that SIGINT reaches the node under `ros2 run` too (which does not pass a
-    signal of its own on)."""
+    """As the leader of a new process group (``start_new_session``), so that SIGINT sent to the group reaches
+    the node under `ros2 run` too (which does not pass a signal of its own on)."""
     return subprocess.Popen(command, env=env, stdout=output, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
 
