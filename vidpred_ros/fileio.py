@@ -42,7 +42,8 @@ def write_failure(path: Path, error: BaseException) -> InputError | None:
     return InputError(f"{path}: cannot be written: {cause}{where}")
 
 
-def _raise_for(path: Path, error: OSError) -> NoReturn:
+def raise_write_failure(path: Path, error: OSError) -> NoReturn:
+    """``write_failure``'s error for ``error``, or ``error`` itself where it is no failed write."""
     failure = write_failure(path, error)
     if failure is None:
         raise error
@@ -68,7 +69,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
         # The temporary name keeps the suffix, for writers that choose a format by it.
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     except OSError as error:
-        _raise_for(path, error)
+        raise_write_failure(path, error)
     os.close(fd)
     try:
         write(Path(tmp))
@@ -93,7 +94,7 @@ def atomic_directory(path: Path, fill: Callable[[Path], None]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     except OSError as error:
-        _raise_for(path, error)
+        raise_write_failure(path, error)
     try:
         fill(staging)
         os.chmod(staging, 0o755)  # mkdtemp makes 0700

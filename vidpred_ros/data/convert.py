@@ -42,7 +42,7 @@ from vidpred_ros.data.shards import (
 )
 from vidpred_ros.data.tfrecord_import import FORMATS, read_tfrecord
 from vidpred_ros.errors import InputError
-from vidpred_ros.fileio import atomic_write_text, remove_staging, write_failure
+from vidpred_ros.fileio import atomic_write_text, raise_write_failure, remove_staging
 from vidpred_ros.options import check, option
 
 
@@ -146,10 +146,7 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        failure = write_failure(out, error)
-        if failure is None:
-            raise
-        raise failure from error
+        raise_write_failure(out, error)
     remove_staging(out)  # what a killed run left
     atomic_write_text(out / INCOMPLETE, typed_json.to_text({"sources": [str(s) for s in sources]}) + "\n")
     finished = shard_records(out)
