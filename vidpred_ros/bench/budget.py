@@ -59,7 +59,6 @@ class BudgetBenchOptions(RuntimeOptions):
 
 
 def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
-
     o = options
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
     core = PredictorCore(load_model(assets.model_path(o.checkpoint)),
@@ -96,12 +95,12 @@ def benchmark_budget(options: BudgetBenchOptions) -> dict[str, Any]:
             rows.append(row)
     finally:
         hogs.stop()
-    deadline = _deadline_overruns(core, context, goal, o.deadline_seconds) if o.deadline_seconds else None
+    overruns = _deadline_overruns(core, context, goal, o.deadline_seconds) if o.deadline_seconds else None
     return {"model": f"{core.config.name}/{core.config.preset}", "threads": torch.get_num_threads(),
             "candidates": o.candidates, "horizon": o.horizon, "designated_pixels": len(goal.designated_pixels),
             "hogs": hogs.count, "load_from_s": o.load_from, "load_until_s": o.load_until,
             "max_request_seconds": o.max_request_seconds, "probes": core.probes, **machine(),
-            "load_stopped_s": round(load_stopped, 2), "phases": _phases(rows, o, load_stopped), "deadline": deadline,
+            "load_stopped_s": round(load_stopped, 2), "phases": _phases(rows, o, load_stopped), "deadline": overruns,
             "requests": rows}
 
 
