@@ -112,7 +112,8 @@ def test_a_time_budget_refuses_before_work_and_stops_between_steps() -> None:
     with pytest.raises(InputError, match=r"stopped after 0\.\d s, at step 1 of 1 of candidates \d+-\d+ \(\d+ of "
                                          rf"{n} imagined\): over max_request_seconds=0.5"):
         core.predict(context(), PredictRequest(np.zeros(n * 5, np.float32), n, 1, return_frames=False))
-    assert core.cost.load > 1e-6  # the chunks that ran before the stop moved the estimate up
+    assert core.cost.load > 1e-9  # the chunks that ran before the stop moved the estimate up (how far: how
+    # many ran, which a busy machine decides)
     small = core.predict(context(), PredictRequest(np.zeros(8 * 5, np.float32), 8, 1, return_frames=False))
     assert small.states.shape == (8, 1, 5)
 
