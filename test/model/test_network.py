@@ -278,12 +278,11 @@ def test_resize_convolution_is_nearest_upsampling_then_a_3x3_convolution() -> No
 @pytest.mark.parametrize("name", ["cdna", "dna", "stp", "cdna-deconv"])
 def test_the_plain_baseline_computes_the_same_rollout(name: str) -> None:
     """``vidpred bench --baseline`` times a straightforward implementation; it must be the same function."""
-    from vidpred_ros.model.network import inference_layout
     from vidpred_ros.model.plain import PlainPredictor
 
     torch.manual_seed(0)
     config = ModelConfig.for_name(name, "small", lstm_sizes=TINY, image_size=16)
-    model = inference_layout(build_model(config).eval(), torch.device("cpu"))
+    model = build_model(config).eval()
     plain = PlainPredictor(config).eval()
     plain.load_state_dict(model.state_dict())
     k, count, horizon = config.context_frames, 3, 4
@@ -301,16 +300,34 @@ def test_the_plain_baseline_computes_the_same_rollout(name: str) -> None:
 
 
 def test_a_rollout_in_channels_last_is_the_same_rollout() -> None:
-    """The layout CPU inference runs in (``inference_layout``): the same frames and states."""
-    from vidpred_ros.model.network import inference_layout
-
-    model = build_model(ModelConfig.for_name("cdna", "small", image_size=32)).eval()
+    """The layout CPU inference runs in (``lay_out_for``): the same frames and states."""
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=32)).eval().lay_out_for("bf16")
     frames, states, context_actions = torch.rand(2, 3, 32, 32), torch.randn(2, 5), torch.randn(1, 5)
     actions = torch.randn(3, 4, 5)
     with torch.inference_mode():
         reference = model.rollout(frames, states, context_actions, actions)
-        inference_layout(model, torch.device("cpu"))
+        model.lay_out_for("fp32")
         last = model.rollout(frames, states, context_actions, actions)
     torch.testing.assert_close(last.frames, reference.frames, rtol=0, atol=1e-5)
     torch.testing.assert_close(last.states, reference.states, rtol=0, atol=1e-5)
     torch.testing.assert_close(last.masks, reference.masks, rtol=0, atol=1e-5)
+
+
+def test_every_caller_gets_the_layout_of_its_precision(tmp_path) -> None:
+    """Built, loaded or moved, a model's convolution weights are channels last on a CPU for fp32 (the served
+    speed, for a Python caller too), NCHW for bf16; the choice survives moves and checkpoints save as ever."""
+    from vidpred_ros.model.checkpoint import load_model, save_checkpoint
+
+    def channels_last(model) -> bool:
+        return model.enc0.weight.is_contiguous(memory_format=torch.channels_last) and \
+            not model.enc0.weight.is_contiguous()
+
+    config = ModelConfig.for_name("cdna", "small", lstm_sizes=TINY, image_size=16)
+    model = build_model(config)
+    assert channels_last(model) and channels_last(model.float().to("cpu"))
+    assert model.lstm1.gates.weight.is_contiguous(memory_format=torch.channels_last)
+    assert not channels_last(model.lay_out_for("bf16")) and not channels_last(model.to("cpu"))
+    save_checkpoint(tmp_path / "m.safetensors", model)
+    loaded = load_model(tmp_path / "m.safetensors")
+    assert channels_last(loaded) and loaded.layout_precision == "fp32"
+    torch.testing.assert_close(loaded.state_dict(), model.state_dict(), rtol=0, atol=0)

@@ -17,7 +17,7 @@ from vidpred_ros.model.config import ModelChoice, ModelConfig
 from vidpred_ros.model.device import autocast, precision_on, resolve_device
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
 from vidpred_ros.model.layers import memory_format
-from vidpred_ros.model.network import build_model, inference_layout
+from vidpred_ros.model.network import build_model
 from vidpred_ros.model.plain import PlainPredictor
 from vidpred_ros.options import option
 from vidpred_ros.resources import retain_freed_memory
@@ -74,7 +74,7 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
     retained = retain_freed_memory()  # as the predictor serves (process-wide: the references get it too)
     config = o.config()
     torch.manual_seed(seed)
-    model = inference_layout(build_model(config).to(dev).eval(), dev, precision)  # as served
+    model = build_model(config).to(dev).eval().lay_out_for(precision)  # as served
     inputs = RolloutInputs.random(config, candidates, horizon, dev)
     mixed = autocast(dev, precision)
 

@@ -71,10 +71,11 @@ def pure_training_seconds(data: str | Path, config, steps: int) -> float:
     dataset = ShardDataset(data, config.sequence_length, "train", config.val_fraction, config.seed,
                            in_memory=True, device=device)
     torch.manual_seed(config.seed)
-    model = build_model(model_config_for(config, dataset)).to(device).train()
+    precision = precision_on(device, "bf16" if config.bf16 else "fp32")
+    model = build_model(model_config_for(config, dataset)).to(device).train().lay_out_for(precision)  # as trained
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     batch = dataset.batch(torch.arange(config.batch_size) % len(dataset))
-    mixed = autocast(device, precision_on(device, "bf16" if config.bf16 else "fp32"))
+    mixed = autocast(device, precision)
 
     def step() -> None:
         with mixed:

@@ -14,7 +14,7 @@ LSTMState = tuple[torch.Tensor, torch.Tensor]
 
 def memory_format(x: torch.Tensor) -> torch.memory_format:
     """channels_last where ``x`` is laid out so (the layout oneDNN's CPU convolutions run fastest in:
-    ``network.inference_layout``), else contiguous: the layer outputs keep the input's layout."""
+    ``Predictor.lay_out_for``), else contiguous: the layer outputs keep the input's layout."""
     return torch.channels_last if x.dim() == 4 and not x.is_contiguous() and \
         x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
 

@@ -105,6 +105,29 @@ class Predictor(nn.Module):
         self.register_buffer("action_mean", torch.tensor(config.action_mean), persistent=False)
         self.register_buffer("action_std", torch.tensor(config.action_std), persistent=False)
 
+    #: The precision whose memory layout the weights take wherever they are (``lay_out_for``).
+    layout_precision = "fp32"
+
+    def lay_out_for(self, precision: str) -> Predictor:
+        """Lay the weights out as ``precision`` runs fastest where they are, now and after every move
+        (``to``, ``cpu``, ``cuda``): channels last for fp32 on a CPU (oneDNN's convolutions take it without
+        reordering, and every layer keeps the layout of its input, ``layers.memory_format``), NCHW under
+        bf16 autocast, where channels last was slower for inference and training alike, and on GPUs
+        (docs/benchmarks.md has the timings). The values are the same; returns the model."""
+        self.layout_precision = precision
+        parameter = next(self.parameters(), None)
+        fast = parameter is not None and parameter.device.type == "cpu" and precision in ("fp32", "int8")
+        layout = torch.channels_last if fast else torch.contiguous_format
+        for weight in self.parameters():
+            if weight.dim() == 4:
+                weight.data = weight.data.contiguous(memory_format=layout)
+        return self
+
+    def _apply(self, fn, recurse: bool = True) -> Predictor:
+        """Every move of the weights lays them out again for where they now are (``lay_out_for``)."""
+        super()._apply(fn, recurse)
+        return self.lay_out_for(self.layout_precision)
+
     def compile_steps(self, enabled: bool = True) -> bool:
         """Run each time step through ``torch.compile`` (weights frozen, so oneDNN gets them prepacked), or
         eagerly again; False where the model has no step to compile. The first call of each batch shape
@@ -494,19 +517,11 @@ class CopyLastFrame(Predictor):
         return Prediction(frames=predicted, states=states, pixel_maps=maps)
 
 
-def inference_layout(model: Predictor, device: torch.device, precision: str = "fp32") -> Predictor:
-    """The model's weights in the memory layout inference runs fastest in: channels last for fp32 on a CPU
-    (oneDNN's convolutions take it without reordering; the layers keep the layout of their inputs,
-    ``layers.memory_format``), NCHW under bf16 autocast, where channels last was slower, and everywhere
-    else (docs/benchmarks.md has the timings). The values are the same."""
-    if device.type == "cpu" and precision == "fp32":
-        model.to(memory_format=torch.channels_last)
-    return model
-
-
 def build_model(config: ModelConfig) -> Predictor:
-    """The model (or baseline) that a config describes, freshly initialised."""
-    return CopyLastFrame(config) if config.kind == "copy" else VideoPredictor(config)
+    """The model (or baseline) that a config describes, freshly initialised, its weights laid out for fp32
+    where they are (``Predictor.lay_out_for``)."""
+    model = CopyLastFrame(config) if config.kind == "copy" else VideoPredictor(config)
+    return model.lay_out_for("fp32")
 
 
 def scheduled_sampling_count(iteration: int, batch_size: int, schedule_k: float = 900.0) -> int:

@@ -16,7 +16,7 @@ import torch
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.device import autocast, precision_on, resolve_device
-from vidpred_ros.model.network import Prediction, Predictor, inference_layout
+from vidpred_ros.model.network import Prediction, Predictor
 from vidpred_ros.options import check, option
 from vidpred_ros.resources import retain_freed_memory
 from vidpred_ros.robot.preprocess import to_model_input, unit_to_uint8
@@ -135,7 +135,7 @@ class PredictorCore:
         self.precision = precision_on(self.device, options.precision)
         if self.precision != options.precision:
             warn(f"precision bf16: {self.device} has no native bf16 (AMX or AVX-512 BF16); running fp32")
-        self.model = inference_layout(model.to(self.device).eval(), self.device, self.precision)
+        self.model = model.to(self.device).eval().lay_out_for(self.precision)
         self.cost = RolloutCost()  # calibrated by warm_up; until then nothing is refused for its time
         self.last_shape = (options.chunk_size, 0)   # (chunk width, designated pixels) of the last request
         self.last_work = float("-inf")              # time.monotonic() when a rollout last ended

@@ -282,7 +282,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     if rank == 0 and run.checkpoints.is_dir():
         remove_staging(run.checkpoints)  # what a killed run left
     trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    mixed = autocast(device, precision_on(device, "bf16" if config.bf16 else "fp32"))
+    precision = precision_on(device, "bf16" if config.bf16 else "fp32")
+    model.lay_out_for(precision)  # channels last trains fp32 faster on a CPU, NCHW bf16
+    mixed = autocast(device, precision)
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
