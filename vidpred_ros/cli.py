@@ -301,6 +301,26 @@ class Eval(Verb):
                 plot_metrics, metrics_table)
 
 
+class CalibrateInt8(Verb):
+    """calibrate a checkpoint for int8 inference on recorded pushes (and check it on held-out ones)"""
+
+    name = "calibrate-int8"
+
+    def arguments(self, parser):
+        from vidpred_ros.train.calibrate import CalibrationOptions
+        parser.add_argument("--checkpoint", type=Path, required=True, help="model to calibrate (.safetensors)")
+        parser.add_argument("--data", type=Path, required=True, help="shard folder of recorded pushes")
+        parser.add_argument("--out", type=Path, default=None, help="write here (default: the checkpoint, in place)")
+        parser.add_argument("--test", type=Path, default=None,
+                            help="shard folder of held-out pushes: per-step PSNR of int8 beside fp32")
+        add_flags(parser, CalibrationOptions)
+
+    def run(self, args):
+        from vidpred_ros.train.calibrate import CalibrationOptions, calibrate_checkpoint
+        _print(calibrate_checkpoint(args.checkpoint, args.data, args.out, args.test,
+                                    from_flags(CalibrationOptions, args)), args.json)
+
+
 class Predict(Verb):
     """ground truth, counterfactual predictions and masks as GIF/MP4"""
 

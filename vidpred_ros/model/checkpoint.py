@@ -6,6 +6,9 @@ model. Writes are atomic: a temporary file in the same folder, then a rename.
 
 from __future__ import annotations
 
+import json
+import math
+import warnings
 from pathlib import Path
 
 import torch
@@ -15,6 +18,7 @@ from safetensors.torch import load_file, save_file
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_write
 from vidpred_ros.model.config import ModelConfig
+from vidpred_ros.model.device import for_inference
 from vidpred_ros.model.network import Predictor, build_model
 
 #: How safetensors names the dtypes a model's state dict holds.
@@ -23,12 +27,17 @@ SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float16: "F16", torch.bfloat16
 CONFIG_KEY = "vidpred_config"
 FORMAT_KEY = "vidpred_format"
 FORMAT_VERSION = "1"
+#: Each convolution's calibrated input range, {layer: [low, high]} as JSON (``model/int8.py``).
+INT8_KEY = "vidpred_int8_ranges"
 
 
 def save_checkpoint(path: str | Path, model: Predictor, extra: dict[str, str] | None = None) -> None:
-    """Write the model's weights and config; ``extra`` adds string metadata (e.g. the training step)."""
+    """Write the model's weights and config (and its int8 calibration, where it has one); ``extra`` adds
+    string metadata (e.g. the training step)."""
     tensors = {name: t.detach().contiguous().cpu() for name, t in model.state_dict().items()}
     metadata = {CONFIG_KEY: model.config.to_json(), FORMAT_KEY: FORMAT_VERSION, **(extra or {})}
+    if model.int8_ranges is not None:
+        metadata[INT8_KEY] = json.dumps({name: list(span) for name, span in sorted(model.int8_ranges.items())})
     atomic_write(Path(path), lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
 
 
@@ -43,8 +52,10 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         raise InputError(f"checkpoint {path} is not a readable safetensors file: {error}") from error
 
 
-def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predictor:
-    """Rebuild the model a checkpoint describes and load its weights, in eval mode.
+def load_model(path: str | Path, device: str | torch.device = "cpu", precision: str = "fp32") -> Predictor:
+    """Rebuild the model a checkpoint describes and load its weights, in eval mode, ready to run at
+    ``precision`` (``device.for_inference``: bf16 and int8 where the hardware has them, with a warning and
+    fp32 elsewhere; int8 from the checkpoint's calibration). Run bf16 under ``device.autocast``.
 
     Nothing is allocated before the header is checked: the config against its schema and bounds, and
     the shapes and dtypes the file declares against those the config needs (computed on PyTorch's meta
@@ -80,4 +91,19 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> Predicto
             raise InputError(f"checkpoint {path}: tensor {name} holds non-finite values (NaN or inf)")
     model = build_model(config)
     model.load_state_dict(tensors)
-    return model.to(device).eval()
+    model.int8_ranges = _int8_ranges(path, metadata)
+    return for_inference(model, torch.device(device), precision, lambda text: warnings.warn(text, stacklevel=2))[0]
+
+
+def _int8_ranges(path: str | Path, metadata: dict[str, str]) -> dict[str, tuple[float, float]] | None:
+    if INT8_KEY not in metadata:
+        return None
+    try:
+        ranges = json.loads(metadata[INT8_KEY])
+        checked = {str(name): (float(low), float(high)) for name, (low, high) in ranges.items()}
+    except (ValueError, TypeError, AttributeError) as error:
+        raise InputError(f"checkpoint {path}: '{INT8_KEY}' is not {{layer: [low, high]}} JSON: {error}") from None
+    for name, (low, high) in checked.items():
+        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+            raise InputError(f"checkpoint {path}: '{INT8_KEY}' gives layer {name} the range [{low}, {high}]")
+    return checked

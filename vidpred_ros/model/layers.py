@@ -33,6 +33,20 @@ def init_xavier(module: nn.Module) -> None:
                 nn.init.zeros_(layer.bias)
 
 
+class GateConv(nn.Conv2d):
+    """The ConvLSTM's one convolution over concat(x, h) to its four gates. The forget bias rides in the
+    bias at call time, so one sigmoid covers all four gates and the parameter stays the original code's."""
+
+    def __init__(self, in_channels: int, channels: int, kernel_size: int, forget_bias: float):
+        super().__init__(in_channels + channels, 4 * channels, kernel_size, padding=kernel_size // 2)
+        offset = torch.zeros(4 * channels)
+        offset[2 * channels:3 * channels] = forget_bias
+        self.register_buffer("forget_offset", offset, persistent=False)
+
+    def forward(self, joined: torch.Tensor) -> torch.Tensor:
+        return self._conv_forward(joined, self.weight, self.bias + self.forget_offset)
+
+
 class ConvLSTMCell(nn.Module):
     """Convolutional LSTM of the original code: one conv over concat(x, h), forget bias +1.
 
@@ -43,11 +57,7 @@ class ConvLSTMCell(nn.Module):
     def __init__(self, in_channels: int, channels: int, kernel_size: int = 5, forget_bias: float = 1.0):
         super().__init__()
         self.channels = channels
-        self.gates = nn.Conv2d(in_channels + channels, 4 * channels, kernel_size, padding=kernel_size // 2)
-        # The forget bias rides in the convolution's bias, so one sigmoid covers all four gates.
-        offset = torch.zeros(4 * channels)
-        offset[2 * channels:3 * channels] = forget_bias
-        self.register_buffer("forget_offset", offset, persistent=False)
+        self.gates = GateConv(in_channels, channels, kernel_size, forget_bias)
 
     def forward(self, x: torch.Tensor, state: LSTMState | None) -> tuple[torch.Tensor, LSTMState]:
         layout = memory_format(x)
@@ -55,9 +65,7 @@ class ConvLSTMCell(nn.Module):
             zeros = x.new_zeros(x.shape[0], self.channels, x.shape[2], x.shape[3]).contiguous(memory_format=layout)
             state = (zeros, zeros)
         hidden, cell = state
-        joined = torch.cat([x, hidden], dim=1).contiguous(memory_format=layout)  # a no-op unless mixed
-        gates = F.conv2d(joined, self.gates.weight, self.gates.bias + self.forget_offset,
-                         padding=self.gates.padding)
+        gates = self.gates(torch.cat([x, hidden], dim=1).contiguous(memory_format=layout))  # a no-op unless mixed
         # Few passes over memory (these element-wise ops, not the FLOPs, are what cost beside the
         # convolution): tanh(j) first, then every gate's sigmoid in place, contiguous in either layout.
         candidate = torch.tanh(gates[:, self.channels:2 * self.channels])

@@ -107,6 +107,9 @@ class Predictor(nn.Module):
 
     #: The precision whose memory layout the weights take wherever they are (``lay_out_for``).
     layout_precision = "fp32"
+    #: Each convolution's input range on recorded pushes, by layer name (``model/int8.py``), where the
+    #: checkpoint was calibrated; None where it was not.
+    int8_ranges: dict[str, tuple[float, float]] | None = None
 
     def lay_out_for(self, precision: str) -> Predictor:
         """Lay the weights out as ``precision`` runs fastest where they are, now and after every move

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.device import autocast, precision_on, resolve_device
+from vidpred_ros.model.device import PRECISIONS, autocast, for_inference, resolve_device
 from vidpred_ros.model.network import Prediction, Predictor
 from vidpred_ros.options import check, option
 from vidpred_ros.resources import retain_freed_memory
@@ -72,9 +72,11 @@ class RuntimeOptions:
     torch_threads: int = option(0, "torch intra-op threads; 0 keeps PyTorch's default (one per core); the "
                                    "nodes and the vidpred command let idle threads sleep, so they share busy "
                                    "cores (docs/ros.md, Threads)", low=0)
-    precision: str = option("fp32", "fp32, or bf16 autocast where the device has native bf16 (GPUs; CPUs with "
-                                    "AMX or AVX-512 BF16: 2-3x faster there, frames differ by ~1e-3); elsewhere "
-                                    "fp32, with a warning", choices=("fp32", "bf16"))
+    precision: str = option("fp32", "fp32; bf16 autocast where the device has native bf16 (GPUs; CPUs with AMX or "
+                                    "AVX-512 BF16: 2-3x faster there, frames differ by ~1e-3); int8 convolutions "
+                                    "where the CPU has VNNI or AMX and the checkpoint an int8 calibration "
+                                    "(vidpred calibrate-int8); elsewhere fp32, with a warning",
+                            choices=PRECISIONS)
     compile: bool = option(False, "torch.compile the model's step (a minute or more of compiling at the first "
                                   "request of each chunk shape; chunks are padded to one shape; eager if it fails)")
 
@@ -132,10 +134,7 @@ class PredictorCore:
         if self.device.type == "cpu":
             retain_freed_memory()
         #: The precision actually used: emulated bf16 would be slower than fp32.
-        self.precision = precision_on(self.device, options.precision)
-        if self.precision != options.precision:
-            warn(f"precision bf16: {self.device} has no native bf16 (AMX or AVX-512 BF16); running fp32")
-        self.model = model.to(self.device).eval().lay_out_for(self.precision)
+        self.model, self.precision = for_inference(model, self.device, options.precision, warn)
         self.cost = RolloutCost()  # calibrated by warm_up; until then nothing is refused for its time
         self.last_shape = (options.chunk_size, 0)   # (chunk width, designated pixels) of the last request
         self.last_work = float("-inf")              # time.monotonic() when a rollout last ended
