@@ -23,6 +23,8 @@ from vidpred_ros.bench.timing import machine
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import PRESETS, ModelChoice
+from vidpred_ros.model.device import MISSING, native_int8
+from vidpred_ros.model.int8 import calibrate
 from vidpred_ros.model.network import build_model
 from vidpred_ros.options import option
 from vidpred_ros.plan.mpc import PlanarMoves, PlannerOptions, ScoreFunction, VisualMPC
@@ -44,6 +46,9 @@ class PlanBenchOptions(RuntimeOptions):
     plans: tuple[str, ...] = option(("4x2", "5x3"), "distinct actions x action repeat, comma-separated")
     iterations: int = option(3, "CEM iterations", low=1)
     repeats: int = option(3, "timed replans per setting (the median is reported)", low=1)
+    int8: bool = option(True, "at fp32, also time every setting with int8 convolutions where the CPU has VNNI or "
+                              "AMX, interleaved (the checkpoint's calibration; a fresh preset is calibrated on "
+                              "the benchmark's own context)")
 
     def plan_shapes(self) -> list[tuple[int, int]]:
         try:
@@ -69,35 +74,72 @@ def benchmark_planning(options: PlanBenchOptions) -> dict[str, Any]:
         load_model(assets.model_path(o.checkpoint))
     config = model.config
     runtime = {f.name: getattr(o, f.name) for f in dataclasses.fields(RuntimeOptions)}
-    core = PredictorCore(model, ServeOptions(**runtime, max_candidate_steps=10**8, max_request_seconds=1e9))
-    core.warm_up()
-    scene = planning_scene(core)
-    moves, commanded, score, context = scene.moves, scene.commanded, scene.score, scene.context
-    rows = []
-    for count in o.samples:
-        for distinct, repeat in shapes:
-            planner = PlannerOptions(samples=count, iterations=o.iterations, elites=min(10, count),
-                                     distinct_actions=distinct, action_repeat=repeat, execute_steps=1)
-            mpc = VisualMPC(moves, planner)
-            horizon = distinct * repeat
-            # The reference, timed in turn with the planner: the bare rollout of the same N x T, no scoring.
-            bare = PredictRequest(np.tile(np.float32(config.action_mean), count * horizon), count, horizon,
-                                  return_frames=False)
-            mpc.plan(commanded, score)  # warm-up at this batch size
-            core.predict(context, bare)
-            plans, rollouts = [], []
-            for _ in range(o.repeats):
-                plans.append(mpc.plan(commanded, score).seconds)
-                rollouts.append(core.predict(context, bare).model_seconds)
-            seconds, rollout = float(np.median(plans)), float(np.median(rollouts))
-            frames = count * o.iterations * horizon
-            rows.append({"samples": count, "iterations": o.iterations, "distinct_actions": distinct,
-                         "action_repeat": repeat, "horizon": horizon, "seconds_per_replan": seconds,
-                         "predicted_frames_per_replan": frames, "predicted_frames_per_s": frames / seconds,
-                         "bare_rollout_frames_per_s": count * horizon / rollout,
-                         "fraction_of_bare_rollout": (frames / seconds) / (count * horizon / rollout)})
+
+    def served(precision: str, warn=print) -> PredictorCore:
+        serve = ServeOptions(**{**runtime, "precision": precision}, max_candidate_steps=10**8,
+                             max_request_seconds=1e9)
+        core = PredictorCore(model, serve, warn)
+        core.warm_up()
+        return core
+
+    cores = {"": served(o.precision)}
+    scene = planning_scene(cores[""])
+    int8_note = _int8_beside(cores, model, scene, o, served)
+    rows = [_time_plans(cores, scene, config, o, count, distinct, repeat)
+            for count in o.samples for distinct, repeat in shapes]
     return {"model": f"{config.name}/{config.preset}", "threads": torch.get_num_threads(), **dump(runtime),
-            "precision_used": core.precision, "compiled": core.compiled, **machine(), "results": rows}
+            "precision_used": cores[""].precision, "compiled": cores[""].compiled, **int8_note, **machine(),
+            "results": rows}
+
+
+def _int8_beside(cores: dict[str, PredictorCore], model, scene: PlanningScene, o: PlanBenchOptions,
+                 served) -> dict[str, str]:
+    """Adds the int8 core where it runs beside an fp32 one; else says why it was not timed."""
+    fp32 = cores[""]
+    if not o.int8 or fp32.precision != "fp32":
+        return {}
+    if not native_int8(fp32.device):
+        return {"int8": f"not timed: {fp32.device} {MISSING['int8']}"}
+    if model.int8_ranges is None and not o.preset:
+        return {"int8": "not timed: the checkpoint holds no int8 calibration (vidpred calibrate-int8)"}
+    if model.int8_ranges is None:  # fresh weights: calibrated on this context's rollouts
+        probe = PredictRequest(np.tile(np.float32(model.config.action_mean), 20 * 8), 20, 8, return_frames=False)
+        model.int8_ranges = calibrate(fp32.model, lambda _: fp32.predict(scene.context, probe))
+    cores["int8_"] = served("int8")
+    return {}
+
+
+def _time_plans(cores: dict[str, PredictorCore], scene: PlanningScene, config, o: PlanBenchOptions, count: int,
+                distinct: int, repeat: int) -> dict[str, Any]:
+    """One setting's replanning seconds for each core (its keys prefix its figures), the cores in turn."""
+    planner = PlannerOptions(samples=count, iterations=o.iterations, elites=min(10, count),
+                             distinct_actions=distinct, action_repeat=repeat, execute_steps=1)
+    horizon = distinct * repeat
+    # The reference, timed in turn with the planner: the bare rollout of the same N x T, no scoring.
+    bare = PredictRequest(np.tile(np.float32(config.action_mean), count * horizon), count, horizon,
+                          return_frames=False)
+    runs = {}
+    for prefix, core in cores.items():
+        mpc = VisualMPC(scene.moves, planner)
+        score = scene.score if not prefix else scorer(core, scene.context, scene.goal)
+        mpc.plan(scene.commanded, score)  # warm-up at this batch size
+        core.predict(scene.context, bare)
+        runs[prefix] = (mpc, score, core, [], [])
+    for _ in range(o.repeats):
+        for mpc, score, core, plans, rollouts in runs.values():
+            plans.append(mpc.plan(scene.commanded, score).seconds)
+            rollouts.append(core.predict(scene.context, bare).model_seconds)
+    frames = count * o.iterations * horizon
+    row: dict[str, Any] = {"samples": count, "iterations": o.iterations, "distinct_actions": distinct,
+                           "action_repeat": repeat, "horizon": horizon, "predicted_frames_per_replan": frames}
+    for prefix, (_, _, _, plans, rollouts) in runs.items():
+        seconds, rollout = float(np.median(plans)), float(np.median(rollouts))
+        row.update({f"{prefix}seconds_per_replan": seconds, f"{prefix}predicted_frames_per_s": frames / seconds,
+                    f"{prefix}bare_rollout_frames_per_s": count * horizon / rollout,
+                    f"{prefix}fraction_of_bare_rollout": (frames / seconds) / (count * horizon / rollout)})
+    if "int8_" in runs:
+        row["int8_speedup"] = row["seconds_per_replan"] / row["int8_seconds_per_replan"]
+    return row
 
 
 @dataclass

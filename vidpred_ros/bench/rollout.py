@@ -4,6 +4,7 @@ optionally against the plain network and the public port of the 2016 code."""
 
 from __future__ import annotations
 
+import math
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,8 +15,9 @@ import torch
 from vidpred_ros.bench.timing import conv5x5_reference, interleaved, machine, matmul_gflops, timer
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.config import ModelChoice, ModelConfig
-from vidpred_ros.model.device import autocast, precision_on, resolve_device
+from vidpred_ros.model.device import MISSING, autocast, native_int8, precision_on, resolve_device
 from vidpred_ros.model.flops import ENCODER_LAYERS, macs_per_frame
+from vidpred_ros.model.int8 import calibrate, quantize
 from vidpred_ros.model.layers import memory_format
 from vidpred_ros.model.network import build_model
 from vidpred_ros.model.plain import PlainPredictor
@@ -34,6 +36,9 @@ class BenchOptions(ModelChoice):
     repeats: int = option(3, "timed runs (the median is reported)", low=1)
     bf16: bool = option(False, "bf16 autocast where the device has native bf16 (any CUDA GPU; CPUs with AMX or "
                                "AVX-512 BF16); fp32 elsewhere, as the output's precision says")
+    int8: bool = option(True, "also time the model with int8 convolutions where the CPU has VNNI or AMX, "
+                              "interleaved (calibrated on the benchmark's own inputs: its accuracy on recorded "
+                              "pushes is vidpred calibrate-int8 --test's)")
     independent: bool = option(True, "also time the same candidates with unshared contexts and as separate calls")
     baseline: bool = option(False, "also time a plain implementation of the same network (same weights), "
                                    "interleaved with the model, and print the speed-up and the largest difference")
@@ -93,6 +98,9 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
                                                                 dev, dtype, memory_format(model.enc0.weight))
     others, compared = _others(model, shared, inputs, mixed, dev, o.baseline, o.peer) \
         if o.baseline or o.peer else ({}, {})
+    int8 = o.int8 and precision == "fp32" and bool(macs["total"]) and native_int8(dev)
+    if int8:
+        runs["int8"], int8_frames = _int8(model, inputs)
     times = interleaved(runs | others, dev, o.warmup, o.repeats)
     seconds = statistics.median(times["rollout"])
     encoder = sum(v for name, v in macs.items() if name.split(".")[0] in ENCODER_LAYERS)
@@ -117,9 +125,32 @@ def run_benchmark(options: BenchOptions, seed: int = 0) -> dict[str, Any]:
         result.update(reference, conv5x5_gflops=conv_flop / statistics.median(times["conv"]) / 1e9,
                       matmul_gflops=matmul_gflops(dev, dtype), ratio_to_conv5x5=statistics.median(ratios))
     result.update(compared, **_against_others(times, seconds, candidates * horizon))
+    if int8:
+        result.update(int8_median_s=statistics.median(times["int8"]),
+                      int8_frames_per_s=candidates * horizon / statistics.median(times["int8"]),
+                      int8_speedup=seconds / statistics.median(times["int8"]),
+                      int8_psnr_vs_fp32_db=_psnr(int8_frames, shared()))
+    elif o.int8 and precision == "fp32" and macs["total"]:
+        result["int8"] = f"not timed: {dev} {MISSING['int8']}"
     if o.independent:
         result.update(_unshared(model, inputs, mixed, dev, o.warmup, o.repeats, seconds))
     return result
+
+
+def _int8(model, inputs: RolloutInputs) -> tuple[Callable[[], torch.Tensor], torch.Tensor]:
+    """The int8 model's rollout of the same inputs (calibrated on them), and its frames."""
+    def rollout(network) -> torch.Tensor:
+        with torch.inference_mode():
+            return network.rollout(inputs.frames, inputs.states, inputs.context_actions, inputs.actions,
+                                   return_masks=False, return_transforms=False).frames
+
+    int8 = quantize(model, calibrate(model, rollout))
+    return (lambda: rollout(int8)), rollout(int8)
+
+
+def _psnr(frames: torch.Tensor, reference: torch.Tensor) -> float:
+    mse = float((frames.float() - reference.float()).square().mean())
+    return 10 * math.log10(1 / max(mse, 1e-12))
 
 
 def _against_others(times: dict[str, list[float]], seconds: float, frames: int) -> dict[str, float]:
