@@ -91,12 +91,14 @@ def test_plan_demo_runs_every_policy_on_the_same_trials(capsys, tmp_path: Path) 
     summary = run_json(capsys, "plan-demo", "--out", str(tmp_path), "--trials", "1", "--steps", "6",
                        "--samples", "6", "--elites", "2", "--iterations", "1", "--distinct-actions", "2",
                        "--action-repeat", "2")
-    assert set(summary["policies"]) == {"cem", "random", "none", "scripted"}
+    assert set(summary["policies"]) == {"cem", "mppi", "random", "none", "scripted"}
     trials = {t["policy"]: t for t in summary["trials"]}
     assert len({t["initial_distance"] for t in trials.values()}) == 1  # the same start for every policy
     assert trials["none"]["final_distance"] == pytest.approx(trials["none"]["initial_distance"], abs=2e-3)
     assert trials["scripted"]["final_distance"] < trials["scripted"]["initial_distance"]
-    assert len(trials["cem"]["plan_seconds"]) == 3 and summary["policies"]["cem"]["replans"] == 3
+    for planner in ("cem", "mppi"):
+        assert len(trials[planner]["plan_seconds"]) == 3 and summary["policies"][planner]["replans"] == 3
+        assert len(summary["policies"][planner]["best_cost_by_iteration"]) == 1
     assert Image.open(summary["gif"]).n_frames == 6
     assert json.loads((tmp_path / "summary.json").read_text())["trials"] == summary["trials"]
     assert main(["plan-demo", "--out", str(tmp_path), "--policies", "cem,teleport"]) == 2

@@ -7,6 +7,7 @@ ready behind it). Every policy runs the same trials from the same start:
   by the designated-pixel cost in the model's own terms (``PredictorCore``, as
   the node's service scores them), first ``execute_steps`` actions executed,
   then a warm replanning;
+* ``mppi``: the same with MPPI as the search (``plan/mppi.py``);
 * ``random``: random plans from the same action space, executed the same way;
 * ``none``: the tool holds still;
 * ``scripted``: a hand-written push along the true object-to-goal direction from
@@ -60,7 +61,9 @@ from vidpred_ros.sim.task import (
 )
 from vidpred_ros.typed_json import to_text
 
-POLICIES = ("cem", "random", "none", "scripted")
+#: Policies that plan with the model, each a ``PlannerOptions.method``.
+PLANNERS = ("cem", "mppi")
+POLICIES = (*PLANNERS, "random", "none", "scripted")
 SIM = RobotMapping.load("sim")
 
 
@@ -89,12 +92,14 @@ class Trial:
     final_distance: float
     success: bool
     plan_seconds: list[float] = field(default_factory=list)
+    plan_costs: list[list[float]] = field(default_factory=list)  # each plan's best cost after each iteration
     frames: np.ndarray | None = None   # (T, H, W, 3) annotated camera images, for the GIF
 
     def summary(self) -> dict[str, Any]:
         row = asdict(self)
         row.pop("frames")
         row["plan_seconds"] = [round(s, 3) for s in self.plan_seconds]
+        row["plan_costs"] = [[round(c, 4) for c in costs] for costs in self.plan_costs]
         return row
 
 
@@ -157,9 +162,10 @@ class ClosedLoop:
         """``record`` keeps the annotated camera frames (for the GIF); ``progress`` labels a bar on stderr."""
         config, o, planner = self.core.config, self.options, self.options.planner
         buffer = new_buffer(self.core, self.period_ns)
-        mpc = VisualMPC(self.moves, planner, task.seed)
+        mpc = VisualMPC(self.moves, dataclasses.replace(planner, method=policy) if policy in PLANNERS else planner,
+                        task.seed)
         queue: list[np.ndarray] = []
-        frames, plan_seconds = [], []
+        frames, plan_seconds, plan_costs = [], [], []
         warm_up = config.context_frames - 1  # held steps that fill the model's context
         for step in tqdm(range(warm_up + o.steps), desc=progress, unit="step", leave=False, disable=progress is None):
             frame, stamp = observe_into(task, buffer)
@@ -170,12 +176,14 @@ class ClosedLoop:
             if step < warm_up or policy == "none":
                 queue = [commanded]
             elif not queue:
-                if policy == "cem":
+                if policy in PLANNERS:
                     start = time.perf_counter()
                     score = scorer(self.core, buffer.context(stamp, max_age_ns=10**9),
                                    task_goal(task, config.image_size))
-                    plan = mpc.plan(commanded, score).actions
+                    found = mpc.plan(commanded, score)
+                    plan = found.actions
                     plan_seconds.append(time.perf_counter() - start)
+                    plan_costs.append(np.minimum.accumulate([best for best, _ in found.cem.iteration_costs]).tolist())
                     mpc.executed(planner.execute_steps)
                 elif policy == "random":
                     plan = mpc.random_plan(commanded)
@@ -191,7 +199,7 @@ class ClosedLoop:
             task.step(np.array([action[0], action[1], task.command_position[2]]))
         final = task.distance_to_goal()
         return Trial(task.seed, policy, task.initial_distance, final, final <= o.success_distance, plan_seconds,
-                     np.stack(frames) if record else None)
+                     plan_costs, np.stack(frames) if record else None)
 
 
 def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOptions = PlanDemoOptions(),
@@ -245,8 +253,13 @@ def _policy_summary(trials: list[Trial]) -> dict[str, Any]:
            "mean_initial_distance_m": float(initials.mean()), "mean_final_distance_m": float(finals.mean()),
            "mean_improvement_m": float((initials - finals).mean())}
     if seconds:
+        # The best cost found by each iteration, averaged over the plans: how fast the search gets there
+        # (a search that ran out of time keeps its best for the iterations it did not run).
+        iterations = max(len(c) for t in trials for c in t.plan_costs)
+        costs = [c + c[-1:] * (iterations - len(c)) for t in trials for c in t.plan_costs]
         row.update(replans=len(seconds), plan_seconds_mean=float(np.mean(seconds)),
-                   plan_seconds_median=float(np.median(seconds)))
+                   plan_seconds_median=float(np.median(seconds)),
+                   best_cost_by_iteration=[float(v) for v in np.mean(costs, axis=0)] if costs else [])
     return row
 
 

@@ -4,8 +4,9 @@ A plan is ``distinct_actions`` knots of a P-dimensional action, each held for
 ``action_repeat`` steps. Each iteration samples ``samples`` plans from a
 diagonal Gaussian (clipped to the bounds), beside its mean and the bounds'
 centre, scores them all in one call, and refits the Gaussian to the
-``elites`` cheapest. Plain NumPy: the cost function
-may be an in-process model or a ROS service.
+``elites`` cheapest. ``search`` is that loop with the refit as a parameter, so
+MPPI (``plan/mppi.py``) shares its sampling, time budget and warm start. Plain
+NumPy: the cost function may be an in-process model or a ROS service.
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ class CEMConfig:
     initial_std: float = 0.5
     #: Refitted deviations never fall below this fraction of the half range, so the search stays alive.
     min_std: float = 0.02
+    #: A warm start's kept deviations are at least this fraction of the half range: a search that had
+    #: converged looks again around its plan as the scene moves on.
+    restart_std: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("samples", "iterations", "elites", "distinct_actions", "action_repeat"):
@@ -54,6 +58,8 @@ class CEMConfig:
             raise InputError(f"CEM bounds need low < high in every dimension, got low={self.low} high={self.high}")
         if not 0 < self.min_std <= self.initial_std:
             raise InputError(f"CEM needs 0 < min_std <= initial_std, got {self.min_std} and {self.initial_std}")
+        if not self.min_std <= self.restart_std <= self.initial_std:
+            raise InputError(f"CEM needs min_std <= restart_std <= initial_std, got {self.restart_std}")
 
     @property
     def horizon(self) -> int:
@@ -75,7 +81,7 @@ class CEMResult:
     actions: np.ndarray        # (T, P) the cheapest sequence seen, knots repeated
     cost: float
     mean: np.ndarray           # (distinct_actions, P) the final distribution, for a warm start
-    std: np.ndarray
+    std: np.ndarray            # (distinct_actions, P)
     iteration_costs: list[tuple[float, float]] = field(default_factory=list)  # (best, elite mean) per iteration
     evaluations: int = 0
     seconds: float = 0.0
@@ -88,20 +94,43 @@ def expand(knots: np.ndarray, repeat: int) -> np.ndarray:
     return np.repeat(knots, repeat, axis=-2)
 
 
-def shift_plan(mean: np.ndarray, executed_steps: int, config: CEMConfig) -> np.ndarray:
-    """Warm start after executing steps: the rest of the plan, padded with the centre of the bounds."""
+def shift_plan(knots: np.ndarray, executed_steps: int, config: CEMConfig,
+               padding: np.ndarray | None = None) -> np.ndarray:
+    """Warm start after executing steps: the rest of the plan's knots (a mean, or its deviations), padded
+    with ``padding`` (default: the centre of the bounds)."""
     if executed_steps < 0:
         raise InputError(f"executed_steps must be >= 0, got {executed_steps}")
-    steps = expand(mean, config.action_repeat)[executed_steps:]
-    padding = np.tile(config.centre(), (config.horizon - len(steps), 1)) if len(steps) < config.horizon \
+    steps = expand(knots, config.action_repeat)[executed_steps:]
+    fill = config.centre() if padding is None else np.asarray(padding, float)
+    rows = np.tile(fill, (config.horizon - len(steps), 1)) if len(steps) < config.horizon \
         else np.zeros((0, config.action_dim))
-    return np.concatenate([steps, padding])[:config.horizon:config.action_repeat]
+    return np.concatenate([steps, rows])[:config.horizon:config.action_repeat]
+
+
+#: Refits the search distribution: (knots (N, K, P), costs (N,), their order, mean, std) -> (mean, std).
+Refit = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
-        initial_mean: np.ndarray | None = None, schedule: SampleSchedule | None = None) -> CEMResult:
-    """Minimise ``cost_fn`` over action sequences; ``initial_mean`` (K, P) warm-starts the search.
+        initial_mean: np.ndarray | None = None, schedule: SampleSchedule | None = None,
+        initial_std: np.ndarray | None = None) -> CEMResult:
+    """Minimise ``cost_fn`` over action sequences with CEM; see ``search``."""
+    floor = config.min_std * config.half_range()
 
+    def refit(knots, costs, order, mean, std):
+        elites = knots[order[:min(config.elites, len(costs))]]
+        return elites.mean(axis=0), np.maximum(elites.std(axis=0), floor)
+
+    return search(cost_fn, config, rng, refit, initial_mean, schedule, initial_std)
+
+
+def search(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator, refit: Refit,
+           initial_mean: np.ndarray | None = None, schedule: SampleSchedule | None = None,
+           initial_std: np.ndarray | None = None) -> CEMResult:
+    """Minimise ``cost_fn`` over action sequences, sampling a diagonal Gaussian that ``refit`` moves.
+
+    ``initial_mean`` and ``initial_std`` (K, P) warm-start the search (the deviations at least
+    ``restart_std`` of the half range); without them it starts at the centre with ``initial_std``.
     ``schedule`` sizes each iteration (a time budget: ``plan.budget``); by default every one draws
     ``config.samples``. The search is anytime: an iteration the schedule gives no samples, or whose cost
     function raises ``Interrupted``, ends it with the best plan found so far (``Interrupted`` is raised on
@@ -112,10 +141,11 @@ def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
     low, high = np.asarray(config.low), np.asarray(config.high)
     mean = np.tile(config.centre(), (config.distinct_actions, 1)) if initial_mean is None \
         else np.clip(np.asarray(initial_mean, dtype=float), low, high)
-    if mean.shape != shape:
-        raise InputError(f"initial_mean must have shape {shape}, got {mean.shape}")
-    std = np.tile(config.initial_std * config.half_range(), (config.distinct_actions, 1))
-    floor = config.min_std * config.half_range()
+    std = np.tile(config.initial_std * config.half_range(), (config.distinct_actions, 1)) if initial_std is None \
+        else np.maximum(np.asarray(initial_std, dtype=float), config.restart_std * config.half_range())
+    for name, value in (("initial_mean", mean), ("initial_std", std)):
+        if value.shape != shape:
+            raise InputError(f"{name} must have shape {shape}, got {value.shape}")
     best_cost, best_knots = np.inf, mean
     history, drawn, interrupted = [], [], ""
     for iteration in range(config.iterations):
@@ -141,11 +171,10 @@ def cem(cost_fn: CostFunction, config: CEMConfig, rng: np.random.Generator,
             raise InputError(f"the cost function must return {samples} finite costs, got shape "
                              f"{costs.shape} with {int(np.sum(~np.isfinite(costs)))} non-finite")
         order = np.argsort(costs, kind="stable")
-        elites = knots[order[:min(config.elites, samples)]]
         if costs[order[0]] < best_cost:
             best_cost, best_knots = float(costs[order[0]]), knots[order[0]].copy()
-        mean, std = elites.mean(axis=0), np.maximum(elites.std(axis=0), floor)
-        history.append((float(costs[order[0]]), float(costs[order[:len(elites)]].mean())))
+        mean, std = refit(knots, costs, order, mean, std)
+        history.append((float(costs[order[0]]), float(costs[order[:min(config.elites, samples)]].mean())))
         drawn.append(samples)
     return CEMResult(expand(best_knots, config.action_repeat), best_cost, mean, std, history, sum(drawn),
                      time.perf_counter() - start, drawn, interrupted)

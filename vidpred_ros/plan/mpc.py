@@ -19,6 +19,7 @@ import numpy as np
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import check, option
 from vidpred_ros.plan.cem import CEMConfig, CEMResult, SampleSchedule, cem, expand, shift_plan
+from vidpred_ros.plan.mppi import mppi
 
 #: Scores (N, T, A) candidate action sequences (absolute poses), returns (N,) costs.
 ScoreFunction = Callable[[np.ndarray], np.ndarray]
@@ -72,6 +73,12 @@ class PlannerOptions:
     action_repeat: int = option(2, "control steps each distinct action is held", low=1)
     execute_steps: int = option(2, "actions executed before replanning", low=1)
     max_step: float = option(0.015, "largest move per control step in x and y (m)", above=0.0)
+    method: str = option("cem", "search: cem (refit to the elites) or mppi (every sample weighted by "
+                                "exp(-cost / lambda), Williams et al. 2017)", choices=("cem", "mppi"))
+    keep_spread: bool = option(True, "a replan starts from the last plan's unexecuted tail with its spread "
+                                     "(at least a tenth of the step range), not the initial spread")
+    temperature: float = option(0.1, "mppi: lambda as a fraction of each iteration's mean cost above its "
+                                     "cheapest sample", above=0.0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -105,7 +112,8 @@ class ControlOptions:
 
 
 class VisualMPC:
-    """Replanning CEM over planar moves; ``executed`` shifts the last plan into the next warm start."""
+    """Replanning CEM or MPPI over planar moves; ``executed`` shifts the last plan (its mean, and its spread
+    where ``keep_spread``) into the next warm start."""
 
     def __init__(self, moves: PlanarMoves, options: PlannerOptions = PlannerOptions(), seed: int = 0):
         self.moves, self.options = moves, options
@@ -113,23 +121,35 @@ class VisualMPC:
                                 options.action_repeat, **moves.cem_bounds())
         self.rng = np.random.default_rng(seed)
         self.warm_start: np.ndarray | None = None
+        self.warm_std: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
         return self.config.horizon
 
     def plan(self, commanded: np.ndarray, score: ScoreFunction, schedule: SampleSchedule | None = None) -> PlanStep:
-        """The best plan from ``commanded``; ``schedule`` sizes the CEM iterations (a time budget)."""
+        """The best plan from ``commanded``; ``schedule`` sizes the iterations (a time budget)."""
         start = time.perf_counter()
-        result = cem(lambda moves: score(self.moves.to_actions(commanded, moves)), self.config, self.rng,
-                     self.warm_start, schedule)
+
+        def cost(moves: np.ndarray) -> np.ndarray:
+            return score(self.moves.to_actions(commanded, moves))
+
+        if self.options.method == "mppi":
+            result = mppi(cost, self.config, self.rng, self.options.temperature, self.warm_start, schedule,
+                          self.warm_std)
+        else:
+            result = cem(cost, self.config, self.rng, self.warm_start, schedule, self.warm_std)
         self.warm_start = result.mean
+        self.warm_std = result.std if self.options.keep_spread else None
         return PlanStep(self.moves.to_actions(commanded, result.actions), result.cost, result,
                         time.perf_counter() - start)
 
     def executed(self, steps: int) -> None:
         if self.warm_start is not None:
             self.warm_start = shift_plan(self.warm_start, steps, self.config)
+        if self.warm_std is not None:
+            self.warm_std = shift_plan(self.warm_std, steps, self.config,
+                                       self.config.initial_std * self.config.half_range())
 
     def random_plan(self, commanded: np.ndarray) -> np.ndarray:
         """The random-actions baseline: one plan drawn uniformly from the same space, as absolute poses."""
