@@ -67,7 +67,9 @@ def test_the_gate_convolution_keeps_its_forget_bias_in_int8() -> None:
     x = torch.rand(2, 10, 8, 8).contiguous(memory_format=torch.channels_last)
     out = Int8Conv2d(gates, 0.0, 1.0)(x)
     torch.testing.assert_close(out, gates(x), rtol=0, atol=0.03)
-    assert float((gates(x) - F.conv2d(x, gates.weight, gates.bias, padding=2))[:, 8:12].mean()) == pytest.approx(1.0)
+    plain = F.conv2d(x, gates.weight, gates.bias, padding=2)
+    assert float((gates(x) - plain)[:, 8:12].mean()) == pytest.approx(1.0)  # the forget bias
+    torch.testing.assert_close(gates(x)[:, 4:8], 2 * plain[:, 4:8])  # j doubled: tanh(j) = 2 sigmoid(2 j) - 1
 
 
 def test_calibration_sees_every_convolution_that_runs_and_covers_its_inputs() -> None:

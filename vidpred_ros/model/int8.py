@@ -62,7 +62,8 @@ def calibrate(model: nn.Module, run: Callable[[nn.Module], None]) -> Ranges:
 
 
 class Int8Conv2d(nn.Module):
-    """A Conv2d (or the ConvLSTM's gate convolution) as oneDNN's int8 convolution with fp32 out.
+    """A Conv2d (or the ConvLSTM's gate convolution, with what it adds at call time) as oneDNN's int8
+    convolution with fp32 out.
 
     Built once from the float layer, whose weights it freezes: the float weight and bias stay as parameters
     under their names (the state dict, and a checkpoint saved from it, are the float model's).
@@ -81,7 +82,8 @@ class Int8Conv2d(nn.Module):
         low, high = min(low, 0.0), max(high, 0.0)  # zero is exact (the padding)
         self.x_scale = max(high - low, 1e-8) / ACTIVATION_LEVELS
         self.x_zero_point = int(round(-low / self.x_scale))
-        weight = conv.weight.detach().float()
+        weight, bias = conv.effective() if isinstance(conv, GateConv) else (conv.weight, conv.bias)
+        weight = weight.detach().float()
         scales = weight.abs().amax(dim=(1, 2, 3)).clamp(min=1e-12) / WEIGHT_LEVELS
         quantized = torch.round(weight / scales[:, None, None, None]).clamp(-WEIGHT_LEVELS, WEIGHT_LEVELS)
         self.register_buffer("w_scales", scales, persistent=False)
@@ -89,10 +91,7 @@ class Int8Conv2d(nn.Module):
         self.register_buffer("packed", torch.ops.onednn.qconv_prepack(
             quantized.to(torch.int8).contiguous(memory_format=torch.channels_last), scales, self.x_scale,
             self.x_zero_point, self.stride, self.padding, self.dilation, 1, None), persistent=False)
-        offset = getattr(conv, "forget_offset", None)  # the gate convolution's, folded in once
-        bias = conv.bias.detach().float() if conv.bias is not None else None
-        self.register_buffer("fused_bias", bias if offset is None or bias is None else bias + offset,
-                             persistent=False)
+        self.register_buffer("fused_bias", None if bias is None else bias.detach().float(), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # One pass to uint8 (rounding half to even, as torch.quantize_per_tensor does), then the int8 kernel.

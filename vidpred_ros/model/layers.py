@@ -34,17 +34,25 @@ def init_xavier(module: nn.Module) -> None:
 
 
 class GateConv(nn.Conv2d):
-    """The ConvLSTM's one convolution over concat(x, h) to its four gates. The forget bias rides in the
-    bias at call time, so one sigmoid covers all four gates and the parameter stays the original code's."""
+    """The ConvLSTM's one convolution over concat(x, h) to its four gates (i, j, f, o), its weight and bias
+    the original code's. At call time the forget bias joins the bias and the candidate's (j) rows are
+    doubled, so that one sigmoid over all four gates also gives tanh(j) = 2 sigmoid(2 j) - 1: PyTorch's
+    CPU tanh costs several times its sigmoid, and a channel slice in channels last is a strided pass."""
 
     def __init__(self, in_channels: int, channels: int, kernel_size: int, forget_bias: float):
         super().__init__(in_channels + channels, 4 * channels, kernel_size, padding=kernel_size // 2)
-        offset = torch.zeros(4 * channels)
+        offset, scale = torch.zeros(4 * channels), torch.ones(4 * channels)
         offset[2 * channels:3 * channels] = forget_bias
+        scale[channels:2 * channels] = 2.0
         self.register_buffer("forget_offset", offset, persistent=False)
+        self.register_buffer("gate_scale", scale, persistent=False)
+
+    def effective(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The weight and bias the convolution runs with (a few kB: cheap beside the convolution)."""
+        return self.weight * self.gate_scale[:, None, None, None], self.bias * self.gate_scale + self.forget_offset
 
     def forward(self, joined: torch.Tensor) -> torch.Tensor:
-        return self._conv_forward(joined, self.weight, self.bias + self.forget_offset)
+        return self._conv_forward(joined, *self.effective())
 
 
 class ConvLSTMCell(nn.Module):
@@ -67,11 +75,11 @@ class ConvLSTMCell(nn.Module):
         hidden, cell = state
         gates = self.gates(torch.cat([x, hidden], dim=1).contiguous(memory_format=layout))  # a no-op unless mixed
         # Few passes over memory (these element-wise ops, not the FLOPs, are what cost beside the
-        # convolution): tanh(j) first, then every gate's sigmoid in place, contiguous in either layout.
-        candidate = torch.tanh(gates[:, self.channels:2 * self.channels])
-        i, _, f, o = gates.sigmoid_().chunk(4, dim=1)
-        cell = torch.addcmul(cell * f, i, candidate)
-        hidden = torch.tanh(cell) * o
+        # convolution): one in-place sigmoid, contiguous in either layout, gives every gate and, j's rows
+        # being doubled (GateConv), tanh(j) = 2 s_j - 1; tanh(c') = 2 sigmoid(2 c') - 1 likewise.
+        i, j, f, o = gates.sigmoid_().chunk(4, dim=1)
+        cell = torch.addcmul(cell * f - i, i, j, value=2.0)
+        hidden = torch.addcmul(-o, torch.sigmoid(cell * 2.0), o, value=2.0)
         return hidden, (hidden, cell)
 
 
