@@ -214,6 +214,30 @@ def test_bf16_only_where_the_cpu_has_it(monkeypatch) -> None:
     assert native.model.enc0.weight.is_contiguous()
 
 
+def test_int8_only_where_the_cpu_has_it_and_the_checkpoint_is_calibrated(monkeypatch) -> None:
+    from vidpred_ros.model.int8 import Int8Conv2d, calibrate
+
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
+    actions = np.random.default_rng(1).normal(size=(5, 3, 5)).astype(np.float32)
+    request = PredictRequest(actions.reshape(-1), 5, 3, return_frames=True)
+    warnings: list[str] = []
+    monkeypatch.setattr("vidpred_ros.model.device.native_int8", lambda device: True)
+    uncalibrated = PredictorCore(model, ServeOptions(precision="int8"), warn=warnings.append)
+    assert uncalibrated.precision == "fp32" and "no int8 calibration" in warnings[-1]
+    exact = uncalibrated.predict(context(), request).frames
+
+    model.int8_ranges = calibrate(uncalibrated.model, lambda _: uncalibrated.predict(context(), request))
+    int8 = PredictorCore(model, ServeOptions(precision="int8"), warn=warnings.append)
+    assert int8.precision == "int8" and isinstance(int8.model.lstm1.gates, Int8Conv2d) and len(warnings) == 1
+    assert not isinstance(model.lstm1.gates, Int8Conv2d)  # the caller's model is left as it was
+    assert np.abs(int8.predict(context(), request).frames.astype(int) - exact.astype(int)).max() <= 3  # of 255
+
+    monkeypatch.setattr("vidpred_ros.model.device.native_int8", lambda device: False)  # no VNNI or AMX
+    fallback = PredictorCore(model, ServeOptions(precision="int8"), warn=warnings.append)
+    assert fallback.precision == "fp32" and "has no native int8" in warnings[-1]
+
+
 @pytest.mark.parametrize("request_,message", [
     (PredictRequest(np.zeros(10, np.float32), 2, 2), "actions has 10 values; num_candidates x horizon x action_dim"),
     (PredictRequest(np.zeros(0, np.float32), 0, 2), r"num_candidates must be in \[1, 100\], got 0"),

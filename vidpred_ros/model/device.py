@@ -54,8 +54,8 @@ def native_int8(device: torch.device) -> bool:
     """Whether int8 multiply-adds are native here: a CPU with VNNI (AVX-512 or AVX) or AMX, where oneDNN's
     int8 convolutions run at 3-4x its fp32 ones (docs/benchmarks.md). CUDA runs fp32 or bf16 instead."""
     cpu = getattr(torch, "cpu", None)
-    return device.type == "cpu" and any(getattr(cpu, probe, lambda: False)()
-                                        for probe in ("_is_vnni_supported", "_is_amx_tile_supported"))
+    return device.type == "cpu" and hasattr(torch.ops.onednn, "qconv2d_pointwise") and \
+        any(getattr(cpu, probe, lambda: False)() for probe in ("_is_vnni_supported", "_is_amx_tile_supported"))
 
 
 def precision_on(device: torch.device, wanted: str) -> str:
@@ -68,7 +68,7 @@ def precision_on(device: torch.device, wanted: str) -> str:
 
 #: Why a precision was not taken, in the words every caller warns with.
 MISSING = {"bf16": "has no native bf16 (a GPU, or a CPU with AMX or AVX-512 BF16)",
-           "int8": "has no native int8 (a CPU with VNNI or AMX)"}
+           "int8": "has no native int8 (a CPU with VNNI or AMX, and a PyTorch with oneDNN's int8 convolution)"}
 
 
 def for_inference(model: Predictor, device: torch.device, wanted: str,
