@@ -57,14 +57,28 @@ def test_the_load_follows_a_changing_machine_within_a_few_chunks() -> None:
 
 def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
     """The shape model prices a single candidate's fixed costs, so calls of one candidate (a user's `ros2
-    service call`) do not make the estimate for a planner's hundred several times larger."""
+    service call`) do not make the estimate for a planner's hundred several times larger. The estimate is
+    meant to follow the machine, whose speed moves when it is busy, so its change is compared with the
+    change of the planner's request's own time (the faster of two runs), measured before and after."""
     core = small_core()
     core.warm_up()
     planner = PredictRequest(np.zeros(100 * 8 * 5, np.float32), 100, 8, return_frames=False)
-    before = core.estimate(planner)
+
+    def timed() -> float:
+        took = []
+        for _ in range(2):
+            start = time.perf_counter()
+            core.predict(context(), planner)
+            took.append(time.perf_counter() - start)
+        return min(took)
+
+    took_before = timed()
+    before = core.estimate(planner)  # once it has followed the planner's own requests
     for _ in range(5):
         core.predict(context(), PredictRequest(np.zeros(5, np.float32), 1, 1))
-    assert 0.5 < core.estimate(planner) / before < 2.0
+    after = core.estimate(planner)
+    took_after = timed()
+    assert 0.5 < (after / before) / (took_after / took_before) < 2.0
 
 
 def test_the_deadline_holds_inside_a_chunk() -> None:
