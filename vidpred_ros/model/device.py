@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.model.int8 import quantize
 
 if TYPE_CHECKING:
     from vidpred_ros.model.network import Predictor
@@ -85,8 +86,6 @@ def for_inference(model: Predictor, device: torch.device, wanted: str,
         precision = "fp32"
     model = model.to(device).eval()
     if precision == "int8":
-        from vidpred_ros.model.int8 import quantize
-
         return quantize(model, model.int8_ranges), precision
     return model.lay_out_for(precision), precision
 
