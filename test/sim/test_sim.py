@@ -12,7 +12,8 @@ from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.errors import InputError
 from vidpred_ros.robot.vectors import pose_to_vector
 from vidpred_ros.sim.camera import CameraSetup
-from vidpred_ros.sim.motions import MOTIONS, plan_motion
+from vidpred_ros.robot.motions import MOTIONS, plan_motion
+from vidpred_ros.sim.scene import PUSH_BOX
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
 from vidpred_ros.sim.scene import OBJECT_SETS, SceneOptions
 from vidpred_ros.topics import Topics
@@ -51,8 +52,8 @@ def _longest_hold(positions: np.ndarray, below: float) -> int:
 @pytest.mark.parametrize("kind", MOTIONS)
 def test_a_pace_change_holds_still_and_changes_speed_on_the_same_path(kind: str) -> None:
     for seed in range(20):
-        plain = plan_motion(kind, np.random.default_rng(seed))
-        paced = plan_motion(kind, np.random.default_rng(seed), pace_change=True)
+        plain = plan_motion(kind, np.random.default_rng(seed), PUSH_BOX)
+        paced = plan_motion(kind, np.random.default_rng(seed), PUSH_BOX, pace_change=True)
         assert paced.shape == plain.shape
         np.testing.assert_allclose(paced[[0, -1]], plain[[0, -1]], atol=1e-12)  # same start, same end
         assert 3 <= _longest_hold(paced, 1e-9) <= 8 and _longest_hold(plain, 1e-9) == 0
@@ -84,8 +85,8 @@ def test_pace_changes_reach_the_recorded_commands_and_the_arm_follows() -> None:
 @pytest.mark.parametrize("kind", MOTIONS)
 def test_a_hover_wait_holds_the_hover_point_then_runs_the_same_motion(kind: str) -> None:
     for wait in (1, 4, 10):
-        plain = plan_motion(kind, np.random.default_rng(wait))
-        waiting = plan_motion(kind, np.random.default_rng(wait), hover_wait=wait)
+        plain = plan_motion(kind, np.random.default_rng(wait), PUSH_BOX)
+        waiting = plan_motion(kind, np.random.default_rng(wait), PUSH_BOX, hover_wait=wait)
         assert len(waiting) == len(plain) + wait
         np.testing.assert_array_equal(waiting[:wait + 1], np.repeat(plain[:1], wait + 1, axis=0))
         np.testing.assert_array_equal(waiting[wait:], plain)

@@ -14,40 +14,36 @@ Topics (names configurable through ``Topics``):
 Push boundaries: ``{"event": "still" | "start" | "end", "stamp_ns": t, "push": i,
 "motion": "push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped
 with the motion's first frame, an "end" with its last. Bags are written with
-``rosbags`` (Jazzy typestore, bag version 9) into a temporary folder that is
-renamed into place when complete.
+``rosbags`` (``vidpred_ros.bagfile``: Jazzy typestore, bag version 9) into a
+temporary folder that is renamed into place when complete.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.rosbag2 import Writer
 from tqdm import tqdm
 
+from vidpred_ros.bagfile import STORAGES, TYPESTORE, StagedBag
 from vidpred_ros.errors import InputError
-from vidpred_ros.fileio import atomic_write
 from vidpred_ros.options import check, option
 from vidpred_ros.robot.messages import rgb_to_image_fields
+from vidpred_ros.robot.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
-from vidpred_ros.sim.motions import MOTIONS, plan_motion
-from vidpred_ros.sim.scene import JOINT_NAMES, OBJECT_SETS, Frame, PushScene, SceneOptions
+from vidpred_ros.sim.scene import FRAME_RATE_HZ, JOINT_NAMES, OBJECT_SETS, PUSH_BOX, Frame, PushScene, SceneOptions
 from vidpred_ros.topics import Topics
 
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
 START_NS = 1_767_225_600 * 10**9
 SCENE_GAP_S = 2.0
 MAX_HOVER_WAIT = 10  # frames (1 s)
-STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 @dataclass
@@ -90,7 +86,7 @@ def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[F
             wait = 0
             if job.hover_waits > 0 and scene.rng.random() < job.hover_waits:
                 wait = int(scene.rng.integers(1, MAX_HOVER_WAIT + 1))
-            waypoints = plan_motion(motion, scene.rng, paced, wait)
+            waypoints = plan_motion(motion, scene.rng, PUSH_BOX, paced, wait, FRAME_RATE_HZ)
             scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
             frames = play(scene, waypoints)
             scene.retract()
@@ -111,41 +107,6 @@ def map_in_order(function: Callable[[Any], Any], jobs: list, workers: int) -> It
         yield from pool.imap(function, jobs)
     finally:
         pool.terminate()
-
-
-def add_crcs(path: Path, compress: bool) -> None:
-    """Rewrite an mcap file with chunk and data-section CRCs, record for record.
-
-    rosbags writes CRC 0 (no check), so a flipped bit would convert into different
-    data with no error; readers, rosbags' included, check CRCs that are there. The
-    ``mcap`` library writes them; schemas, channels, messages (with their times and
-    sequence numbers) and metadata records (rosbag2's own included) are copied.
-    """
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import CompressionType
-    from mcap.writer import Writer as McapWriter
-
-    def write(tmp: Path) -> None:
-        with open(path, "rb") as source, open(tmp, "wb") as target:
-            writer = McapWriter(target, compression=CompressionType.ZSTD if compress else CompressionType.NONE,
-                                enable_crcs=True, enable_data_crcs=True)
-            writer.start(profile="ros2", library="vidpred_ros")
-            schemas, channels = {}, {}
-            for record in StreamReader(source, skip_magic=False).records:
-                if isinstance(record, Schema) and record.id not in schemas:
-                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-                elif isinstance(record, Channel) and record.id not in channels:
-                    channels[record.id] = writer.register_channel(record.topic, record.message_encoding,
-                                                                  schemas.get(record.schema_id, 0), record.metadata)
-                elif isinstance(record, Message):
-                    writer.add_message(channels[record.channel_id], record.log_time, record.data,
-                                       record.publish_time, record.sequence)
-                elif isinstance(record, Metadata):
-                    writer.add_metadata(record.name, record.metadata)
-            writer.finish()
-
-    atomic_write(path, write)
 
 
 def _stamp(ns: int) -> Any:
@@ -301,31 +262,14 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
         raise InputError(f"output bag {out} already exists; choose a new path or remove it")
     jobs = o.scene_jobs()
     camera = jobs[0].options.camera
-    # Written inside a staging folder so that the bag's own file is named after ``out``.
-    staging = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    tmp = staging / out.name
     start = time.perf_counter()
     bar = tqdm(total=o.pushes, unit="push", desc=f"simulate {out.name}", disable=not progress)
     try:
-        writer = Writer(tmp, version=9, storage_plugin=STORAGES[o.storage])
-        if o.compress:
-            mode = CompressionMode.STORAGE if o.storage == "mcap" else CompressionMode.MESSAGE
-            writer.set_compression(mode, CompressionFormat.ZSTD)
-        with writer:
+        with StagedBag(out, o.storage, o.compress) as writer:
             recorder = BagRecorder(writer, topics, camera, o.objects, o.joint_states)
             for records in map_in_order(simulate_scene, jobs, o.workers):
                 recorder.write_scene(records)
                 bar.update(len(records))
-        if o.storage == "mcap":
-            for mcap in tmp.glob("*.mcap"):
-                add_crcs(mcap, o.compress)
-        tmp.rename(out)
-        staging.rmdir()
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     finally:
         bar.close()
     seconds = time.perf_counter() - start

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.motions import PushBox
 from vidpred_ros.sim.camera import CameraSetup
 
 
@@ -59,6 +60,9 @@ TRAY_CENTER = np.array([0.55, 0.0])
 TRAY_INNER_HALF = 0.25        # metres from the centre to the inside of a wall, less a margin
 PUSH_HEIGHT = 0.075           # tool link height while pushing: its tip ~1.5 cm above the bin floor
 HOVER_HEIGHT = 0.25
+#: Where the recorded motions go (``robot.motions``); a motion lifts by the hover height, to 0.325 m.
+PUSH_BOX = PushBox(tuple(TRAY_CENTER), (TRAY_INNER_HALF, TRAY_INNER_HALF), PUSH_HEIGHT, HOVER_HEIGHT,
+                   PUSH_HEIGHT + HOVER_HEIGHT)
 #: Where the arm waits between motions: up and behind, out of the camera's view.
 RETRACT_POSITION = np.array([0.15, 0.62, 0.45])
 DOWN = (math.pi, 0.0, 0.0)    # tool pointing down, its x axis along +x (roll, pitch, yaw)
