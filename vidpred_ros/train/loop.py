@@ -11,6 +11,7 @@ its slice of every global batch.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import os
@@ -116,6 +117,21 @@ def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
                                 action_names=tuple(f.name for f in meta.action_fields))
 
 
+def _layout(config: ModelConfig) -> tuple:
+    return config.state_names, config.action_names, config.state_dim, config.action_dim
+
+
+def keep_normalisation(ours: ModelConfig, checkpoint: str | Path) -> ModelConfig:
+    """Fine-tuning on the checkpoint's vector layout keeps its normalisation: its weights were learned on those
+    input scales, and the statistics of a few new pushes would move every input (held-out PSNR fell by 3 dB
+    in 200 steps that way). Another layout trains its vector layers afresh, on the data's own."""
+    theirs = load_model(checkpoint).config
+    if _layout(ours) != _layout(theirs):
+        return ours
+    return dataclasses.replace(ours, state_mean=theirs.state_mean, state_std=theirs.state_std,
+                               action_mean=theirs.action_mean, action_std=theirs.action_std)
+
+
 #: The parameters that read the state and action vectors: the layer joining them to the image features
 #: (its first ``image_channels`` inputs are the features) and the next-state predictor.
 VECTOR_LAYERS = ("enc3.weight", "state_pred.weight", "state_pred.bias")
@@ -127,8 +143,7 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     channels of the one that joins them to the features; every other tensor must match, else InputError."""
     source = load_model(checkpoint)
     ours, theirs = model.config, source.config
-    layout_changed = (ours.state_names, ours.action_names, ours.state_dim, ours.action_dim) != \
-        (theirs.state_names, theirs.action_names, theirs.state_dim, theirs.action_dim)
+    layout_changed = _layout(ours) != _layout(theirs)
     weights, copied, partly, fresh = source.state_dict(), 0, [], []
     mismatched = []
     with torch.no_grad():
@@ -295,6 +310,10 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
                desc=f"train {model.config.name}/{model.config.preset}")
     start_time, start_step = time.perf_counter(), step
     iterating = 0.0  # seconds in iterations proper (batches, steps), not validation, pictures or checkpoints
+    if writer is not None and init is not None and step == 0:
+        # A fine-tuning run's curve starts from the weights it was given, so it shows what training changed.
+        last_val = validate(model, val_set, config, device, mixed)
+        _log_validation(writer, 0, last_val)
     model.train()
     stream = batches(train_set, config, step, device, rank, world)
     while step < config.iterations:
@@ -349,7 +368,10 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
     """The model and optimiser at the run's first step: fresh, from ``init`` weights (fine-tuning), or as
     the run's newest checkpoint left them (resumed); the step and the last validation."""
     torch.manual_seed(config.seed)
-    model = build_model(model_config_for(config, train_set)).to(device)
+    model_config = model_config_for(config, train_set)
+    if config.init:  # also when resumed, so the run keeps the normalisation it started with
+        model_config = keep_normalisation(model_config, config.init)
+    model = build_model(model_config).to(device)
     if not any(True for _ in model.parameters()):
         raise InputError(f"model {config.model!r} has no parameters to train")
     init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
