@@ -33,7 +33,7 @@ if(VIDPRED_PYTHON_PACKAGE)
     PATTERN "__pycache__" EXCLUDE
   )
 endif()
-install(PROGRAMS scripts/predictor scripts/planner scripts/sim_robot scripts/bag2shards scripts/bench_service
+install(PROGRAMS scripts/predictor scripts/planner scripts/sim_robot scripts/collector scripts/bag2shards scripts/bench_service
   scripts/bench_mpc
   DESTINATION lib/${PROJECT_NAME}
 )

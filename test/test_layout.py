@@ -39,6 +39,7 @@ FORBIDDEN = {
     "model": {"robot", "data", "serve", "plan", "train", "sim", "ros", "apps", "bench", "pictures"},
     "data": {"serve", "plan", "train", "ros", "apps", "bench", "pictures"},
     "serve": {"data", "train", "sim", "ros", "apps", "bench", "pictures"},
+    "collect": {"data", "model", "serve", "plan", "train", "sim", "ros", "apps", "bench", "pictures"},
     "plan": {"robot", "data", "model", "serve", "train", "sim", "ros", "apps", "bench", "pictures"},
     "ros": {"data", "train", "apps"},
 }

@@ -207,6 +207,55 @@ class ImportTFRecord(Verb):
                                              progress=not args.quiet, kind=args.format), args.json)
 
 
+class ImportLeRobot(Verb):
+    """import LeRobot datasets (LeRobotDataset v3.0 folders, or Hub repo ids) into shards"""
+
+    name = "import-lerobot"
+
+    def arguments(self, parser):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions
+        from vidpred_ros.data.lerobot import LeRobotMapping
+        parser.add_argument("datasets", nargs="+", help="dataset folders (meta/info.json, data/, videos/), or Hub "
+                            "repo ids (downloaded where the Hub is reachable)")
+        parser.add_argument("--out", type=Path, required=True, help="shard folder (created or resumed)")
+        add_flags(parser, LeRobotMapping)
+        add_flags(parser, ConversionOptions, only=("image_size", "rate_hz", "min_frames"))
+        add_flags(parser, BatchOptions)
+        parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    def run(self, args):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.convert import BatchOptions, convert_all
+        from vidpred_ros.data.lerobot import LeRobotMapping, dataset_folder
+
+        folders = [dataset_folder(name) for name in args.datasets]
+        return _print_conversion(convert_all(folders, args.out, from_flags(ConversionOptions, args),
+                                             from_flags(BatchOptions, args), progress=not args.quiet,
+                                             kind="lerobot", lerobot=from_flags(LeRobotMapping, args)), args.json)
+
+
+class ExportLeRobot(Verb):
+    """export shards (or bags) as a LeRobot dataset that lerobot's LeRobotDataset loads"""
+
+    name = "export-lerobot"
+
+    def arguments(self, parser):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.lerobot import ExportOptions
+        parser.add_argument("source", type=Path, help="a shard folder, or a rosbag2 (converted with the flags below)")
+        parser.add_argument("--out", type=Path, required=True, help="the dataset folder to write (must not exist)")
+        add_flags(parser, ExportOptions)
+        add_flags(parser, ConversionOptions)
+
+    def run(self, args):
+        from vidpred_ros.data.bags import ConversionOptions
+        from vidpred_ros.data.lerobot import ExportOptions, export_lerobot
+
+        _print(export_lerobot(args.source, args.out, from_flags(ExportOptions, args),
+                              from_flags(ConversionOptions, args)), args.json)
+
+
 class Verify(Verb):
     """check every file of a shard folder against its manifest"""
 
@@ -561,7 +610,8 @@ class Ros(Verb):
                 sub.add_argument("--jobs", type=int, default=None, help="parallel compile jobs (default: all cores)")
                 sub.add_argument("--force", action="store_true", help="rebuild even if the inputs are unchanged")
             if action == "run":
-                sub.add_argument("executable", help="predictor, planner, sim_robot, bench_service or bag2shards")
+                sub.add_argument("executable",
+                                 help="predictor, planner, sim_robot, collector, bench_service or bag2shards")
                 sub.add_argument("args", nargs=argparse.REMAINDER, help="its arguments (e.g. --ros-args -p ...)")
 
     def run(self, args):

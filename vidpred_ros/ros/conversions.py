@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, JointState
 
 from vidpred_ros.robot.messages import ns_to_stamp_fields
 
@@ -31,4 +31,12 @@ def pose_message(position: np.ndarray, quaternion: np.ndarray, stamp_ns: int, fr
     p, q = msg.pose.position, msg.pose.orientation
     p.x, p.y, p.z = (float(v) for v in position)
     q.x, q.y, q.z, q.w = (float(v) for v in quaternion)
+    return msg
+
+
+def joint_message(names: tuple[str, ...], positions: np.ndarray, stamp_ns: int, frame_id: str) -> JointState:
+    msg = JointState()
+    set_header(msg, stamp_ns, frame_id)
+    msg.name = list(names)
+    msg.position = [float(v) for v in positions]
     return msg

@@ -11,6 +11,7 @@ stamped with the node's clock:
 | camera_info | sensor_msgs/CameraInfo | its intrinsics |
 | pose | geometry_msgs/PoseStamped | measured tool pose |
 | command | geometry_msgs/PoseStamped | the target being tracked this period |
+| joints, joint_command | sensor_msgs/JointState | the 7 joint angles, measured and commanded (``sim_joints``) |
 | goal | vidpred_ros/PixelGoal | the object's pixel now and the goal pixel (ground truth, for the planner) |
 | ~/distance_to_goal | std_msgs/Float64 | metres from the object to the goal point (ground truth) |
 
@@ -25,17 +26,17 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from vidpred_ros.msg import PixelGoal
 from vidpred_ros.robot.messages import pose_to_arrays
-from vidpred_ros.ros.conversions import image_message, pose_message, set_header
+from vidpred_ros.ros.conversions import image_message, joint_message, pose_message, set_header
 from vidpred_ros.ros.parameters import declare_options
 from vidpred_ros.ros.runner import run_node
 from vidpred_ros.sim.camera import camera_info_fields
-from vidpred_ros.sim.scene import FRAME_RATE_HZ
+from vidpred_ros.sim.scene import FRAME_RATE_HZ, JOINT_NAMES
 from vidpred_ros.sim.task import (
     PushTask,
     PushTaskOptions,
@@ -64,6 +65,8 @@ class SimRobotNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, TOPICS.camera_info, sensors)
         self.pose_pub = self.create_publisher(PoseStamped, TOPICS.pose, sensors)
         self.command_pub = self.create_publisher(PoseStamped, TOPICS.command, sensors)
+        self.joints_pub = self.create_publisher(JointState, TOPICS.joints, sensors)
+        self.joint_command_pub = self.create_publisher(JointState, TOPICS.joint_command, sensors)
         self.goal_pub = self.create_publisher(PixelGoal, TOPICS.goal, reliable)
         self.distance_pub = self.create_publisher(Float64, "~/distance_to_goal", reliable)
         self.create_subscription(PoseStamped, TOPICS.target, self.on_target, reliable)
@@ -101,6 +104,8 @@ class SimRobotNode(Node):
         self.info_pub.publish(self.camera_info)
         self.pose_pub.publish(pose_message(frame.tool_position, frame.tool_orientation, stamp, TOPICS.base_frame))
         self.command_pub.publish(pose_message(self.target, frame.command_orientation, stamp, TOPICS.base_frame))
+        self.joints_pub.publish(joint_message(JOINT_NAMES, frame.joint_positions, stamp, TOPICS.base_frame))
+        self.joint_command_pub.publish(joint_message(JOINT_NAMES, frame.command_joints, stamp, TOPICS.base_frame))
         designated, goal_pixel = task.pixels()
         goal = PixelGoal(designated_pixels=designated.astype(np.float32).ravel().tolist(),
                          goal_pixels=goal_pixel.astype(np.float32).ravel().tolist())

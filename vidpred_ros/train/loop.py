@@ -123,8 +123,9 @@ def _layout(config: ModelConfig) -> tuple:
 
 def keep_normalisation(ours: ModelConfig, checkpoint: str | Path) -> ModelConfig:
     """Fine-tuning on the checkpoint's vector layout keeps its normalisation: its weights were learned on those
-    input scales, and the statistics of a few new pushes would move every input (held-out PSNR fell by 3 dB
-    in 200 steps that way). Another layout trains its vector layers afresh, on the data's own."""
+    input scales, and the statistics of a few new pushes would move every input (on 8 collected pushes the
+    untrained model's validation loss was 9 % higher with theirs). Another layout trains its vector layers
+    afresh, on the data's own."""
     theirs = load_model(checkpoint).config
     if _layout(ours) != _layout(theirs):
         return ours
