@@ -228,3 +228,26 @@ def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout
     with pytest.raises(InputError, match=r"init=.*dna.safetensors: a dna/small model at 64 px, this run trains "
                                          r"cdna/small at 64 px"):
         initialise_from(model, dna)
+
+
+def test_fine_tuning_on_the_models_own_layout_keeps_its_normalisation_and_validates_first(tmp_path: Path) -> None:
+    """The shipped model's weights were learned on its input scales: a fine-tuning run on the same vector layout
+    keeps them rather than the new pushes' statistics, and its curve starts with the untrained weights."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from vidpred_ros import assets
+    from vidpred_ros.data.bags import ConversionOptions
+    from vidpred_ros.data.convert import convert_all
+    from vidpred_ros.data.dataset import ShardDataset
+
+    shards = tmp_path / "shards"
+    convert_all([assets.sample_bag("seen")], shards, ConversionOptions(), progress=False)
+    run = config(tmp_path, shards, init=str(assets.DEFAULT_MODEL), iterations=2, image_every=100)
+    train(run, progress=False)
+    trained = load_model(tmp_path / "run" / "checkpoints" / "step-00000002" / "model.safetensors").config
+    shipped = load_model(assets.DEFAULT_MODEL).config
+    fields = ("state_mean", "state_std", "action_mean", "action_std")
+    assert [getattr(trained, f) for f in fields] == [getattr(shipped, f) for f in fields]
+    assert ShardDataset(shards, 10).stats.state_mean != shipped.state_mean  # the data's own would differ
+    steps = [e.step for e in EventAccumulator(str(tmp_path / "run" / "tensorboard")).Reload().Scalars("val/loss")]
+    assert steps == [0, 2]
