@@ -1,6 +1,6 @@
-"""Sources to training shards: `vidpred bag2shards` and `vidpred import-tfrecord`.
+"""Sources to training shards: `vidpred bag2shards`, `vidpred import-tfrecord` and `vidpred import-lerobot`.
 
-One shard per source (a bag, or a TFRecord file). A rerun skips sources whose
+One shard per source (a bag, a TFRecord file, or a LeRobot dataset folder). A rerun skips sources whose
 shard is finished (same path and size); a failed source leaves nothing behind;
 with ``keep_going`` the others are still converted and the failures reported.
 The manifest is written last.
@@ -34,6 +34,7 @@ from vidpred_ros.data.format import (
     SourceId,
     SourceReport,
 )
+from vidpred_ros.data.lerobot import LeRobotMapping, read_lerobot
 from vidpred_ros.data.shards import (
     shard_name,
     shard_records,
@@ -86,9 +87,10 @@ def _worker_pool(workers: int) -> multiprocessing.pool.Pool:
     return context.Pool(workers, initializer=_start_worker)
 
 
-def read_source(kind: str, source: Path, options: ConversionOptions) -> tuple[list[Episode], SourceReport,
-                                                                               ShardMeta, dict[str, Any]]:
-    """Episodes, report, shard metadata and recorded settings of one source; kind is "bag" or a TFRecord format."""
+def read_source(kind: str, source: Path, options: ConversionOptions, lerobot: LeRobotMapping = LeRobotMapping()
+                ) -> tuple[list[Episode], SourceReport, ShardMeta, dict[str, Any]]:
+    """Episodes, report, shard metadata and recorded settings of one source; kind is "bag", "lerobot" (read
+    through ``lerobot``) or a TFRecord format."""
     if kind == "bag":
         episodes, report = read_episodes(source, options)
         mapping = options.mapping()
@@ -101,15 +103,21 @@ def read_source(kind: str, source: Path, options: ConversionOptions) -> tuple[li
         report = SourceReport(str(source), len(episodes), frames, frames)
         fields = (fmt.state_fields, fmt.action_fields)
         conversion = {"kind": kind}
+    elif kind == "lerobot":
+        episodes, report, fields = read_lerobot(source, lerobot, options.image_size, options.rate_hz,
+                                                options.min_frames)
+        conversion = {"kind": kind, "image_size": options.image_size, "rate_hz": options.rate_hz,
+                      "min_frames": options.min_frames, "lerobot": dataclasses.asdict(lerobot)}
     else:
         raise InputError(f"unknown source kind {kind!r}; choose bag or one of {sorted(FORMATS)}")
     return episodes, report, ShardMeta(options.image_size, options.rate_hz, *fields), conversion
 
 
-def convert_source(kind: str, source: Path, out: Path, options: ConversionOptions) -> SourceReport:
+def convert_source(kind: str, source: Path, out: Path, options: ConversionOptions,
+                   lerobot: LeRobotMapping = LeRobotMapping()) -> SourceReport:
     """Convert one source into its shard; returns its report."""
     start = time.perf_counter()
-    episodes, report, meta, conversion = read_source(kind, source, options)
+    episodes, report, meta, conversion = read_source(kind, source, options, lerobot)
     if not episodes:
         how = f"segmentation {report.segment}, " if report.segment else ""
         raise InputError(f"{kind} {source}: no synchronised push of at least {options.min_frames} frames "
@@ -118,10 +126,11 @@ def convert_source(kind: str, source: Path, out: Path, options: ConversionOption
     return dataclasses.replace(report, seconds=time.perf_counter() - start)
 
 
-def _convert_job(job: tuple[str, Path, Path, ConversionOptions]) -> tuple[Path, SourceReport | None, str | None]:
-    kind, source, out, options = job
+def _convert_job(job: tuple[str, Path, Path, ConversionOptions, LeRobotMapping]
+                 ) -> tuple[Path, SourceReport | None, str | None]:
+    kind, source, out, options, lerobot = job
     try:
-        return source, convert_source(kind, source, out, options), None
+        return source, convert_source(kind, source, out, options, lerobot), None
     except InputError as error:
         return source, None, str(error)
 
@@ -136,8 +145,10 @@ class BatchOptions:
 
 
 def convert_all(sources: list[Path], out: Path, options: ConversionOptions = ConversionOptions(),
-                batch: BatchOptions = BatchOptions(), progress: bool = True, kind: str = "bag") -> ConversionReport:
-    """Convert sources (bags, or TFRecord files of format ``kind``) into shards under ``out``."""
+                batch: BatchOptions = BatchOptions(), progress: bool = True, kind: str = "bag",
+                lerobot: LeRobotMapping = LeRobotMapping()) -> ConversionReport:
+    """Convert sources (bags, TFRecord files of format ``kind``, or LeRobot dataset folders with ``kind`` "lerobot"
+    and the features ``lerobot`` names) into shards under ``out``."""
     out = Path(out)
     sources = [Path(b) for b in sources]
     workers, keep_going = batch.workers, batch.keep_going
@@ -159,7 +170,7 @@ def convert_all(sources: list[Path], out: Path, options: ConversionOptions = Con
             todo.append(bag)
     start = time.perf_counter()
     reports, failures = [], {}
-    jobs = [(kind, bag, out, options) for bag in todo]
+    jobs = [(kind, bag, out, options, lerobot) for bag in todo]
     pool = _worker_pool(workers) if workers > 1 and len(jobs) > 1 else None
     manifest = None
     try:

@@ -34,7 +34,7 @@ ARRAYS = ("frames", "states", "actions", "episodes")
 
 @dataclass(frozen=True)
 class EpisodeInfo:
-    """Where an episode came from; bags fill the first group, TFRecord files the second."""
+    """Where an episode came from; bags fill the first group, TFRecord files and LeRobot datasets the second."""
 
     source_bag: str | None = None
     segment: str | None = None
@@ -47,6 +47,7 @@ class EpisodeInfo:
     format: str | None = None
     split: str | None = None
     objects: str | None = None
+    task: str | None = None                     # a LeRobot episode's task
 
     @property
     def object_set(self) -> str | None:

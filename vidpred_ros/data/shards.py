@@ -331,7 +331,11 @@ def load_episode(out: Path, index: int) -> Episode:
     episodes = load_manifest(out).episodes
     if not 0 <= index < len(episodes):
         raise InputError(f"--episode {index} is out of range: {out} has {len(episodes)} episodes")
-    entry = episodes[index]
+    return read_episode(out, episodes[index])
+
+
+def read_episode(out: Path, entry: EpisodeEntry) -> Episode:
+    """The arrays of one row of a manifest's episode table."""
     rows = slice(entry.start, entry.start + entry.length)
     arrays = {key: np.array(np.load(Path(out) / entry.shard / f"{key}.npy", mmap_mode="r")[rows])
               for key in ("frames", "states", "actions")}
