@@ -78,6 +78,7 @@ def test_the_docs_speak_of_the_project_alone() -> None:
 def test_the_ros_parameter_tables_list_every_parameter_with_its_default() -> None:
     from dataclasses import MISSING
 
+    from vidpred_ros.collect.collector import CollectorOptions
     from vidpred_ros.options import settings
     from vidpred_ros.plan.mpc import ControlOptions, PlannerOptions
     from vidpred_ros.serve.core import ServeOptions
@@ -85,7 +86,7 @@ def test_the_ros_parameter_tables_list_every_parameter_with_its_default() -> Non
 
     text = (ROOT / "docs" / "ros.md").read_text()
     rows = dict(re.findall(r"^\| `(\w+)` \| `([^`]*)` \|", text, flags=re.M))
-    for cls in (ServeOptions, PlannerOptions, ControlOptions, SimRobotOptions, PushTaskOptions):
+    for cls in (ServeOptions, PlannerOptions, ControlOptions, SimRobotOptions, PushTaskOptions, CollectorOptions):
         for field, _ in settings(cls):
             default = field.default
             shown = ("required" if default is MISSING else "[" + ", ".join(map(str, default)) + "]"
