@@ -16,7 +16,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 #: Flags of other tools the docs quote (pip, colcon, rosdep, ros2, torchrun).
 OTHER_TOOLS = {"--symlink-install", "--system-site-packages", "--ros-args", "--params-file", "--index-url",
                "--from-paths", "--ignore-src", "--help", "--nproc_per_node", "--base-paths", "--no-daemon",
-               "--spin-time", "--truncate-length", "--full-length"}
+               "--spin-time", "--truncate-length", "--full-length", "--once", "--no-deps"}
 
 
 def verb_flags() -> dict[str, set[str]]:
