@@ -16,11 +16,13 @@ stamped with the node's clock:
 | ~/distance_to_goal | std_msgs/Float64 | metres from the object to the goal point (ground truth) |
 
 then tracks the latest target (``Topics.target``) for one period of physics.
-``~/reset`` (std_srvs/Trigger) starts the next usable scene. Parameters: ``seed``
-and ``PushTaskOptions``.
+``~/reset`` (std_srvs/Trigger) starts the next usable scene. Parameters:
+``SimRobotOptions`` (the seed, and the camera's pose) and ``PushTaskOptions``.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -53,9 +55,11 @@ class SimRobotNode(Node):
     def __init__(self, **node_options) -> None:
         """``node_options`` go to rclpy's Node (e.g. context, parameter_overrides for tests)."""
         super().__init__("sim_robot", **node_options)
-        seed = declare_options(self, SimRobotOptions).seed
-        self.options: PushTaskOptions = declare_options(self, PushTaskOptions)
-        self.task = self._start_task(seed)
+        own: SimRobotOptions = declare_options(self, SimRobotOptions)
+        task_options: PushTaskOptions = declare_options(self, PushTaskOptions)
+        camera = replace(task_options.camera, eye=own.camera_eye, target=own.camera_target)
+        self.options = replace(task_options, camera=camera)
+        self.task = self._start_task(own.seed)
         self.camera_info = CameraInfo(**{k: (list(map(float, v)) if isinstance(v, np.ndarray) else v)
                                          for k, v in camera_info_fields(self.task.options.camera).items()})
 
@@ -96,9 +100,11 @@ class SimRobotNode(Node):
         return response
 
     def tick(self) -> None:
+        # Stamped when the period starts, as a camera stamps its exposure: rendering takes 10-40 ms, more on a
+        # busy machine, and stamping after it made the frames' spacing jitter by as much.
+        stamp = self.get_clock().now().nanoseconds
         task = self.task
         frame = task.observe()
-        stamp = self.get_clock().now().nanoseconds
         self.image_pub.publish(image_message(frame.image, stamp, TOPICS.camera_frame))
         set_header(self.camera_info, stamp, TOPICS.camera_frame)
         self.info_pub.publish(self.camera_info)

@@ -58,6 +58,9 @@ class SimRobotOptions:
     """The sim_robot node's own parameter (its task's are ``PushTaskOptions``)."""
 
     seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
+    camera_eye: tuple[float, ...] = option(CameraSetup.eye, "where the camera is (m, base frame): another "
+                                           "robot's view of the same bin", length=3)
+    camera_target: tuple[float, ...] = option(CameraSetup.target, "the point it looks at (m)", length=3)
 
     def __post_init__(self) -> None:
         check(self)
