@@ -110,6 +110,8 @@ def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
     results = evaluate(checkpoint, [tiny_shards], EvalOptions(horizon=10))
     group = results.groups["seen"]
     assert group.sequences == 8 and len(group.model.psnr) == 10 and len(group.copy.ssim) == 10
+    # --stride 3: windows at frames 0, 3, 6 and 9 of each 21-frame push (12 frames each)
+    assert evaluate(checkpoint, [tiny_shards], EvalOptions(horizon=10, stride=3)).groups["seen"].sequences == 32
     assert "PSNR model" in metrics_table(results)
     plot_metrics(results, tmp_path / "curves.png")
     assert Image.open(tmp_path / "curves.png").size[0] > 500

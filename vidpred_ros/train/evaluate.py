@@ -164,6 +164,8 @@ class EvalOptions:
     horizon: int = option(18, "predicted steps (the paper tests to 18)", low=1)
     batch_size: int = option(32, "sequences per forward pass", low=1)
     device: str = option("cpu", "torch device")
+    stride: int = option(0, "frames between the test windows of an episode; 0: one window per episode, its "
+                            "first (the paper's protocol)", low=0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -183,7 +185,7 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
     groups: dict[str, GroupResult] = {}
     for root in data:
         for group in object_groups(root):
-            dataset = ShardDataset(root, length, "all", stride=ONE_WINDOW_PER_EPISODE,
+            dataset = ShardDataset(root, length, "all", stride=options.stride or ONE_WINDOW_PER_EPISODE,
                                    objects=None if group == "all" else group)
             if len(dataset) == 0:
                 continue
