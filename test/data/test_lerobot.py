@@ -195,3 +195,11 @@ def test_import_lerobot_writes_a_shard_per_dataset(sample_shards: Path, tmp_path
     manifest = load_manifest(tmp_path / "shards")
     assert len(manifest.episodes) == len(load_manifest(sample_shards).episodes)
     assert {e.task for e in manifest.episodes} == {"push"} and {e.format for e in manifest.episodes} == {"lerobot"}
+
+
+def test_a_name_that_is_no_folder_is_a_hub_repo_id_and_its_failure_is_named(tmp_path: Path) -> None:
+    from vidpred_ros.data.lerobot import dataset_folder
+
+    assert dataset_folder(str(tmp_path)) == tmp_path
+    with pytest.raises(InputError, match="nobody-here/no-such-dataset is not a folder"):
+        dataset_folder("nobody-here/no-such-dataset")  # no huggingface_hub, no network, or no such repo
