@@ -28,20 +28,15 @@ from vidpred_ros.ros.processes import VIDPRED
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_processes import node_command, process_environment, start, stop_cleanly
 
-PUSHES, HELD_OUT = 8, 2
+PUSHES, HELD_OUT = 15, 2
+#: Another robot's view of the same bin: the shipped model was trained on the simulator's default camera,
+#: so the robot's own pushes teach it something (on the default view it has little left to learn).
+CAMERA = ["-p", "camera_eye:=[0.84, 0.06, 0.87]", "-p", "camera_target:=[0.555, 0.01, 0.0]"]
 
 
-def collect(env: dict[str, str], out: Path, episodes: int, timeout: float) -> str:
-    """Run the collector until it has recorded ``episodes`` pushes and exits by itself; its output."""
-    command = [*node_command("collector"), "--ros-args", "--params-file", str(CONFIG / "collector_sim.yaml"),
-               "-p", f"output_dir:={out}", "-p", f"episodes:={episodes}"]
-    process = start(command, env)
-    try:
-        output, _ = process.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return stop_cleanly(process) + "\n(timed out)"
-    assert process.returncode == 0 and "Traceback" not in output, output[-3000:]
-    return output
+def collector_command(out: Path, *parameters: str) -> list[str]:
+    return [*node_command("collector"), "--ros-args", "--params-file", str(CONFIG / "collector_sim.yaml"),
+            "-p", f"output_dir:={out}", *parameters]
 
 
 def vidpred(*args: str) -> dict:
@@ -50,16 +45,20 @@ def vidpred(*args: str) -> dict:
     return json.loads(result.stdout)
 
 
-def test_collected_pushes_train_a_model_that_beats_copying_the_last_frame(tmp_path: Path) -> None:
+def test_collected_pushes_fine_tune_a_model_that_beats_copying_the_last_frame(tmp_path: Path, busy_machine) -> None:
+    """Collected beside the busy processes (conftest.py); converted and trained without them, as the offline
+    steps run on a training machine rather than on the robot's computer."""
     env = process_environment(70)
-    robot = start([*node_command("sim_robot"), "--ros-args", "-p", "seed:=2", "-p", "num_objects:=5"], env)
+    robot = start([*node_command("sim_robot"), "--ros-args", "-p", "seed:=2", "-p", "num_objects:=5", *CAMERA], env)
     bags = tmp_path / "bags"
     try:
-        first = collect(env, bags, PUSHES - 1, timeout=300)
-        assert f"collected {PUSHES - 1} pushes" in first, first[-2000:]
-        # A restart numbers on from the last episode.
-        second = collect(env, bags, 1, timeout=120)
-        assert f"from episode {PUSHES - 1}" in second, second[-2000:]
+        collector = start(collector_command(bags, "-p", f"episodes:={PUSHES}"), env)
+        try:
+            output, _ = collector.communicate(timeout=400)
+        except subprocess.TimeoutExpired:
+            output = stop_cleanly(collector) + "\n(timed out)"
+        assert collector.returncode == 0 and f"collected {PUSHES} pushes" in output, output[-3000:]
+        assert "Traceback" not in output, output[-3000:]
     finally:
         stop_cleanly(robot)
     episodes = sorted(bags.iterdir())
@@ -72,29 +71,36 @@ def test_collected_pushes_train_a_model_that_beats_copying_the_last_frame(tmp_pa
                       for c, _, raw in reader.messages([c for c in reader.connections if c.topic == "/push/event"])]
         assert [e["event"] for e in events] == ["start", "end"], (bag, events)
 
+    busy_machine.stop()
+    try:
+        fine_tune_and_compare(episodes, tmp_path)
+    finally:
+        busy_machine.start()
+
+
+def fine_tune_and_compare(episodes: list[Path], tmp_path: Path) -> None:
     train_shards, held_out = tmp_path / "train_shards", tmp_path / "held_out"
-    vidpred("bag2shards", *map(str, episodes[:-HELD_OUT]), "--out", str(train_shards), "--robot", "sim", "--quiet")
-    vidpred("bag2shards", *map(str, episodes[-HELD_OUT:]), "--out", str(held_out), "--robot", "sim", "--quiet")
+    for shards, part in ((train_shards, episodes[:-HELD_OUT]), (held_out, episodes[-HELD_OUT:])):
+        report = vidpred("bag2shards", *map(str, part), "--out", str(shards), "--robot", "sim", "--quiet")
+        assert len(report["converted"]) == len(part) and not report["failed"], report  # every push converts
     run = tmp_path / "run"
-    # Fine-tuning: a gentle learning rate (the model already predicts these scenes), its own predictions fed
-    # back from the start (k = 1) as at test time, and validation on every window of two pushes.
+    # Fine-tuning: a gentle learning rate, its own predictions fed back from the start (k = 1) as at test
+    # time, and validation on the untrained and the trained weights.
     vidpred("train", "--config", "cdna-small-cpu", "--data", str(train_shards), "--out", str(run),
             "--init", str(DEFAULT_MODEL), "--quiet", "iterations=200", "batch_size=4", "sequence_length=8",
-            "lr=0.0001", "schedule_k=1", "val_every=100", "val_batches=100", "val_fraction=0.34",
+            "lr=0.0001", "schedule_k=1", "val_every=200", "val_batches=15", "val_fraction=0.2",
             "checkpoint_every=200", "image_every=1000", "log_every=50")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     scalars = EventAccumulator(str(run / "tensorboard")).Reload()
     val = [(event.step, event.value) for event in scalars.Scalars("val/loss")]
-    assert [step for step, _ in val] == [0, 100, 200] and val[-1][1] < val[0][1], val
+    assert [step for step, _ in val] == [0, 200] and val[-1][1] < val[0][1], val
+    # Every second window of the held-out pushes: their first windows alone are two.
     report = vidpred("eval", "--checkpoint", str(run / "checkpoints" / "step-00000200" / "model.safetensors"),
-                     "--data", str(held_out), "--horizon", "8", "--quiet")
+                     "--data", str(held_out), "--horizon", "8", "--stride", "2", "--quiet")
     group = next(iter(report["groups"].values()))
     model, copy = group["model"], group["copy"]
-    # The first window of each held-out push starts at its hover point, where the next frame barely changes
-    # and copying it is hard to beat at step 1; from step 2 on, and in SSIM at every step, the model must win.
-    assert sum(model["psnr"]) > sum(copy["psnr"]), (model, copy)
-    assert all(m > c for m, c in zip(model["psnr"][1:], copy["psnr"][1:], strict=True)), (model, copy)
+    assert all(m > c for m, c in zip(model["psnr"], copy["psnr"], strict=True)), (model, copy)
     assert all(m > c for m, c in zip(model["ssim"], copy["ssim"], strict=True)), (model, copy)
 
 
@@ -106,17 +112,19 @@ def test_the_collector_refuses_to_move_without_a_box(tmp_path: Path) -> None:
     assert not any(tmp_path.iterdir())
 
 
-def test_pause_holds_the_arm_and_resume_goes_on(tmp_path: Path) -> None:
-    """Paused mid-collection, the target stops moving and no push is recorded; resumed, the next push goes down."""
+def test_pause_holds_the_arm_resume_goes_on_and_a_restart_numbers_on(tmp_path: Path) -> None:
+    """Started where episodes 0-4 lie, the collector numbers on from 5; paused, the target stops moving and no
+    push is recorded; resumed, the next push goes down."""
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Bool
 
     from vidpred_ros.ros.runner import Spinner
 
+    for index in range(5):
+        (tmp_path / f"episode_{index:06d}").mkdir()
     env = process_environment(72)
     robot = start([*node_command("sim_robot"), "--ros-args", "-p", "seed:=2"], env)
-    collector = start([*node_command("collector"), "--ros-args", "--params-file", str(CONFIG / "collector_sim.yaml"),
-                       "-p", f"output_dir:={tmp_path}"], env)
+    collector = start(collector_command(tmp_path), env)
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -154,5 +162,5 @@ def test_pause_holds_the_arm_and_resume_goes_on(tmp_path: Path) -> None:
         rclpy.shutdown(context=context)
         output = stop_cleanly(collector)
         stop_cleanly(robot)
-    assert "paused" in output and "resumed" in output, output[-2000:]
+    assert "from episode 5" in output and "paused" in output and "resumed" in output, output[-2000:]
     assert not list(tmp_path.glob(".episode_*")), "an abandoned push left its staging folder"

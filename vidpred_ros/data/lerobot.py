@@ -39,6 +39,7 @@ from vidpred_ros.fileio import raise_write_failure
 from vidpred_ros.options import check, option
 from vidpred_ros.robot.messages import decode_rgb
 from vidpred_ros.robot.preprocess import crop_and_resize
+from vidpred_ros.robot.sync import nearest
 from vidpred_ros.robot.vectors import VectorField
 
 CODEBASE_VERSION = "v3.0"
@@ -208,7 +209,8 @@ def _video_frames(path: Path, start_s: float, end_s: float, image_size: int) -> 
         raise InputError(f"video {path} cannot be decoded: {error}") from None
     if not frames:
         raise InputError(f"video {path} has no frame between {start_s:.3f} and {end_s:.3f} s")
-    return np.array(times), np.stack(frames)
+    order = np.argsort(times, kind="stable")  # presentation order, whatever order the decoder gave
+    return np.array(times)[order], np.stack(frames)[order]
 
 
 def _resample(timestamps: np.ndarray, fps: float, rate_hz: float) -> np.ndarray:
@@ -216,12 +218,8 @@ def _resample(timestamps: np.ndarray, fps: float, rate_hz: float) -> np.ndarray:
     if rate_hz > fps + 1e-9:
         raise InputError(f"a dataset at {fps:g} fps cannot give {rate_hz:g} Hz frames; choose --rate {fps:g} or less")
     grid = timestamps[0] + np.arange(0.0, timestamps[-1] - timestamps[0] + 0.5 / fps, 1.0 / rate_hz)
-    index = np.clip(np.searchsorted(timestamps, grid), 1, len(timestamps) - 1)
-    left = timestamps[index - 1]
-    index = np.where(np.abs(grid - left) <= np.abs(timestamps[index] - grid), index - 1, index)
-    if len(timestamps) == 1:
-        index = np.zeros(1, dtype=np.int64)
-    return index[np.abs(timestamps[index] - grid) <= 0.5 / fps + 1e-6]
+    index, distance = nearest(timestamps, grid)
+    return index[distance <= 0.5 / fps + 1e-6]
 
 
 def read_lerobot(root: Path, mapping: LeRobotMapping, image_size: int, rate_hz: float,
@@ -298,14 +296,10 @@ def _episode_video(layout: _Layout, meta: dict, timestamps: np.ndarray, image_si
         raise InputError(f"LeRobot dataset {layout.root}: episode {meta.get('episode_index')} has no {error.args[0]} "
                          f"in meta/episodes") from None
     times, frames = _video_frames(path, start, end, image_size)
-    index = np.clip(np.searchsorted(times, timestamps), 1, max(len(times) - 1, 1))
-    index = np.where(np.abs(times[index - 1] - timestamps) <= np.abs(times[np.minimum(index, len(times) - 1)]
-                                                                       - timestamps), index - 1, index)
-    index = np.minimum(index, len(times) - 1)
-    far = np.abs(times[index] - timestamps).max()
-    if far > 0.5 / layout.fps + 1e-3:
+    index, distance = nearest(times, timestamps)
+    if distance.max() > 0.5 / layout.fps + 1e-3:
         raise InputError(f"video {path}: no frame within half a frame of timestamp "
-                         f"{timestamps[np.argmax(np.abs(times[index] - timestamps))]:.3f} s")
+                         f"{timestamps[int(np.argmax(distance))]:.3f} s")
     return frames[index]
 
 
