@@ -146,6 +146,14 @@ def test_export_then_import_gives_the_shards_back(sample_shards: Path, tmp_path:
             assert psnr(ours.images, original.images) >= VIDEO_PSNR_DB
 
 
+def test_exporting_video_leaves_the_process_scheduling_as_it_was(sample_shards: Path, tmp_path: Path) -> None:
+    """SVT-AV1 turns the thread that encodes real-time where it may (root): the busy children a process starts
+    afterwards would then starve every other process of the machine."""
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    export_lerobot(sample_shards, tmp_path / "dataset", ExportOptions(storage="video"))
+    assert (os.sched_getscheduler(0), os.sched_getparam(0)) == before
+
+
 def test_a_bag_exports_through_the_converter(tmp_path: Path) -> None:
     report = export_lerobot(sample_bag("novel"), tmp_path / "dataset", ExportOptions(storage="image"))
     info = json.loads((tmp_path / "dataset" / "meta" / "info.json").read_text())

@@ -23,9 +23,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -339,13 +342,29 @@ class ExportOptions:
         check(self)
 
 
+@contextmanager
+def _scheduling_kept() -> Iterator[None]:
+    """SVT-AV1 makes the thread that runs an encoder real-time (SCHED_FIFO) where it is allowed to, as root
+    is; every process started from that thread afterwards would inherit it, and a busy one would starve the
+    machine's other work. The thread's policy is put back."""
+    if not hasattr(os, "sched_getscheduler"):  # not Linux
+        yield
+        return
+    policy, priority = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        if os.sched_getscheduler(0) != policy:
+            os.sched_setscheduler(0, policy, priority)
+
+
 def _encode_video(path: Path, frames: np.ndarray, fps: int, options: ExportOptions) -> None:
     """All frames into one MP4 at ``fps`` (yuv420p, a keyframe every 2 frames, as lerobot encodes), frame i at
     i / fps exactly."""
     av = _needs("av")
     from fractions import Fraction
     path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), "w") as container:
+    with _scheduling_kept(), av.open(str(path), "w") as container:
         stream = container.add_stream(options.vcodec, rate=fps)
         stream.width, stream.height = int(frames.shape[2]), int(frames.shape[1])
         stream.pix_fmt = "yuv420p"
