@@ -10,12 +10,11 @@ from rosbags.highlevel import AnyReader
 from vidpred_ros.assets import sample_bag
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
 from vidpred_ros.errors import InputError
+from vidpred_ros.robot.motions import MOTIONS, plan_motion
 from vidpred_ros.robot.vectors import pose_to_vector
 from vidpred_ros.sim.camera import CameraSetup
-from vidpred_ros.robot.motions import MOTIONS, plan_motion
-from vidpred_ros.sim.scene import PUSH_BOX
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
-from vidpred_ros.sim.scene import OBJECT_SETS, SceneOptions
+from vidpred_ros.sim.scene import OBJECT_SETS, PUSH_BOX, SceneOptions
 from vidpred_ros.topics import Topics
 
 SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))
