@@ -15,7 +15,7 @@ from safetensors.torch import load_file, save_file
 from vidpred_ros.errors import InputError
 from vidpred_ros.model import ModelConfig, build_model
 from vidpred_ros.model.checkpoint import INT8_KEY, load_model, read_metadata, save_checkpoint
-from vidpred_ros.model.int8 import Int8Conv2d, calibrate, quantize
+from vidpred_ros.model.int8 import ACTIVATION_LEVELS, Int8Conv2d, calibrate, quantize
 from vidpred_ros.model.layers import GateConv
 
 TINY = (8, 8, 16, 16, 32, 16, 8)
@@ -58,7 +58,8 @@ def test_an_int8_convolution_is_the_float_one_within_the_rounding_bound(kernel: 
     assert out.dtype == torch.float32 and out.shape == expected.shape
     assert bool((error <= bound * 1.01 + 1e-5).all()), float((error - bound).max())
     assert float(error.max()) > 0  # it really ran in int8
-    assert float(error.max()) < 0.02 * float(expected.abs().max())
+    # 2 % of the largest output with 8-bit activations, twice that with the 7 bits of a CPU without VNNI.
+    assert float(error.max()) < 0.02 * ACTIVATION_LEVELS / int8.levels * float(expected.abs().max())
 
 
 def test_the_gate_convolution_keeps_its_forget_bias_in_int8() -> None:

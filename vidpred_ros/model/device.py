@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.int8 import quantize
+from vidpred_ros.model.int8 import has_vnni, quantize
 
 if TYPE_CHECKING:
     from vidpred_ros.model.network import Predictor
@@ -54,9 +54,7 @@ def native_bf16(device: torch.device) -> bool:
 def native_int8(device: torch.device) -> bool:
     """Whether int8 multiply-adds are native here: a CPU with VNNI (AVX-512 or AVX) or AMX, where oneDNN's
     int8 convolutions run at 3-4x its fp32 ones (docs/benchmarks.md). CUDA runs fp32 or bf16 instead."""
-    cpu = getattr(torch, "cpu", None)
-    return device.type == "cpu" and hasattr(torch.ops.onednn, "qconv2d_pointwise") and \
-        any(getattr(cpu, probe, lambda: False)() for probe in ("_is_vnni_supported", "_is_amx_tile_supported"))
+    return device.type == "cpu" and hasattr(torch.ops.onednn, "qconv2d_pointwise") and has_vnni()
 
 
 def precision_on(device: torch.device, wanted: str) -> str:

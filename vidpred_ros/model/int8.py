@@ -30,6 +30,19 @@ ACTIVATION_LEVELS = 255
 WEIGHT_LEVELS = 127
 
 
+def has_vnni() -> bool:
+    """Whether this CPU multiplies int8 with VNNI or AMX (32-bit sums)."""
+    cpu = getattr(torch, "cpu", None)
+    return any(getattr(cpu, probe, lambda: False)() for probe in ("_is_vnni_supported", "_is_amx_tile_supported"))
+
+
+def activation_levels() -> int:
+    """The uint8 levels activations use here. Without VNNI, oneDNN multiplies uint8 by int8 with AVX2's
+    vpmaddubsw, whose pairwise sums saturate at int16 (255 * 127 * 2 > 32767) and spoil results; 7-bit
+    activations cannot saturate (PyTorch's x86 quantization uses them there too: ``reduce_range``)."""
+    return ACTIVATION_LEVELS if has_vnni() else ACTIVATION_LEVELS // 2
+
+
 Ranges = dict[str, tuple[float, float]]
 
 #: The layers ``quantize`` replaces: exact types, so a subclass with its own forward is never taken for one.
@@ -80,7 +93,8 @@ class Int8Conv2d(nn.Module):
                 weight.requires_grad_(False)
         self.stride, self.padding, self.dilation = list(conv.stride), list(conv.padding), list(conv.dilation)
         low, high = min(low, 0.0), max(high, 0.0)  # zero is exact (the padding)
-        self.x_scale = max(high - low, 1e-8) / ACTIVATION_LEVELS
+        self.levels = activation_levels()
+        self.x_scale = max(high - low, 1e-8) / self.levels
         self.x_zero_point = int(round(-low / self.x_scale))
         weight, bias = conv.effective() if isinstance(conv, GateConv) else (conv.weight, conv.bias)
         weight = weight.detach().float()
@@ -95,7 +109,7 @@ class Int8Conv2d(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # One pass to uint8 (rounding half to even, as torch.quantize_per_tensor does), then the int8 kernel.
-        quantized = (x.float() / self.x_scale).round_().add_(self.x_zero_point).clamp_(0, ACTIVATION_LEVELS)
+        quantized = (x.float() / self.x_scale).round_().add_(self.x_zero_point).clamp_(0, self.levels)
         quantized = quantized.to(torch.uint8).contiguous(memory_format=torch.channels_last)
         return torch.ops.onednn.qconv2d_pointwise(
             quantized, self.x_scale, self.x_zero_point, self.packed, self.w_scales, self.w_zero_points,
