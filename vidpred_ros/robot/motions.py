@@ -79,6 +79,23 @@ def change_pace(start: np.ndarray, path: np.ndarray, rng: np.random.Generator) -
     return along_path(np.concatenate([start[None], path]), progress)
 
 
+def add_stops(path: np.ndarray, rng: np.random.Generator, max_stops: int = 3, hold: tuple[int, int] = (5, 20)
+              ) -> np.ndarray:
+    """``path`` with 1-``max_stops`` stops: at random moments the tool holds where it is for ``hold``
+    frames (inclusive range), then goes on as before. The motion grows by the holds.
+
+    The holds of ``change_pace`` are short and inside a fixed duration; these are long enough that the
+    frames of a window are all still, so that a model sees that a held command holds the scene.
+    """
+    count = int(rng.integers(1, max_stops + 1))
+    moments = np.sort(rng.choice(np.arange(1, len(path)), size=min(count, len(path) - 1), replace=False))
+    pieces, previous = [], 0
+    for at in moments:
+        pieces += [path[previous:at], np.repeat(path[at - 1:at], int(rng.integers(hold[0], hold[1] + 1)), axis=0)]
+        previous = at
+    return np.concatenate([*pieces, path[previous:]])
+
+
 def along_path(knots: np.ndarray, progress: np.ndarray) -> np.ndarray:
     """Points at fractions ``progress`` of the polyline ``knots``' length, so uneven steps keep their shape."""
     along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
@@ -98,14 +115,15 @@ def limit_speed(start: np.ndarray, path: np.ndarray, max_step: float) -> np.ndar
 
 
 def plan_motion(kind: str, rng: np.random.Generator, box: PushBox, pace_change: bool = False, hover_wait: int = 0,
-                rate_hz: float = 10.0) -> np.ndarray:
+                rate_hz: float = 10.0, stops: bool = False) -> np.ndarray:
     """(F + hover_wait, 3) commanded positions, F 3-5 s of frames at ``rate_hz``, of one motion in ``box``;
     the first is its hover point.
 
     ``pace_change``: the contact part holds still for a while and changes speed (``change_pace``).
     ``hover_wait``: frames the tool waits at the hover point before it descends. Without waits every
     recording starts with the descent, so its first frames alone tell a model that the arm is about
-    to go down, and the commands that say so are never needed.
+    to go down, and the commands that say so are never needed. ``stops``: the contact part stops and
+    restarts (``add_stops``; after any pace change), so the motion is longer than F.
     """
     frames = int(rng.integers(int(3 * rate_hz), int(5 * rate_hz) + 1))
     descend, lift = max(4, frames // 6), max(3, frames // 8)
@@ -132,6 +150,9 @@ def plan_motion(kind: str, rng: np.random.Generator, box: PushBox, pace_change: 
         raise ValueError(f"unknown motion {kind!r}; choose from {MOTIONS}")
     if pace_change:
         contact_xy = change_pace(first, contact_xy, rng)
+    if stops:
+        contact_xy = add_stops(contact_xy, rng)
+        contact = len(contact_xy)
     hover = _at_height(first, box.hover_height)
     down = _at_height(first, box.push_height)
     contact_path = np.column_stack([contact_xy, np.full(contact, box.push_height)])

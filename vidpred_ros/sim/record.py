@@ -13,7 +13,9 @@ Topics (names configurable through ``Topics``):
 
 Push boundaries: ``{"event": "still" | "start" | "end", "stamp_ns": t, "push": i,
 "motion": "push" | "sweep", "objects": "seen" | "novel"}``; a "start" is stamped
-with the motion's first frame, an "end" with its last. Bags are written with
+with the motion's first frame, an "end" with its last. With ``--physics random`` the
+events also carry ``"physics"``: each object's mass, friction and centre of mass
+for that push (``sim.scene.HiddenPhysics``), which no other topic shows. Bags are written with
 ``rosbags`` (``vidpred_ros.bagfile``: Jazzy typestore, bag version 9) into a
 temporary folder that is renamed into place when complete.
 """
@@ -37,7 +39,17 @@ from vidpred_ros.options import check, option
 from vidpred_ros.robot.messages import rgb_to_image_fields
 from vidpred_ros.robot.motions import MOTIONS, plan_motion
 from vidpred_ros.sim.camera import CameraSetup, camera_info_fields
-from vidpred_ros.sim.scene import FRAME_RATE_HZ, JOINT_NAMES, OBJECT_SETS, PUSH_BOX, Frame, PushScene, SceneOptions
+from vidpred_ros.sim.scene import (
+    FRAME_RATE_HZ,
+    JOINT_NAMES,
+    OBJECT_SETS,
+    PHYSICS,
+    PUSH_BOX,
+    Frame,
+    HiddenPhysics,
+    PushScene,
+    SceneOptions,
+)
 from vidpred_ros.topics import Topics
 
 #: Stamps start here (2026-01-01T00:00:00Z), so bags of the same seed are identical.
@@ -54,6 +66,7 @@ class PushRecord:
     motion: str
     still: Frame
     frames: list[Frame]
+    physics: list[HiddenPhysics] | None = None  # physics="random": each object's, for this motion
 
 
 @dataclass(frozen=True)
@@ -65,6 +78,10 @@ class SceneJob:
     options: SceneOptions = field(default_factory=SceneOptions)
     pace_changes: float = 0.0  # fraction of motions that hold still and change speed mid-contact
     hover_waits: float = 0.0   # fraction of motions that wait at the hover point before descending
+    stops: float = 0.0         # fraction of motions that stop and restart mid-contact
+    #: Which of the scene's physics="random" draws: jobs that differ only here have the same objects,
+    #: motions and commands, and different hidden physics (the spread of the true outcomes).
+    physics_draw: int = 0
 
 
 def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[Frame]] = PushScene.record
@@ -76,9 +93,12 @@ def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[F
     """
     seed = int(np.random.SeedSequence([job.seed, job.scene_index]).generate_state(1)[0])
     scene = PushScene(seed, job.options)
+    # Hidden physics from a generator of its own: everything else a scene draws stays as it was.
+    physics_rng = np.random.default_rng([job.seed, job.scene_index, job.physics_draw, 1])
     try:
         records = []
         for n in range(job.pushes):
+            physics = scene.draw_hidden_physics(physics_rng) if job.options.physics == "random" else None
             still = scene.observe()
             motion = MOTIONS[int(scene.rng.integers(len(MOTIONS)))]
             # Drawn only when asked for, so that bags of a seed without pace changes stay as they were.
@@ -86,11 +106,12 @@ def simulate_scene(job: SceneJob, play: Callable[[PushScene, np.ndarray], list[F
             wait = 0
             if job.hover_waits > 0 and scene.rng.random() < job.hover_waits:
                 wait = int(scene.rng.integers(1, MAX_HOVER_WAIT + 1))
-            waypoints = plan_motion(motion, scene.rng, PUSH_BOX, paced, wait, FRAME_RATE_HZ)
+            stops = job.stops > 0 and bool(scene.rng.random() < job.stops)
+            waypoints = plan_motion(motion, scene.rng, PUSH_BOX, paced, wait, FRAME_RATE_HZ, stops)
             scene.approach(waypoints[0])  # from out of view to the hover point, not recorded
             frames = play(scene, waypoints)
             scene.retract()
-            records.append(PushRecord(job.first_push + n, motion, still, frames))
+            records.append(PushRecord(job.first_push + n, motion, still, frames, physics))
         return records
     finally:
         scene.close()
@@ -170,8 +191,11 @@ class BagRecorder:
     def _event(self, ns: int, event: str, record: PushRecord) -> None:
         # The event carries its own stamp: std_msgs/String has no header, and a re-recorded bag replaces
         # the receive times that would otherwise time it.
-        text = json.dumps({"event": event, "stamp_ns": ns, "push": record.index, "motion": record.motion,
-                           "objects": self.objects})
+        fields = {"event": event, "stamp_ns": ns, "push": record.index, "motion": record.motion,
+                  "objects": self.objects}
+        if record.physics is not None:
+            fields["physics"] = [p.to_dict() for p in record.physics]
+        text = json.dumps(fields)
         self._write(self.topics.events, ns, TYPESTORE.types["std_msgs/msg/String"](data=text))
 
     def _frame(self, frame: Frame, ns: int, commanded: bool) -> None:
@@ -221,6 +245,11 @@ class SimulationOptions:
     hover_waits: float = option(0.0, f"fraction of motions that wait 1-{MAX_HOVER_WAIT} frames at the hover "
                                      "point before descending, so that the commands, not the first frames, say "
                                      "when the arm goes down", low=0.0, high=1.0)
+    stops: float = option(0.0, "fraction of motions that stop 1-3 times mid-contact, holding 5-20 frames each, "
+                               "then go on: windows in which a held command holds the scene", low=0.0, high=1.0)
+    physics: str = option("scene", "scene: mass and friction drawn per scene; random: each object's mass, "
+                                   "friction and centre of mass drawn again for every push (docs/simulation.md)",
+                          choices=PHYSICS)
     joint_states: bool = option(False, "also record the arm's 7 joint angles, measured and commanded "
                                        "(sensor_msgs/JointState; the sim_joints robot mapping reads them)")
 
@@ -232,10 +261,10 @@ class SimulationOptions:
         """The scenes these options record, in order."""
         width, height = self.camera_size
         scene_options = SceneOptions(objects=self.objects, num_objects=self.num_objects,
-                                     camera=CameraSetup(width=width, height=height))
+                                     camera=CameraSetup(width=width, height=height), physics=self.physics)
         PushScene.check_options(scene_options)
         return [SceneJob(self.seed, scene_index, first, min(self.pushes_per_scene, self.pushes - first),
-                         scene_options, self.pace_changes, self.hover_waits)
+                         scene_options, self.pace_changes, self.hover_waits, self.stops)
                 for scene_index, first in enumerate(range(0, self.pushes, self.pushes_per_scene))]
 
     @property
@@ -273,7 +302,8 @@ def simulate(out: Path, options: SimulationOptions, topics: Topics = Topics(), p
     finally:
         bar.close()
     seconds = time.perf_counter() - start
-    return {"bag": str(out), "storage": o.storage, "pushes": o.pushes, "objects": o.objects, "seed": o.seed,
+    return {"bag": str(out), "storage": o.storage, "pushes": o.pushes, "objects": o.objects, "physics": o.physics,
+            "seed": o.seed,
             "workers": o.workers, "image_size": f"{camera.width}x{camera.height}",
             "frames": recorder.frames_written, "seconds": seconds,
             "pushes_per_minute": 60 * o.pushes / seconds, "frames_per_s": recorder.frames_written / seconds}

@@ -4,7 +4,10 @@ A KUKA iiwa arm pushes objects in a bin seen by a perspective camera that looks
 into the bin from the side opposite the arm, so the arm occludes what it
 passes over. Objects come from PyBullet's 1,000 procedurally generated meshes,
 split into disjoint "seen" and "novel" sets; colours, lighting, mass and
-friction are drawn per scene. Everything is a function of the seed.
+friction are drawn per scene. With ``physics="random"`` each object's mass,
+friction and centre of mass are drawn again before every push (``HiddenPhysics``),
+so that the camera cannot tell how a push will turn out. Everything is a function
+of the seed.
 """
 
 from __future__ import annotations
@@ -68,7 +71,17 @@ RETRACT_POSITION = np.array([0.15, 0.62, 0.45])
 DOWN = (math.pi, 0.0, 0.0)    # tool pointing down, its x axis along +x (roll, pitch, yaw)
 ARM_LINKS = 7
 TOOL_LINK = 6
+MESH_SCALE = 0.015            # random_urdfs' own mesh scale (their URDFs'), before the scene's globalScaling
 JOINT_NAMES = tuple(f"lbr_iiwa_joint_{i}" for i in range(1, ARM_LINKS + 1))  # the KUKA iiwa URDF's
+
+#: "scene": mass and friction drawn once per scene, the centre of mass where the mesh has it; "random":
+#: mass, friction and centre of mass drawn for every push (``PushScene.draw_hidden_physics``).
+PHYSICS = ("scene", "random")
+#: The ranges ``physics="random"`` draws from: mass log-uniform (kg), lateral friction uniform, and the
+#: centre of mass moved on each axis by up to this fraction of the object's half-size at rest.
+RANDOM_MASS_KG = (0.02, 1.0)
+RANDOM_FRICTION = (0.1, 1.0)
+RANDOM_COM_FRACTION = 0.4
 
 
 @dataclass
@@ -76,6 +89,21 @@ class SceneOptions:
     objects: str = "seen"
     num_objects: int = 6
     camera: CameraSetup = field(default_factory=CameraSetup)
+    physics: str = "scene"
+
+
+@dataclass(frozen=True)
+class HiddenPhysics:
+    """What ``physics="random"`` gave one object for one push: not in any recorded topic, only in the
+    push's start event, for analysis."""
+
+    mass_kg: float
+    friction: float
+    com_offset_m: tuple[float, float, float]   # centre of mass from the mesh's origin, in the object's frame
+
+    def to_dict(self) -> dict[str, object]:
+        return {"mass_kg": round(self.mass_kg, 5), "friction": round(self.friction, 5),
+                "com_offset_m": [round(v, 5) for v in self.com_offset_m]}
 
 
 @dataclass
@@ -128,6 +156,8 @@ class PushScene:
             raise InputError(f"objects must be one of {list(OBJECT_SETS)}, got {options.objects!r}")
         if not 1 <= options.num_objects <= 30:
             raise InputError(f"num_objects must be in [1, 30], got {options.num_objects}")
+        if options.physics not in PHYSICS:
+            raise InputError(f"physics must be one of {list(PHYSICS)}, got {options.physics!r}")
 
     def close(self) -> None:
         self.client.disconnect()
@@ -156,6 +186,7 @@ class PushScene:
         rng, client = self.rng, self.client
         indices = rng.choice(OBJECT_SETS[self.options.objects], size=self.options.num_objects, replace=False)
         ids = []
+        self.meshes: dict[int, tuple[str, float]] = {}  # body -> (mesh file, scale), for draw_hidden_physics
         for n, index in enumerate(indices):
             xy = TRAY_CENTER + rng.uniform(-0.65, 0.65, size=2) * TRAY_INNER_HALF
             yaw = rng.uniform(0, 2 * math.pi)
@@ -174,8 +205,52 @@ class PushScene:
                                   spinningFriction=0.001, rollingFriction=0.0005)
             colour = rng.uniform(0.05, 1.0, size=3)
             client.changeVisualShape(body, -1, rgbaColor=[*colour, 1.0])
+            self.meshes[body] = (f"random_urdfs/{index:03d}/{index:03d}.obj", MESH_SCALE * scale)
             ids.append(body)
         return ids
+
+    def draw_hidden_physics(self, rng: np.random.Generator, com_fraction: float = RANDOM_COM_FRACTION
+                            ) -> list[HiddenPhysics]:
+        """New mass, friction and centre of mass for every object, where it lies, then let the objects
+        come to rest (a moved centre of mass rolls a rounded one over), outside any recording. The centre
+        of mass moves by up to ``com_fraction`` of the object's half-size on each axis, never above the
+        mesh's origin.
+
+        PyBullet cannot move a body's centre of mass once it exists, so each object is built again from
+        its mesh (``createMultiBody``, the same convex collision hull loadURDF builds) with its inertial
+        frame moved, its mesh frame where it was.
+        """
+        client = self.client
+        drawn = []
+        for n, body in enumerate(self.object_ids):
+            mesh, scale = self.meshes.pop(body)
+            com, orientation = client.getBasePositionAndOrientation(body)
+            old_offset = client.getDynamicsInfo(body, -1)[3]
+            rotation = np.array(client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+            mesh_origin = np.asarray(com) - rotation @ np.asarray(old_offset)
+            low, high = client.getAABB(body)
+            half = np.subtract(high, low) / 2
+            physics = HiddenPhysics(
+                mass_kg=float(np.exp(rng.uniform(*np.log(RANDOM_MASS_KG)))),
+                friction=float(rng.uniform(*RANDOM_FRICTION)),
+                com_offset_m=tuple(float(v) for v in rng.uniform((-1, -1, -1), (1, 1, 0)) * com_fraction * half))
+            colour = client.getVisualShapeData(body)[0][7]
+            client.removeBody(body)
+            shape = {"shapeType": pybullet.GEOM_MESH, "fileName": mesh, "meshScale": [scale] * 3}
+            rebuilt = client.createMultiBody(
+                physics.mass_kg, client.createCollisionShape(**shape),
+                client.createVisualShape(**shape, rgbaColor=colour), basePosition=mesh_origin.tolist(),
+                baseOrientation=orientation, baseInertialFramePosition=list(physics.com_offset_m))
+            size = 2 * half
+            inertia = physics.mass_kg / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2,
+                                                         size[0] ** 2 + size[1] ** 2])
+            client.changeDynamics(rebuilt, -1, localInertiaDiagonal=list(inertia), lateralFriction=physics.friction,
+                                  spinningFriction=0.001, rollingFriction=0.0005)
+            self.object_ids[n] = rebuilt
+            self.meshes[rebuilt] = (mesh, scale)
+            drawn.append(physics)
+        self._settle()
+        return drawn
 
     def _in_bin(self, body: int) -> bool:
         position = np.array(self.client.getBasePositionAndOrientation(body)[0])
