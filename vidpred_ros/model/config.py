@@ -38,7 +38,13 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "gen": {"generate_pixels": True},
     "nogen": {"generate_pixels": False},
     "deconv": {"upsample": "transposed", "background_init": None},
+    "sv2p": {"latent_channels": 1},
+    "tv": {"latent_time_variant": True},
 }
+
+#: The inference network's convolution widths by preset: SV2P's three stride-2 layers, and a quarter of
+#: them beside the small trunk.
+LATENT_TOWERS: dict[str, tuple[int, ...]] = {"paper": (32, 64, 64), "small": (8, 16, 16)}
 
 #: How the decoder doubles its resolution: "resize" (nearest-neighbour x2, then a 3x3 convolution) or
 #: "transposed" (the 2016 code's 3x3 stride-2 transposed convolutions, whose output pixels get 1, 2, 2
@@ -52,7 +58,8 @@ MAX_WIDTH = 1024
 MAX_CONFIG_BYTES = 64 * 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
-ADDED_FIELDS = {"upsample": "transposed", "background_init": None}
+ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
+                "latent_time_variant": False, "posterior_frames": 10, "latent_tower": list(LATENT_TOWERS["paper"])}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -88,6 +95,16 @@ class ModelConfig:
     background_init: float | None = option(0.9, "the background mask's initial weight (the mask head's bias), "
                                                 "in (0, 1); None: a zero bias, the 2016 code's uniform start",
                                            above=0.0)
+    #: Stochastic models (Babaeizadeh et al. 2018, SV2P; docs/paper.md): a latent map of this many
+    #: channels at 1/8 of the image's side joins the trunk where the actions do.
+    latent_channels: int = option(0, "SV2P latent channels at 1/8 of the image side; 0: deterministic", low=0,
+                                  high=64)
+    latent_time_variant: bool = option(False, "a latent of its own for every predicted step (SV2P's time-variant "
+                                              "model; else one per sequence)")
+    posterior_frames: int = option(10, "frames the inference network reads: the training sequence's length",
+                                   low=2, high=64)
+    latent_tower: tuple[int, ...] = option(LATENT_TOWERS["paper"], "the inference network's widths", low=1,
+                                           high=MAX_WIDTH, length=3)
     frame_rate_hz: float = option(10.0, "the training data's frame rate", above=0.0, high=1000.0)
     state_mean: tuple[float, ...] = option((), "the training data's state mean (physical units); empty: zeros")
     state_std: tuple[float, ...] = option((), "its standard deviation, positive; empty: ones", above=0.0)
@@ -116,6 +133,13 @@ class ModelConfig:
                 raise InputError(f"{prefix}_names must have {prefix}_dim={dim} entries, got {list(names)}")
         if self.background_init is not None and not self.background_init < 1.0:
             raise InputError(f"background_init must be in (0, 1) or None, got {self.background_init!r}")
+        if self.latent_time_variant and not self.latent_channels:
+            raise InputError("latent_time_variant ('tv') needs a latent: set latent_channels (or name 'sv2p')")
+        if self.latent_channels and self.kind == "copy":
+            raise InputError("the copy baseline has no trunk to take a latent")
+        if self.latent_channels and self.posterior_frames <= self.context_frames:
+            raise InputError(f"posterior_frames={self.posterior_frames} must be above context_frames="
+                             f"{self.context_frames}: the inference network reads the future")
         if self.drop_last_transform and self.kind not in ("cdna", "stp"):
             raise InputError(f"drop_last_transform ('faithful') applies to cdna and stp, not kind={self.kind!r}")
 
@@ -127,7 +151,7 @@ class ModelConfig:
             if value not in choices:
                 raise InputError(f"unknown {what} {value!r}; choose from {list(choices)}")
         options: dict[str, Any] = {"kind": kind, "preset": preset, "lstm_sizes": PRESETS[preset],
-                                   "generate_pixels": kind != "dna"}
+                                   "latent_tower": LATENT_TOWERS[preset], "generate_pixels": kind != "dna"}
         for suffix in suffixes:
             if suffix not in NAME_SUFFIXES:
                 raise InputError(f"unknown model name suffix {suffix!r} in model={name!r}; "
@@ -152,7 +176,20 @@ class ModelConfig:
             parts.append("nogen")
         if self.upsample == "transposed":
             parts.append("deconv")
+        if self.latent_channels:
+            parts.append("sv2p")
+        if self.latent_time_variant:
+            parts.append("tv")
         return "-".join(parts)
+
+    @property
+    def stochastic(self) -> bool:
+        return self.latent_channels > 0
+
+    @property
+    def latent_steps(self) -> int:
+        """Latents the inference network gives a training sequence: one, or one per predicted step."""
+        return self.posterior_frames - self.context_frames if self.latent_time_variant else 1
 
     @property
     def is_advection(self) -> bool:

@@ -9,6 +9,13 @@ baseline, and the two ways of unrolling them in time:
 * ``rollout``: one shared context against N candidate action sequences
   (planning). The context steps, and the image encoder of the first predicted
   step, run once at batch 1; only the action-dependent part runs at batch N.
+
+Stochastic models (``config.latent_channels > 0``, SV2P: Babaeizadeh et al.,
+"Stochastic Variational Video Prediction", ICLR 2018) add a latent map z that
+joins the trunk beside the actions from the last context frame on. Training
+infers it from the whole sequence (``LatentTower``, q(z | x_0..x_L-1)); test
+time draws it from the prior N(0, I), once per sequence or once per step, and a
+rollout imagines S samples of every candidate.
 """
 
 from __future__ import annotations
@@ -41,6 +48,8 @@ from vidpred_ros.model.transforms import (
 )
 
 IDENTITY_AFFINE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+#: The posterior's smallest log-variance (SV2P's latent_std_min): no latent is ever quite a point.
+MIN_LOGVAR = -5.0
 
 
 @dataclass
@@ -54,6 +63,10 @@ class Prediction:
     STP (B, T, K, 2, 3) affine maps; pixel_maps (B, T, D, H, W): probability
     maps moved by the masks and transforms exactly like the image (designated
     pixels, for planning); None where the model has none or they were not asked for.
+    latent_mean, latent_logvar: the posterior a stochastic model inferred in training
+    (``forward(latent="posterior")``). ``samples``: rows per candidate of a rollout
+    (candidate-major: rows n*S .. n*S+S-1 are candidate n's samples); a
+    deterministic model's rollout has one, whatever was asked.
     """
 
     frames: torch.Tensor
@@ -61,8 +74,11 @@ class Prediction:
     masks: torch.Tensor | None = None
     transforms: torch.Tensor | None = None
     pixel_maps: torch.Tensor | None = None
+    latent_mean: torch.Tensor | None = None
+    latent_logvar: torch.Tensor | None = None
+    samples: int = 1
 
-    FIELDS = ("frames", "states", "masks", "transforms", "pixel_maps")
+    FIELDS = ("frames", "states", "masks", "transforms", "pixel_maps", "latent_mean", "latent_logvar")
 
     def finite(self) -> Prediction:
         """Itself, or InputError if its frames or states hold NaN or infinities: a model whose weights are
@@ -82,7 +98,12 @@ class Prediction:
         if len(parts) == 1:
             return parts[0]
         return cls(*(None if getattr(parts[0], f) is None else torch.cat([getattr(p, f) for p in parts])
-                     for f in cls.FIELDS))
+                     for f in cls.FIELDS), samples=parts[0].samples)
+
+    def by_sample(self, name: str = "frames") -> torch.Tensor:
+        """A field with candidates and samples apart: (N, S, ...)."""
+        values = getattr(self, name)
+        return values.view(values.shape[0] // self.samples, self.samples, *values.shape[1:])
 
 
 @dataclass
@@ -139,7 +160,8 @@ class Predictor(nn.Module):
 
     def forward(self, frames: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
                 num_ground_truth: int | None = None, generator: torch.Generator | None = None,
-                return_masks: bool = False, return_transforms: bool = False) -> Prediction:
+                return_masks: bool = False, return_transforms: bool = False,
+                latent: str | torch.Tensor | None = None) -> Prediction:
         """Predict frames 1..L-1 of B sequences of L frames.
 
         frames (B, L, C, H, W) in [0, 1]; states (B, L, S) of which only the first
@@ -149,18 +171,63 @@ class Predictor(nn.Module):
         ground truth to ``num_ground_truth`` random samples of the batch and the
         model's own prediction to the rest (scheduled sampling); None feeds
         predictions only (test time).
+
+        ``latent`` (stochastic models; ignored by deterministic ones): None draws z from the prior,
+        "posterior" infers it from these frames (training; then the Prediction holds the posterior's
+        mean and log-variance), a tensor (B, latent_steps * latent_channels, H/8, W/8) is used as
+        given. ``generator`` draws the noise of either.
         """
         batch, length = self._check_sequence(frames, states, actions)
         if num_ground_truth is not None and not 0 <= num_ground_truth <= batch:
             raise InputError(f"num_ground_truth must be in [0, {batch}], got {num_ground_truth}")
-        return self._forward(frames, self._norm_state(states[:, 0]), self._norm_action(actions),
-                             num_ground_truth, generator, return_masks, return_transforms)
+        latents, posterior = self._latents_for(frames, latent, generator)
+        prediction = self._forward(frames, self._norm_state(states[:, 0]), self._norm_action(actions),
+                                   num_ground_truth, generator, return_masks, return_transforms, latents)
+        if posterior is not None:
+            prediction.latent_mean, prediction.latent_logvar = posterior
+        return prediction
+
+    def _latents_for(self, frames: torch.Tensor, latent: str | torch.Tensor | None,
+                     generator: torch.Generator | None) -> tuple[Callable[[int], torch.Tensor] | None,
+                                                                 tuple[torch.Tensor, torch.Tensor] | None]:
+        """The latent of every predicted step (a function of the step from the last context frame on),
+        and the posterior where one was inferred."""
+        config = self.config
+        if not config.stochastic:
+            return None, None
+        batch, length = frames.shape[:2]
+        side = config.image_size // 8
+        shape = (batch, config.latent_channels, side, side)
+        if latent is None:
+            if config.latent_time_variant:
+                return lambda step: _normal(shape, generator, frames), None
+            drawn = _normal(shape, generator, frames)
+            return lambda step: drawn, None
+        if isinstance(latent, str):
+            if latent != "posterior":
+                raise InputError(f"latent must be None, 'posterior' or a tensor, got {latent!r}")
+            if length != config.posterior_frames:
+                raise InputError(f"the inference network reads posterior_frames={config.posterior_frames} frames, "
+                                 f"got sequences of {length}")
+            mean, logvar = self.posterior(frames)
+            latent = mean + torch.exp(0.5 * logvar) * _normal(mean.shape, generator, mean)
+            posterior = (mean, logvar)
+        else:
+            posterior = None
+        steps = config.latent_steps
+        _check_tensor("latent", latent, 4, {0: batch, 1: steps * config.latent_channels, 2: side, 3: side})
+        parts = latent.split(config.latent_channels, dim=1)
+        if config.latent_time_variant and length - config.context_frames > steps:
+            raise InputError(f"a time-variant latent covers {steps} predicted steps, the sequence has "
+                             f"{length - config.context_frames}")
+        return (lambda step: parts[step if config.latent_time_variant else 0]), posterior
 
     @torch.no_grad()
     def rollout(self, context_frames: torch.Tensor, context_states: torch.Tensor,
                 context_actions: torch.Tensor, actions: torch.Tensor,
                 return_masks: bool = True, return_transforms: bool = True,
-                chunk_size: int | None = None, pixel_maps: torch.Tensor | None = None) -> Prediction:
+                chunk_size: int | None = None, pixel_maps: torch.Tensor | None = None, samples: int = 1,
+                generator: torch.Generator | None = None) -> Prediction:
         """Imagine N candidate futures of T steps from one shared context of K frames.
 
         Tensors or NumPy arrays (float64 is taken as float32, on the model's device):
@@ -170,8 +237,8 @@ class Predictor(nn.Module):
         candidates, action t moving predicted frame t-1 (the last context frame
         for t = 0) to frame t. Returns a Prediction over the T future frames.
         ``chunk_size`` bounds memory: the context is computed once, then the
-        candidates are imagined that many at a time. ``pixel_maps`` (D, H, W):
-        see ``imagine``.
+        candidates are imagined that many at a time. ``pixel_maps`` (D, H, W),
+        ``samples``, ``generator``: see ``imagine``.
         """
         device = next(self.parameters(), torch.zeros(0)).device
         context_frames, context_states, context_actions, actions = (
@@ -180,7 +247,8 @@ class Predictor(nn.Module):
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if chunk_size is not None and chunk_size <= 0:
             raise InputError(f"chunk_size must be positive, got {chunk_size}")
-        return Prediction.concatenate([self.imagine(context, chunk, return_masks, return_transforms, pixel_maps)
+        return Prediction.concatenate([self.imagine(context, chunk, return_masks, return_transforms, pixel_maps,
+                                                    samples=samples, generator=generator)
                                        for chunk in actions.split(chunk_size or max(1, actions.shape[0]))])
 
     @torch.no_grad()
@@ -194,7 +262,8 @@ class Predictor(nn.Module):
     @torch.no_grad()
     def imagine(self, context: tuple, actions: torch.Tensor, return_masks: bool = True,
                 return_transforms: bool = True, pixel_maps: torch.Tensor | None = None,
-                after_step: Callable[[int], None] | None = None) -> Prediction:
+                after_step: Callable[[int], None] | None = None, samples: int = 1,
+                generator: torch.Generator | None = None) -> Prediction:
         """N candidate futures (N, T, A) from an ``encode_context`` result; never changes it.
 
         ``pixel_maps`` (D, H, W): non-negative maps over the last context frame
@@ -203,15 +272,24 @@ class Predictor(nn.Module):
         (docs/planning.md); returned as ``pixel_maps`` (N, T, D, H, W).
         ``after_step(t)`` runs after each predicted step; whatever it raises ends
         the rollout there (a caller's deadline, a node that is stopping).
+        ``samples``: futures per candidate, each with its own latent from the prior
+        drawn with ``generator``; the Prediction holds N * S rows (``Prediction.samples``).
+        A deterministic model has one future per candidate and returns that one.
         """
+        if not isinstance(samples, int) or samples < 1:
+            raise InputError(f"samples must be a positive integer, got {samples!r}")
         _check_tensor("actions", actions, 3, {2: self.config.action_dim})
         if actions.shape[0] == 0 or actions.shape[1] == 0:
             raise InputError(f"actions must hold at least one candidate of one step, got shape {tuple(actions.shape)}")
         _check_finite("actions", actions)
         if pixel_maps is not None:
             self._check_pixel_maps(pixel_maps)
-        return self._imagine(context, self._norm_action(actions), return_masks, return_transforms, pixel_maps,
-                             after_step or (lambda t: None))
+        samples = samples if self.config.stochastic else 1
+        actions = actions.repeat_interleave(samples, dim=0) if samples > 1 else actions
+        prediction = self._imagine(context, self._norm_action(actions), return_masks, return_transforms, pixel_maps,
+                                   after_step or (lambda t: None), generator)
+        prediction.samples = samples
+        return prediction
 
     # -- normalisation of the robot vectors ---------------------------------------------------
     def _norm_state(self, state: torch.Tensor) -> torch.Tensor:
@@ -265,7 +343,7 @@ class Predictor(nn.Module):
             raise InputError(f"pixel_maps must hold at least one non-negative map, got shape {tuple(maps.shape)}")
 
     def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
-                 return_transforms) -> Prediction:
+                 return_transforms, latents) -> Prediction:
         raise NotImplementedError
 
     def _warm_up(self, frames, state, context_actions) -> tuple:
@@ -273,7 +351,7 @@ class Predictor(nn.Module):
         raise NotImplementedError
 
     def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
-                 after_step: Callable[[int], None]) -> Prediction:
+                 after_step: Callable[[int], None], generator: torch.Generator | None) -> Prediction:
         raise NotImplementedError
 
 
@@ -293,7 +371,7 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
     m.lstm4, m.norm4 = cell(s[2], s[3]), layer_norm(s[3])
     m.enc2 = nn.Conv2d(s[3], s[3], 3, stride=2, padding=1)
     robot_channels = config.state_dim + config.action_dim if config.use_state else 0
-    m.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
+    m.enc3 = nn.Conv2d(s[3] + robot_channels + config.latent_channels, s[3], 1)
     m.lstm5, m.norm5 = cell(s[3], s[4]), layer_norm(s[4])
     m.enc4 = upsample(s[4], config.upsample)
     m.lstm6, m.norm6 = cell(s[4], s[5]), layer_norm(s[5])
@@ -324,6 +402,40 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
     return generated, transformed, masks
 
 
+class LatentTower(nn.Module):
+    """SV2P's inference network q(z | x_0..x_L-1): the whole training sequence stacked along the channels,
+    three stride-2 convolutions (ReLU, layer norm) to 1/8 of the side, then the mean and log-variance of
+    one latent map per sequence or per predicted step."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        widths = config.latent_tower
+        inputs = (config.image_channels * config.posterior_frames, *widths[:-1])
+        self.convs = nn.ModuleList(nn.Conv2d(i, o, 3, stride=2, padding=1) for i, o in zip(inputs, widths, strict=True))
+        self.norms = nn.ModuleList(layer_norm(w) for w in widths)
+        outputs = config.latent_channels * config.latent_steps
+        self.mean = nn.Conv2d(widths[-1], outputs, 3, padding=1)
+        self.logvar = nn.Conv2d(widths[-1], outputs, 3, padding=1)
+
+    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = frames.flatten(1, 2)
+        x = x.contiguous(memory_format=memory_format(self.convs[0].weight))
+        for conv, norm in zip(self.convs, self.norms, strict=True):
+            x = norm(F.relu(conv(x)))
+        return self.mean(x), self.logvar(x).clamp(min=MIN_LOGVAR)
+
+
+def kl_to_prior(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mean, exp(logvar)) || N(0, I)) of each sample (B,), in nats: summed over the latent's values."""
+    return 0.5 * (logvar.exp() + mean.square() - 1.0 - logvar).flatten(1).sum(1)
+
+
+def _normal(shape: tuple[int, ...], generator: torch.Generator | None, like: torch.Tensor) -> torch.Tensor:
+    """Standard normal noise drawn by ``generator`` (on its own device), as ``like``'s device and dtype."""
+    device = generator.device if generator is not None else like.device
+    return torch.randn(shape, generator=generator, device=device).to(like.device, like.dtype)
+
+
 class VideoPredictor(Predictor):
     """CDNA, DNA, STP and the raw/diff ablations on the shared stacked ConvLSTM trunk."""
 
@@ -332,6 +444,7 @@ class VideoPredictor(Predictor):
         if config.kind not in ("cdna", "dna", "stp", "raw", "diff"):
             raise InputError(f"VideoPredictor cannot build kind={config.kind!r}")
         self.generated_channels, self.num_transformed, self.num_masks = add_layers(self, config, ConvLSTMCell)
+        self.posterior = LatentTower(config) if config.stochastic else None
         init_xavier(self)
         if config.is_advection and config.background_init is not None:
             # Start with the background mask at background_init, the other masks sharing the rest.
@@ -369,12 +482,17 @@ class VideoPredictor(Predictor):
 
     def _decode(self, prev_image: torch.Tensor, enc0: torch.Tensor, enc1: torch.Tensor, enc2: torch.Tensor,
                 state: torch.Tensor, action: torch.Tensor, lstm: list[LSTMState | None],
-                want_masks: bool, want_transforms: bool, maps: torch.Tensor | None = None) -> _Step:
+                want_masks: bool, want_transforms: bool, maps: torch.Tensor | None = None,
+                latent: torch.Tensor | None = None) -> _Step:
         config = self.config
         robot = torch.cat([action, state], dim=1)
         if config.use_state:
             tiled = robot[:, :, None, None].expand(-1, -1, enc2.shape[2], enc2.shape[3])
             enc2 = torch.cat([enc2, tiled.to(enc2.dtype)], dim=1)
+        if config.stochastic:  # the context steps see zeros: they are the same for every sample
+            latent = enc2.new_zeros(enc2.shape[0], config.latent_channels, *enc2.shape[2:]) if latent is None \
+                else _expand(latent.to(enc2.dtype), enc2.shape[0])
+            enc2 = torch.cat([enc2, latent.contiguous(memory_format=memory_format(enc2))], dim=1)
         enc3 = F.relu(self.enc3(enc2))
         hidden5, lstm[4] = self.lstm5(enc3, lstm[4])
         hidden5 = self.norm5(hidden5)
@@ -438,25 +556,28 @@ class VideoPredictor(Predictor):
 
     def _step(self, image: torch.Tensor, state: torch.Tensor, action: torch.Tensor,
               lstm: list[LSTMState | None], want_masks: bool = False, want_transforms: bool = False,
-              maps: torch.Tensor | None = None) -> _Step:
-        """One step; an image batch of 1 against an action batch of N is encoded once."""
+              maps: torch.Tensor | None = None, latent: torch.Tensor | None = None) -> _Step:
+        """One step; an image batch of 1 against an action batch of N is encoded once. ``latent``: a
+        stochastic model's z for this step (None: zeros, the context steps)."""
         enc0, enc1, enc2 = self._encode(image, lstm)
         batch = action.shape[0]
         if image.shape[0] != batch:
             enc0, enc1, enc2, image, state = (_expand(t, batch) for t in (enc0, enc1, enc2, image, state))
             lstm[:] = [None if s is None else (_expand(s[0], batch), _expand(s[1], batch)) for s in lstm]
-        return self._decode(image, enc0, enc1, enc2, state, action, lstm, want_masks, want_transforms, maps)
+        return self._decode(image, enc0, enc1, enc2, state, action, lstm, want_masks, want_transforms, maps, latent)
 
     def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
-                 return_transforms) -> Prediction:
+                 return_transforms, latents) -> Prediction:
         batch, length = frames.shape[:2]
         lstm: list[LSTMState | None] = [None] * 7
         steps: list[_Step] = []
+        last_context = self.config.context_frames - 1
         for i in range(length - 1):
             image = frames[:, i]
             if i >= self.config.context_frames:
                 image = _scheduled_input(image, steps[-1].image, num_ground_truth, generator)
-            step = self._step(image, state, actions[:, i], lstm, return_masks, return_transforms)
+            latent = latents(i - last_context) if latents is not None and i >= last_context else None
+            step = self._step(image, state, actions[:, i], lstm, return_masks, return_transforms, latent=latent)
             state = step.state
             steps.append(step)
         return self._stack(steps)
@@ -468,7 +589,7 @@ class VideoPredictor(Predictor):
         return lstm, state, frames[-1:]
 
     def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
-                 after_step: Callable[[int], None]) -> Prediction:
+                 after_step: Callable[[int], None], generator: torch.Generator | None) -> Prediction:
         lstm, state, image = context
         lstm = list(lstm)  # each chunk expands its own copy; the context tensors are never changed
         track = pixel_maps is not None
@@ -477,8 +598,12 @@ class VideoPredictor(Predictor):
                              f"{self.config.kind} regresses pixels")
         maps = pixel_maps.to(image.dtype)[None].expand(actions.shape[0], -1, -1, -1) if track else None
         steps: list[_Step] = []
+        shape = (actions.shape[0], self.config.latent_channels, *[self.config.image_size // 8] * 2)
+        drawn = _normal(shape, generator, image) if self.config.stochastic else None
         for t in range(actions.shape[1]):
-            step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms, maps)
+            if self.config.latent_time_variant and t:
+                drawn = _normal(shape, generator, image)
+            step = self._step(image, state, actions[:, t], lstm, return_masks, return_transforms, maps, drawn)
             image, state, maps = step.image, step.state, step.maps
             steps.append(step)
             after_step(t)
@@ -499,7 +624,7 @@ class CopyLastFrame(Predictor):
     """Baseline: every future frame is the last observed one; the state does not change."""
 
     def _forward(self, frames, state, actions, num_ground_truth, generator, return_masks,
-                 return_transforms) -> Prediction:
+                 return_transforms, latents) -> Prediction:
         context = self.config.context_frames
         inputs = torch.arange(frames.shape[1] - 1, device=frames.device).clamp(max=context - 1)
         predicted = frames[:, inputs]
@@ -510,7 +635,7 @@ class CopyLastFrame(Predictor):
         return frames[-1], state
 
     def _imagine(self, context: tuple, actions, return_masks, return_transforms, pixel_maps,
-                 after_step: Callable[[int], None]) -> Prediction:
+                 after_step: Callable[[int], None], generator: torch.Generator | None) -> Prediction:
         frame, state = context
         count, horizon = actions.shape[:2]
         predicted = frame[None, None].expand(count, horizon, *frame.shape)

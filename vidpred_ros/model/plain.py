@@ -40,7 +40,7 @@ class PlainLSTM(nn.Module):
 class PlainPredictor(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
-        if not config.is_advection or config.drop_last_transform:
+        if not config.is_advection or config.drop_last_transform or config.stochastic:
             raise InputError(f"the plain network covers cdna, dna and stp (not {config.name})")
         self.config = config
         add_layers(self, config, PlainLSTM)

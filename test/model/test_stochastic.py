@@ -1,0 +1,152 @@
+"""Stochastic models (SV2P latents): the config, the posterior and its KL, samples from the prior, the
+latent's place in time, rollouts of many samples, checkpoints."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from torch.distributions import Normal, kl_divergence
+
+from vidpred_ros.errors import InputError
+from vidpred_ros.model.checkpoint import load_model, save_checkpoint
+from vidpred_ros.model.config import ModelConfig
+from vidpred_ros.model.network import MIN_LOGVAR, build_model, kl_to_prior
+from vidpred_ros.model.plain import PlainPredictor
+
+
+def tiny(name: str, length: int = 6) -> torch.nn.Module:
+    torch.manual_seed(0)
+    config = ModelConfig.for_name(name, "small", image_size=16, posterior_frames=length)
+    return build_model(config).eval()
+
+
+def sequence(batch: int = 2, length: int = 6, seed: int = 0) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(batch, length, 3, 16, 16, generator=g), torch.randn(batch, length, 5, generator=g),
+            torch.randn(batch, length - 1, 5, generator=g))
+
+
+def test_names_parse_and_print_back() -> None:
+    for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p"):
+        config = ModelConfig.for_name(name, "small")
+        assert config.stochastic and ModelConfig.for_name(config.name, "small") == config
+    assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == (8, 16, 16)
+    assert ModelConfig.for_name("cdna-sv2p-tv", posterior_frames=10).latent_steps == 8
+    assert not ModelConfig.for_name("cdna").stochastic
+    with pytest.raises(InputError, match="latent_time_variant"):
+        ModelConfig.for_name("cdna-tv")
+    with pytest.raises(InputError, match="copy baseline"):
+        ModelConfig.for_name("copy-sv2p")
+    with pytest.raises(InputError, match="posterior_frames=2 must be above context_frames"):
+        ModelConfig.for_name("cdna-sv2p", posterior_frames=2)
+    with pytest.raises(InputError, match="plain network"):
+        PlainPredictor(ModelConfig.for_name("cdna-sv2p", "small"))
+
+
+def test_kl_is_the_gaussians_kl_summed_over_the_latent() -> None:
+    mean, logvar = torch.randn(3, 2, 4, 4), torch.randn(3, 2, 4, 4)
+    expected = kl_divergence(Normal(mean, (0.5 * logvar).exp()), Normal(0.0, 1.0)).flatten(1).sum(1)
+    torch.testing.assert_close(kl_to_prior(mean, logvar), expected)
+    assert kl_to_prior(torch.zeros(1, 4), torch.zeros(1, 4)).item() == 0.0
+
+
+@pytest.mark.parametrize("name", ["cdna-sv2p", "dna-sv2p-tv", "stp-sv2p"])
+def test_the_posterior_reads_the_whole_sequence_and_trains(name: str) -> None:
+    model = tiny(name).train()
+    frames, states, actions = sequence()
+    out = model(frames, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
+    steps = model.config.latent_steps
+    assert out.latent_mean.shape == out.latent_logvar.shape == (2, steps, 2, 2)
+    assert out.latent_logvar.min() >= MIN_LOGVAR
+    (out.frames.square().mean() + kl_to_prior(out.latent_mean, out.latent_logvar).mean()).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.posterior.parameters())
+    # The last frame is read: another future gives another posterior.
+    other = frames.clone()
+    other[:, -1] = 1 - other[:, -1]
+    with torch.no_grad():
+        again = model(other, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
+    assert not torch.allclose(again.latent_mean, out.latent_mean)
+    with pytest.raises(InputError, match="posterior_frames=6"):
+        model(frames[:, :5], states[:, :5], actions[:, :4], latent="posterior")
+    with pytest.raises(InputError, match="latent must be"):
+        model(frames, states, actions, latent="prior")
+
+
+def test_the_context_steps_do_not_see_the_latent_and_the_future_does() -> None:
+    model = tiny("cdna-sv2p")
+    frames, states, actions = sequence()
+    with torch.no_grad():
+        a = model(frames, states, actions, latent=torch.zeros(2, 1, 2, 2))
+        b = model(frames, states, actions, latent=torch.full((2, 1, 2, 2), 3.0))
+    context = model.config.context_frames
+    torch.testing.assert_close(a.frames[:, :context - 1], b.frames[:, :context - 1], rtol=0, atol=0)
+    assert (a.frames[:, context - 1:] - b.frames[:, context - 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-4
+
+
+def test_a_time_variant_latent_acts_from_its_own_step_on() -> None:
+    model = tiny("cdna-sv2p-tv")
+    frames, states, actions = sequence()
+    latent = torch.randn(2, 4, 2, 2, generator=torch.Generator().manual_seed(1))
+    changed = latent.clone()
+    changed[:, 2] += 2.0  # the latent of the third predicted step
+    with torch.no_grad():
+        a = model(frames, states, actions, latent=latent)
+        b = model(frames, states, actions, latent=changed)
+    first = model.config.context_frames - 1 + 2  # the output index of that step
+    torch.testing.assert_close(a.frames[:, :first], b.frames[:, :first], rtol=0, atol=0)
+    assert (a.frames[:, first] - b.frames[:, first]).abs().max() > 1e-4
+
+
+def test_prior_draws_follow_the_generator() -> None:
+    model = tiny("cdna-sv2p")
+    frames, states, actions = sequence()
+    with torch.no_grad():
+        runs = [model(frames, states, actions, generator=torch.Generator().manual_seed(s)).frames for s in (0, 0, 1)]
+    torch.testing.assert_close(runs[0], runs[1], rtol=0, atol=0)
+    assert not torch.allclose(runs[0], runs[2])
+
+
+@pytest.mark.parametrize("name", ["cdna-sv2p", "cdna-sv2p-tv"])
+def test_a_rollout_imagines_samples_of_every_candidate(name: str) -> None:
+    model = tiny(name)
+    frames, states, actions = sequence(batch=1, length=6)
+    context = model.config.context_frames
+    candidates = torch.randn(3, 7, 5, generator=torch.Generator().manual_seed(2))  # longer than training's
+    out = model.rollout(frames[0, :context], states[0, :context], actions[0, :context - 1], candidates, samples=4,
+                        generator=torch.Generator().manual_seed(0))
+    assert out.samples == 4 and out.frames.shape == (12, 7, 3, 16, 16) and out.by_sample().shape[:2] == (3, 4)
+    spread = out.by_sample().std(dim=1).mean(dim=(0, 2, 3, 4))  # per step
+    assert spread.min() > 0  # samples of one candidate differ
+    chunked = model.rollout(frames[0, :context], states[0, :context], actions[0, :context - 1], candidates,
+                            samples=4, chunk_size=2, generator=torch.Generator().manual_seed(0))
+    assert chunked.samples == 4 and chunked.frames.shape == out.frames.shape
+    # One sample of one candidate is the sequence the network computes unshared from the same draws.
+    single = model.rollout(frames[0, :context], states[0, :context], actions[0, :context - 1], candidates[:1],
+                           generator=torch.Generator().manual_seed(5))
+    seq_frames = torch.cat([frames[:, :context], torch.zeros(1, 7, 3, 16, 16)], dim=1)
+    seq_actions = torch.cat([actions[:, :context - 1], candidates[:1]], dim=1)
+    with torch.no_grad():
+        unshared = model(seq_frames, states[:1, :1].expand(1, context + 7, 5), seq_actions,
+                         generator=torch.Generator().manual_seed(5))
+    torch.testing.assert_close(single.frames, unshared.frames[:, context - 1:], rtol=1e-4, atol=1e-5)
+    with pytest.raises(InputError, match="samples must be a positive integer"):
+        model.rollout(frames[0, :context], states[0, :context], actions[0, :context - 1], candidates, samples=0)
+
+
+def test_a_deterministic_model_answers_one_sample() -> None:
+    model = tiny("cdna")
+    frames, states, actions = sequence(batch=1)
+    out = model.rollout(frames[0, :2], states[0, :2], actions[0, :1], torch.randn(3, 4, 5), samples=8)
+    assert out.samples == 1 and out.frames.shape[0] == 3
+
+
+def test_a_stochastic_checkpoint_says_so_and_reloads_exactly(tmp_path: Path) -> None:
+    model = tiny("dna-sv2p-tv")
+    save_checkpoint(tmp_path / "m.safetensors", model)
+    loaded = load_model(tmp_path / "m.safetensors")
+    assert loaded.config == model.config and loaded.config.stochastic and loaded.config.name == "dna-sv2p-tv"
+    frames, states, actions = sequence()
+    with torch.no_grad():
+        a = model(frames, states, actions, generator=torch.Generator().manual_seed(3))
+        b = loaded(frames, states, actions, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(a.frames, b.frames, rtol=1e-5, atol=1e-6)
