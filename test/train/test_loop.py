@@ -13,6 +13,7 @@ from PIL import Image
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.model.network import build_model
 from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
@@ -60,8 +61,9 @@ def test_sequence_loss_is_the_originals() -> None:
         frames = torch.zeros(2, 9, 3, 4, 4)
         states = torch.zeros(2, 9, 5)
     frames, states = torch.ones(2, 10, 3, 4, 4), torch.full((2, 10, 5), 2.0)
-    loss, image, state = sequence_loss(Out, frames, states, context=2, state_weight=1e-4)
+    loss, image, state, kl = sequence_loss(Out, frames, states, context=2, state_weight=1e-4, kl_weight=0.5)
     assert image.item() == 1.0 and state.item() == 4.0 and loss.item() == pytest.approx(1 + 4e-4)
+    assert kl.item() == 0.0  # no posterior, no KL term
 
 
 def test_resume_continues_exactly(tmp_path: Path, tiny_shards: Path) -> None:
@@ -83,6 +85,41 @@ def test_resume_continues_exactly(tmp_path: Path, tiny_shards: Path) -> None:
     assert len(straight.last_val.psnr) == 8 and straight.samples_per_s > 0
     with pytest.raises(InputError, match="already holds checkpoints"):
         train(config(tmp_path / "a", tiny_shards), progress=False)
+
+
+def test_the_latent_phases_follow_sv2p() -> None:
+    phases = TrainConfig(latent_prior_steps=2, latent_posterior_steps=2, kl_anneal_steps=4, kl_weight=0.01)
+    assert [phases.latent_phase(s) for s in (0, 1, 2, 3)] == [(None, 0.0)] * 2 + [("posterior", 0.0)] * 2
+    assert [phases.latent_phase(s)[1] for s in (4, 5, 7, 50)] == pytest.approx([0.0025, 0.005, 0.01, 0.01])
+    assert TrainConfig(latent_prior_steps=0, latent_posterior_steps=0, kl_anneal_steps=0).latent_phase(0) == \
+        ("posterior", 1e-3)
+    default = TrainConfig()
+    assert (default.latent_prior_steps, default.latent_posterior_steps, default.kl_weight) == (25_000, 25_000, 1e-3)
+
+
+def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
+    settings = {"model": "cdna-sv2p", "iterations": 6, "latent_prior_steps": 2, "latent_posterior_steps": 2,
+                "kl_anneal_steps": 2, "kl_weight": 0.01}
+    straight = train(config(tmp_path / "a", tiny_shards, **settings), progress=False)
+    train(config(tmp_path / "b", tiny_shards, **{**settings, "iterations": 3}), progress=False)
+
+    def weights(run: Path, step: int) -> dict[str, torch.Tensor]:
+        return load_model(run / "run" / "checkpoints" / f"step-{step:08d}" / "model.safetensors").state_dict()
+
+    # Phase 1 (steps 0-1) leaves the inference network as it started; phase 2 trains it.
+    at2, at3 = weights(tmp_path / "b", 2), weights(tmp_path / "b", 3)
+    trained_config = load_model(tmp_path / "b" / "run" / "checkpoints" / "step-00000002" / "model.safetensors").config
+    torch.manual_seed(0)  # the run's seed: its weights as they started
+    fresh = build_model(trained_config).state_dict()
+    posterior = [n for n in at2 if n.startswith("posterior.")]
+    assert posterior and all(torch.equal(at2[n], fresh[n]) for n in posterior)
+    assert not all(torch.equal(at3[n], at2[n]) for n in posterior)
+    train(config(tmp_path / "b", tiny_shards, **settings), resume=True, progress=False)
+    for name, value in weights(tmp_path / "a", 6).items():
+        torch.testing.assert_close(weights(tmp_path / "b", 6)[name], value, rtol=0, atol=0)
+    steps = tmp_path / "a" / "run" / "checkpoints"
+    model = load_model(steps / "step-00000006" / "model.safetensors")
+    assert model.config.stochastic and model.config.posterior_frames == 10 and straight.last_val.psnr
 
 
 def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path: Path, tiny_shards: Path) -> None:
@@ -123,6 +160,35 @@ def test_evaluation_and_pictures(tmp_path: Path, tiny_shards: Path) -> None:
         assert out.stat().st_size > 1000
     with pytest.raises(InputError, match="context 2 \\+ horizon 30"):
         evaluate(checkpoint, [tiny_shards], EvalOptions(horizon=30))
+
+
+def test_evaluation_of_samples_beside_a_reference(tmp_path: Path, tiny_shards: Path) -> None:
+    train(config(tmp_path / "s", tiny_shards, model="cdna-sv2p", iterations=2, latent_prior_steps=0,
+                 latent_posterior_steps=1, kl_anneal_steps=1), progress=False)
+    train(config(tmp_path / "d", tiny_shards, iterations=2), progress=False)
+    stochastic, deterministic = (tmp_path / name / "run" / "checkpoints" / "step-00000002" / "model.safetensors"
+                                 for name in ("s", "d"))
+    options = EvalOptions(horizon=8, samples=6, reference=str(deterministic))
+    results = evaluate(stochastic, [tiny_shards], options)
+    group = results.groups["seen"]
+    sampled = group.samples
+    assert sampled.samples == 6 and results.reference_model == "cdna"
+    for metric in (sampled.psnr, sampled.ssim):
+        assert all(b >= m >= w for b, m, w in zip(metric["best"], metric["mean"], metric["worst"], strict=True))
+        assert metric["best"][-1] > metric["worst"][-1]  # the samples differ
+    assert len(sampled.spread) == 8 and all(v > 0 for v in sampled.spread) and sum(sampled.rank_histogram) == 8
+    assert -1 <= sampled.spread_error_correlation <= 1 and 0 <= sampled.truth_outside <= 1
+    # The reference is scored on the same windows as it scores on its own.
+    alone = evaluate(deterministic, [tiny_shards], EvalOptions(horizon=8, samples=3)).groups["seen"]
+    assert group.reference == alone.model
+    # A deterministic model has one future: best, mean and worst are it, as a plain evaluation scores it.
+    assert alone.samples.samples == 1 and alone.samples.spread == (0.0,) * 8
+    for kind in ("best", "mean", "worst"):
+        assert alone.samples.psnr[kind] == pytest.approx(alone.model.psnr, abs=1e-3)
+    table = metrics_table(results)
+    assert "PSNR best-of-6" in table and "PSNR reference" in table and "rank histogram" in table
+    plot_metrics(results, tmp_path / "samples.png")
+    assert Image.open(tmp_path / "samples.png").size[0] > 500
 
 
 def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards: Path) -> None:

@@ -49,6 +49,17 @@ class TrainConfig:
     workers: int = option(0, "threads reading batches ahead from disk (a slow disk, a GPU); on a CPU they "
                              "compete", low=0)
     threads: int = option(0, "torch CPU threads; 0 leaves PyTorch's default", low=0)
+    #: Stochastic models (names with -sv2p) train in SV2P's three phases (docs/paper.md): the generative
+    #: network with the latent drawn from the prior, then from the inference network without the KL term,
+    #: then with the KL term's weight rising linearly to kl_weight.
+    latent_prior_steps: int = option(25_000, "stochastic models, phase 1: steps with the latent from the prior "
+                                             "and the inference network unused", low=0)
+    latent_posterior_steps: int = option(25_000, "phase 2: steps with the latent from the inference network and "
+                                                 "no KL term", low=0)
+    kl_anneal_steps: int = option(50_000, "phase 3: steps over which the KL weight rises linearly to kl_weight",
+                                  low=0)
+    kl_weight: float = option(1e-3, "the KL term's weight at the end (SV2P's), on the KL of a sequence's latent "
+                                    "in nats beside the per-pixel image MSE", low=0.0)
     init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
                            "vector layout start fresh)")
 
@@ -75,6 +86,17 @@ class TrainConfig:
             key, text = item.split("=", 1)
             values[key] = yaml.safe_load(text)
         return from_mapping(cls, {**values, **settings}, "training setting")
+
+    def latent_phase(self, step: int) -> tuple[str | None, float]:
+        """Where a stochastic model's latent comes from at ``step`` (None: the prior; "posterior": the
+        inference network) and the KL term's weight then."""
+        if step < self.latent_prior_steps:
+            return None, 0.0
+        into = step - self.latent_prior_steps - self.latent_posterior_steps
+        if into < 0:
+            return "posterior", 0.0
+        return "posterior", self.kl_weight * min(1.0, (into + 1) / self.kl_anneal_steps if self.kl_anneal_steps
+                                                 else 1.0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -36,7 +36,7 @@ from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_stagi
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.device import autocast, precision_on, resolve_device
-from vidpred_ros.model.network import Predictor, build_model, scheduled_sampling_count
+from vidpred_ros.model.network import Predictor, build_model, kl_to_prior, scheduled_sampling_count
 from vidpred_ros.robot.vectors import normalisation_scale
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
@@ -96,17 +96,24 @@ def batch_indices(step: int, batch_size: int, count: int, seed: int) -> np.ndarr
 
 
 def sequence_loss(model_out, frames: torch.Tensor, states: torch.Tensor, context: int,
-                  state_weight: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Mean over the predicted frames of pixel MSE, plus state_weight times the state MSE (the original)."""
+                  state_weight: float, kl_weight: float = 0.0
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean over the predicted frames of pixel MSE, plus state_weight times the state MSE (the original),
+    plus kl_weight times the batch's mean KL of the posterior to the prior where the model inferred one
+    (SV2P). Returns (loss, image MSE, state MSE, KL)."""
     image = (model_out.frames[:, context - 1:].float() - frames[:, context:]).square().mean()
     state = (model_out.states[:, context - 1:].float() - states[:, context:]).square().mean()
-    return image + state_weight * state, image, state
+    kl = image.new_zeros(())
+    if getattr(model_out, "latent_mean", None) is not None:
+        kl = kl_to_prior(model_out.latent_mean.float(), model_out.latent_logvar.float()).mean()
+    return image + state_weight * state + kl_weight * kl, image, state, kl
 
 
 def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
     """The model a run trains, with the data's image size, vector sizes and normalisation."""
     meta, stats = dataset.manifest.meta, dataset.stats
     return ModelConfig.for_name(config.model, config.preset, image_size=meta.image_size,
+                                posterior_frames=config.sequence_length,
                                 state_dim=meta.state_dim, action_dim=meta.action_dim,
                                 context_frames=config.context_frames, frame_rate_hz=meta.frame_rate_hz,
                                 state_mean=stats.state_mean,
@@ -204,10 +211,11 @@ def validate(model: Predictor, dataset: ShardDataset, config: TrainConfig, devic
     losses, psnrs, ssims = [], [], []
     for start in range(0, count, config.batch_size):
         batch = _get_batch(dataset, np.arange(start, min(count, start + config.batch_size)), device)
-        with mixed:
-            out = model(batch["frames"], batch["states"], batch["actions"])
-        loss, _, _ = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
-                                   config.state_loss_weight)
+        with mixed:  # a stochastic model's latent from the prior, as at test time, the same draws every time
+            out = model(batch["frames"], batch["states"], batch["actions"],
+                        generator=torch.Generator().manual_seed(config.seed + start))
+        loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
+                             config.state_loss_weight)[0]
         predicted, truth = out.frames[:, config.context_frames - 1:].float(), batch["frames"][:, config.context_frames:]
         losses.append(loss.item() * len(truth))
         psnrs.append(psnr(predicted.clamp(0, 1), truth))
@@ -297,7 +305,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     model, optimizer, step, last_val, init = _start(config, train_set, run, resume, device)
     if rank == 0 and run.checkpoints.is_dir():
         remove_staging(run.checkpoints)  # what a killed run left
-    trained = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    # A stochastic model's inference network sits out phase 1, and DDP has to expect it.
+    trained = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=model.config.stochastic) \
+        if world > 1 else model
     precision = precision_on(device, "bf16" if config.bf16 else "fp32")
     model.lay_out_for(precision)  # channels last trains fp32 faster on a CPU, NCHW bf16
     mixed = autocast(device, precision)
@@ -322,11 +332,12 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
         batch = next(stream)
         ground_truth = scheduled_sampling_count(step, local_batch, config.schedule_k)
         generator = torch.Generator().manual_seed(config.seed * 1_000_003 + step * world + rank)
+        latent, kl_weight = config.latent_phase(step)
         with mixed:
             out = trained(batch["frames"], batch["states"], batch["actions"], num_ground_truth=ground_truth,
-                          generator=generator)
-        loss, image_loss, state_loss = sequence_loss(out, batch["frames"], batch["states"], config.context_frames,
-                                                     config.state_loss_weight)
+                          generator=generator, latent=latent)
+        loss, image_loss, state_loss, kl = sequence_loss(out, batch["frames"], batch["states"],
+                                                         config.context_frames, config.state_loss_weight, kl_weight)
         if not torch.isfinite(loss):
             raise TrainingError(f"loss became {loss.item()} at step {step}; stopped without saving. "
                                 f"Last good checkpoint: {run.latest() or 'none'}")
@@ -345,6 +356,9 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
             bar.set_postfix(loss=f"{loss.item():.5f}", samples_s=f"{rate:.1f}", gt=ground_truth)
             _log_training(writer, step, (loss, image_loss, state_loss), ground_truth,
                           optimizer.param_groups[0]["lr"], rate)
+            if model.config.stochastic:
+                writer.add_scalar("train/kl", kl.item(), step)
+                writer.add_scalar("train/kl_weight", kl_weight, step)
         if step % config.val_every == 0 or step == config.iterations:
             last_val = validate(model, val_set, config, device, mixed)
             _log_validation(writer, step, last_val)
@@ -435,7 +449,7 @@ def _log_images(writer, model: Predictor, dataset: ShardDataset, config: TrainCo
     batch = _get_batch(dataset, np.arange(1), device)
     model.eval()
     with mixed:
-        out = model(batch["frames"], batch["states"], batch["actions"])
+        out = model(batch["frames"], batch["states"], batch["actions"], generator=torch.Generator().manual_seed(0))
     model.train()
     context_frames = config.context_frames
     truth, predicted = batch["frames"][0, context_frames:], out.frames[0, context_frames - 1:].float().clamp(0, 1)
