@@ -409,9 +409,10 @@ class Predict(Verb):
         else:
             episode = load_episode(args.data, options.episode)
         picture = predict_sequences(model, episode.images, episode.states, episode.actions, options.actions,
-                                    options.horizon)
+                                    options.horizon, options.samples, options.seed)
         write_video(args.out, picture)
-        _print({"out": str(args.out), "columns": picture.labels, "horizon": options.horizon}, args.json)
+        _print({"out": str(args.out), "columns": picture.labels, "horizon": options.horizon,
+                "samples": picture.prediction.samples}, args.json)
 
 
 class Claims(Verb):

@@ -3,8 +3,12 @@
 from pathlib import Path
 
 import numpy as np
+import torch
 from PIL import Image, ImageDraw
 
+from vidpred_ros.model.config import ModelConfig
+from vidpred_ros.model.network import build_model
+from vidpred_ros.pictures.counterfactual import column_label, predict_sequences
 from vidpred_ros.pictures.gif import GREEN, LABEL_HEIGHT, RED, tile_rows, write_gif
 
 
@@ -38,3 +42,21 @@ def test_a_gif_keeps_the_marker_colours_exactly(tmp_path: Path) -> None:
         gif.seek(index)
         decoded = np.asarray(gif.convert("RGB"))
         assert (decoded[20, 10:17] == GREEN).all() and (decoded[30:37, 30:37] == RED).all(axis=-1).any()
+
+
+def test_predict_shows_a_stochastic_models_samples_side_by_side() -> None:
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna-sv2p", "small", image_size=16)).eval()
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, (8, 16, 16, 3), dtype=np.uint8)
+    states, actions = rng.normal(size=(8, 5)), rng.normal(size=(7, 5))
+    picture = predict_sequences(model, images, states, actions, ("recorded", "zero"), 5, samples=3, seed=1)
+    assert picture.prediction.samples == 3
+    assert picture.labels[:7] == ["ground truth"] + [f"{column_label(kind)}, sample {n}"
+                                                     for kind in ("recorded", "zero") for n in (1, 2, 3)]
+    assert not np.array_equal(picture.rows[1], picture.rows[2])  # two samples of the recorded actions
+    again = predict_sequences(model, images, states, actions, ("recorded", "zero"), 5, samples=3, seed=1)
+    assert all(np.array_equal(a, b) for a, b in zip(picture.rows, again.rows, strict=True))
+    deterministic = build_model(ModelConfig.for_name("cdna", "small", image_size=16)).eval()
+    single = predict_sequences(deterministic, images, states, actions, ("recorded",), 5, samples=3)
+    assert single.prediction.samples == 1 and single.labels[1] == column_label("recorded")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from vidpred_ros.train.metrics import psnr, ssim
+from vidpred_ros.train.metrics import best_mean_worst, psnr, spearman, ssim, truth_rank
 
 
 def test_psnr_is_per_image() -> None:
@@ -54,3 +54,33 @@ def test_untrained_masks_are_free_of_parity_artefacts_only_with_resize_convoluti
             masks = model(frames, torch.zeros(2, 5, 5), torch.zeros(2, 4, 5), return_masks=True).masks
         shares[name] = float(nyquist_share(masks).mean())
     assert shares["cdna"] < 0.01 < 0.1 < shares["cdna-deconv"]
+
+
+def test_best_mean_and_worst_pick_whole_samples() -> None:
+    # Two sequences, three samples, two steps: best/worst are the samples with the best/worst mean.
+    values = torch.tensor([[[30.0, 10.0], [25.0, 24.0], [20.0, 21.0]],
+                           [[5.0, 5.0], [9.0, 1.0], [6.0, 6.0]]])
+    picked = best_mean_worst(values)
+    torch.testing.assert_close(picked["best"], torch.tensor([[25.0, 24.0], [6.0, 6.0]]))
+    torch.testing.assert_close(picked["worst"], torch.tensor([[30.0, 10.0], [5.0, 5.0]]))
+    torch.testing.assert_close(picked["mean"], values.mean(dim=1))
+
+
+def test_the_truths_rank_is_uniform_when_it_is_one_more_sample() -> None:
+    g = torch.Generator().manual_seed(0)
+    samples = torch.tensor([[1.0, 2.0, 3.0]] * 4)
+    ranks = truth_rank(samples, torch.tensor([0.0, 1.5, 9.0, 2.5]), g)
+    assert ranks.tolist() == [0, 1, 3, 2]
+    tied = truth_rank(torch.ones(2000, 3), torch.ones(2000), g)  # all tied: spread evenly over 0..3
+    assert set(tied.tolist()) == {0, 1, 2, 3} and (tied.bincount() - 500).abs().max() < 80
+    draws = torch.randn(4000, 10, generator=g)
+    counts = truth_rank(draws[:, 1:], draws[:, 0], g).bincount(minlength=10).double()
+    chi2 = ((counts - 400) ** 2 / 400).sum()
+    assert chi2 < 27.9  # the chi-square test at p = 0.001 with 9 degrees of freedom: flat
+    assert truth_rank(draws[:, 1:], draws[:, 0] * 3, g).bincount(minlength=10)[[0, 9]].sum() > 2000  # too narrow
+
+
+def test_spearman_is_the_rank_correlation() -> None:
+    x = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    assert spearman(x, x.exp()) == pytest.approx(1.0)
+    assert spearman(x, -x) == pytest.approx(-1.0)

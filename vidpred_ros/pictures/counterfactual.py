@@ -2,7 +2,8 @@
 
 Ground truth, then the prediction under each action set, then the background
 mask (what the model copies from the previous frame) and the strongest
-transformed-image mask, side by side. Action sets are relative to the last
+transformed-image mask, side by side; a stochastic model's samples of each
+action set side by side (``samples``). Action sets are relative to the last
 commanded pose of the context, because the actions are absolute commanded
 poses (``robot.vectors.counterfactual``): ``zero`` holds it, ``scale:1.5`` moves
 1.5 times as far as recorded.
@@ -33,6 +34,9 @@ class PredictOptions:
     actions: tuple[str, ...] = option(COUNTERFACTUALS, "comma-separated action sets: recorded, zero, scale:F")
     horizon: int = option(10, "predicted steps", low=1)
     episode: int = option(0, "which episode of the shards (or push of the bag)", low=0)
+    samples: int = option(1, "futures per action set side by side (a stochastic model's latent drawn from the "
+                             "prior for each; a deterministic model has one)", low=1, high=16)
+    seed: int = option(0, "the seed of those draws", low=0)
 
     def __post_init__(self) -> None:
         check(self)
@@ -67,8 +71,9 @@ class Picture:
 
 
 def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, actions: np.ndarray,
-                      action_sets: tuple[str, ...], horizon: int) -> Picture:
-    """The picture's rows and their labels, and the prediction, from one episode of (T, S, S, 3) uint8 images."""
+                      action_sets: tuple[str, ...], horizon: int, samples: int = 1, seed: int = 0) -> Picture:
+    """The picture's rows and their labels, and the prediction, from one episode of (T, S, S, 3) uint8 images;
+    ``samples`` futures of each action set (``Prediction.samples`` says how many the model gave)."""
     context_frames = model.config.context_frames
     if len(images) < context_frames + horizon:
         raise InputError(f"the episode has {len(images)} frames, fewer than context {context_frames} + horizon "
@@ -80,10 +85,13 @@ def predict_sequences(model: Predictor, images: np.ndarray, states: np.ndarray, 
     prediction = model.rollout(torch.from_numpy(frames[:context_frames]),
                                torch.from_numpy(states[:context_frames].astype(np.float32)),
                                torch.from_numpy(actions[:context_frames - 1].astype(np.float32)),
-                               torch.from_numpy(candidates.astype(np.float32))).finite()
+                               torch.from_numpy(candidates.astype(np.float32)), samples=samples,
+                               generator=torch.Generator().manual_seed(seed)).finite()
+    drawn = prediction.samples
     rows = [to_uint8(frames[context_frames:])] + [to_uint8(prediction.frames[i].clamp(0, 1).numpy())
-                                                  for i in range(len(action_sets))]
-    labels = ["ground truth", *(column_label(kind) for kind in action_sets)]
+                                                  for i in range(len(action_sets) * drawn)]
+    labels = ["ground truth", *(column_label(kind) + (f", sample {n + 1}" if drawn > 1 else "")
+                                for kind in action_sets for n in range(drawn))]
     if prediction.masks is not None:
         masks = prediction.masks[0].numpy()
         rows.append(to_uint8(masks[:, :1]))

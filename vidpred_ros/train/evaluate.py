@@ -4,6 +4,12 @@ Protocol (docs/metrics.md): the first window of context + horizon frames of
 every test episode, predicted free-running from the recorded actions; metrics
 per frame, averaged over sequences, reported per predicted step; episodes are
 grouped by their ``objects`` (seen / novel) when the data says so.
+
+With ``samples`` S, each window is imagined S times (a stochastic model's latent
+drawn from the prior each time) and best-, mean- and worst-of-S PSNR/SSIM are
+reported per step, with how well the samples' spread matches their error; a
+``reference`` checkpoint (e.g. the deterministic model trained alike) is scored
+on the same windows beside it.
 """
 
 from __future__ import annotations
@@ -23,7 +29,16 @@ from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import Predictor, build_model
 from vidpred_ros.options import check, option
 from vidpred_ros.robot.vectors import counterfactual, counterfactual_origin
-from vidpred_ros.train.metrics import motion_energy, nyquist_share, psnr, ssim
+from vidpred_ros.train.metrics import (
+    QUOTED_STEP,
+    best_mean_worst,
+    motion_energy,
+    nyquist_share,
+    psnr,
+    spearman,
+    ssim,
+    truth_rank,
+)
 
 ONE_WINDOW_PER_EPISODE = 10**9  # a stride longer than any episode
 #: The paper's counterfactual action sets: recorded, none, and more of the same motion.
@@ -57,12 +72,34 @@ class Fidelity:
 
 
 @dataclass(frozen=True)
+class SampleMetrics:
+    """S imagined futures per window against the recorded one (docs/metrics.md)."""
+
+    samples: int
+    psnr: dict[str, tuple[float, ...]]   # "best", "mean", "worst" of S -> per step
+    ssim: dict[str, tuple[float, ...]]
+    #: Per step: RMS distance of the samples from their mean, and of their mean from the truth. Samples
+    #: as spread as the outcome give spread ~ error.
+    spread: tuple[float, ...]
+    error: tuple[float, ...]
+    #: Over the windows, at QUOTED_STEP (or the last step): Spearman's correlation of spread and error
+    #: (above 0: the samples differ where the prediction is uncertain), and the histogram in ten bins of
+    #: the true motion energy's rank among the samples' (flat where they are calibrated) with the share
+    #: of windows whose truth lies beyond every sample (calibrated: 2 / (S + 1)).
+    spread_error_correlation: float
+    rank_histogram: tuple[int, ...]
+    truth_outside: float
+
+
+@dataclass(frozen=True)
 class GroupResult:
     data: str
     sequences: int
     model: StepMetrics
     copy: StepMetrics
     fidelity: Fidelity | None = None
+    samples: SampleMetrics | None = None
+    reference: StepMetrics | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +110,8 @@ class EvalReport:
     horizon: int
     groups: dict[str, GroupResult]    # by object set ("seen", "novel", or "all")
     plot: str | None = None
+    reference: str | None = None      # the checkpoint scored beside it
+    reference_model: str | None = None
 
 
 def object_groups(root: Path) -> list[str]:
@@ -90,12 +129,49 @@ def batches(dataset: ShardDataset, batch_size: int, progress: str | None = None)
 def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
                      device: torch.device, progress: str | None = None) -> StepMetrics:
     psnrs, ssims = [], []
+    generator = torch.Generator().manual_seed(0)  # a stochastic model's one draw per window, the same every run
     for batch in batches(dataset, batch_size, progress):
         frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
-        predicted = model(frames, states, actions).finite().frames[:, context - 1:].float().clamp(0, 1)
+        predicted = model(frames, states, actions, generator=generator).finite().frames[:, context - 1:]
+        predicted = predicted.float().clamp(0, 1)
         psnrs.append(psnr(predicted, frames[:, context:]).cpu())
         ssims.append(ssim(predicted, frames[:, context:]).cpu())
     return StepMetrics(tuple(torch.cat(psnrs).mean(0).tolist()), tuple(torch.cat(ssims).mean(0).tolist()))
+
+
+@torch.no_grad()
+def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, samples: int, device: torch.device,
+                   progress: str | None = None) -> SampleMetrics:
+    """Each window imagined ``samples`` times from its context and recorded actions (one shared context,
+    ``Predictor.rollout``), scored against the recorded future."""
+    generator = torch.Generator().manual_seed(0)
+    psnrs, ssims, spreads, errors, sample_energy, true_energy = [], [], [], [], [], []
+    for index in tqdm(range(len(dataset)), desc=progress, unit="window", leave=False, disable=progress is None):
+        window = dataset.batch(np.array([index]))
+        frames, states, actions = (window[k][0].to(device) for k in ("frames", "states", "actions"))
+        out = model.rollout(frames[:context], states[:context], actions[:context - 1], actions[None, context - 1:],
+                            return_masks=False, return_transforms=False, samples=samples, generator=generator)
+        predicted = out.finite().frames.float().clamp(0, 1)   # (S, T, C, H, W)
+        truth = frames[context:]
+        psnrs.append(psnr(predicted, truth[None]).cpu())
+        ssims.append(ssim(predicted, truth[None].expand_as(predicted)).cpu())
+        mean = predicted.mean(dim=0)
+        spreads.append((predicted - mean).square().mean(dim=(0, 2, 3, 4)).sqrt().cpu())
+        errors.append((mean - truth).square().mean(dim=(1, 2, 3)).sqrt().cpu())
+        last = frames[context - 1:context][None]
+        sample_energy.append(motion_energy(last, predicted)[:, :].cpu())
+        true_energy.append(motion_energy(last, truth[None])[0].cpu())
+    at = min(QUOTED_STEP, predicted.shape[1]) - 1
+    ranks = truth_rank(torch.stack(sample_energy)[:, :, at], torch.stack(true_energy)[:, at], generator)
+    spread, error = torch.stack(spreads), torch.stack(errors)
+    return SampleMetrics(
+        samples if model.config.stochastic else 1,
+        {k: tuple(v.mean(0).tolist()) for k, v in best_mean_worst(torch.stack(psnrs)).items()},
+        {k: tuple(v.mean(0).tolist()) for k, v in best_mean_worst(torch.stack(ssims)).items()},
+        tuple(spread.square().mean(0).sqrt().tolist()), tuple(error.square().mean(0).sqrt().tolist()),
+        spearman(spread[:, at], error[:, at]) if len(spread) > 1 else float("nan"),
+        tuple(torch.histc((ranks.double() + 0.5) / (out.samples + 1), bins=10, min=0, max=1).long().tolist()),
+        float(((ranks == 0) | (ranks == out.samples)).double().mean()))
 
 
 def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
@@ -166,6 +242,10 @@ class EvalOptions:
     device: str = option("cpu", "torch device")
     stride: int = option(0, "frames between the test windows of an episode; 0: one window per episode, its "
                             "first (the paper's protocol)", low=0)
+    samples: int = option(0, "futures imagined per window (a stochastic model's latent drawn from the prior "
+                             "for each): best, mean and worst of them per step; 0: none", low=0, high=10_000)
+    reference: str | None = option(None, "another checkpoint scored on the same windows beside it (e.g. the "
+                                         "deterministic model trained alike)")
 
     def __post_init__(self) -> None:
         check(self)
@@ -181,6 +261,12 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
     baseline = build_model(ModelConfig.for_name("copy", config.preset, image_size=config.image_size,
                                                 state_dim=config.state_dim, action_dim=config.action_dim,
                                                 context_frames=config.context_frames)).to(device)
+    reference = load_model(options.reference, device) if options.reference else None
+    if reference is not None and (reference.config.context_frames, reference.config.image_size) != \
+            (config.context_frames, config.image_size):
+        raise InputError(f"reference {options.reference} takes {reference.config.context_frames} context frames "
+                         f"of {reference.config.image_size} px, {checkpoint} {config.context_frames} of "
+                         f"{config.image_size}: they cannot be scored on the same windows")
     length = config.context_frames + horizon
     groups: dict[str, GroupResult] = {}
     for root in data:
@@ -191,31 +277,55 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
                 continue
             key = group if group not in groups else f"{group}:{root.name}"
             dev = torch.device(device)
-            label = {what: f"{key}: {what}" if progress else None for what in ("model", "copy", "counterfactuals")}
+            label = {what: f"{key}: {what}" if progress else None
+                     for what in ("model", "copy", "counterfactuals", "samples", "reference")}
             try:
                 groups[key] = GroupResult(
                     str(root), len(dataset),
                     per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"]),
                     per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label["copy"]),
                     fidelity(model, dataset, config.context_frames, batch_size, dev, label["counterfactuals"])
-                    if config.kind != "copy" else None)
+                    if config.kind != "copy" else None,
+                    sample_metrics(model, dataset, config.context_frames, options.samples, dev, label["samples"])
+                    if options.samples else None,
+                    per_step_metrics(reference, dataset, config.context_frames, batch_size, dev, label["reference"])
+                    if reference is not None else None)
             except InputError as error:  # a model that answers NaN: name it and the data
                 raise InputError(f"{checkpoint} on {root} ({key} objects): {error}") from None
     if not groups:
         raise InputError(f"no episode of at least {length} frames (context {config.context_frames} + "
                          f"horizon {horizon}) in {[str(d) for d in data]}")
-    return EvalReport(str(checkpoint), config.name, config.preset, horizon, groups)
+    return EvalReport(str(checkpoint), config.name, config.preset, horizon, groups, reference=options.reference,
+                      reference_model=reference.config.name if reference is not None else None)
 
 
 def metrics_table(results: EvalReport) -> str:
-    """PSNR / SSIM per step, model against copy-last-frame, as a plain-text table."""
+    """PSNR / SSIM per step, model against copy-last-frame (and the reference, and best/mean/worst of the
+    samples, where asked for), as a plain-text table."""
     lines = []
     for group, values in results.groups.items():
         lines.append(f"{group} objects ({values.sequences} sequences)")
-        lines.append("step  PSNR model  PSNR copy  SSIM model  SSIM copy")
-        for t, (pm, pc, sm, sc) in enumerate(zip(values.model.psnr, values.copy.psnr,
-                                                 values.model.ssim, values.copy.ssim, strict=True)):
-            lines.append(f"{t + 1:>4}  {pm:10.2f}  {pc:9.2f}  {sm:10.3f}  {sc:9.3f}")
+        columns = {"PSNR model": values.model.psnr, "PSNR copy": values.copy.psnr}
+        if values.reference is not None:
+            columns["PSNR reference"] = values.reference.psnr
+        if values.samples is not None:
+            columns.update({f"PSNR {k}-of-{values.samples.samples}": v for k, v in values.samples.psnr.items()})
+        columns.update({"SSIM model": values.model.ssim, "SSIM copy": values.copy.ssim})
+        if values.reference is not None:
+            columns["SSIM reference"] = values.reference.ssim
+        if values.samples is not None:
+            columns.update({f"SSIM {k}-of-{values.samples.samples}": v for k, v in values.samples.ssim.items()})
+        lines.append("step  " + "  ".join(columns))
+        for t in range(len(values.model.psnr)):
+            cells = [f"{v[t]:{len(name)}.{2 if name.startswith('PSNR') else 3}f}" for name, v in columns.items()]
+            lines.append(f"{t + 1:>4}  " + "  ".join(cells))
+        if values.samples is not None:
+            s = values.samples
+            at = min(QUOTED_STEP, len(s.spread))
+            lines.append(f"samples: spread/error at step {at} {s.spread[at - 1]:.4f}/{s.error[at - 1]:.4f}, "
+                         f"their correlation over windows {s.spread_error_correlation:.2f}, truth beyond every "
+                         f"sample {s.truth_outside:.2f} (calibrated {2 / (s.samples + 1):.2f}), rank histogram "
+                         f"{list(s.rank_histogram)}")
     return "\n".join(lines)
 
 
@@ -235,6 +345,15 @@ def plot_metrics(results: EvalReport, path: Path) -> None:
                               label=f"{results.model} ({group})")
             axis.plot(steps, getattr(values.copy, metric), ls="--", color=line.get_color(),
                       label=f"copy last frame ({group})")
+            if values.reference is not None:
+                axis.plot(steps, getattr(values.reference, metric), ls="-.", marker="s", ms=3,
+                          label=f"{results.reference_model} ({group})")
+            if values.samples is not None:
+                sampled = getattr(values.samples, metric)
+                axis.fill_between(steps, sampled["worst"], sampled["best"], color=line.get_color(), alpha=0.15,
+                                  label=f"worst to best of {values.samples.samples} ({group})")
+                axis.plot(steps, sampled["mean"], ls=":", color=line.get_color(),
+                          label=f"mean of {values.samples.samples} ({group})")
     for axis, label in zip(axes, ("PSNR (dB)", "SSIM"), strict=True):
         axis.set_xlabel("time step")
         axis.set_ylabel(label)

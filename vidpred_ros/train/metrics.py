@@ -73,3 +73,34 @@ def nyquist_share(images: torch.Tensor) -> torch.Tensor:
     nyquist = spectrum[..., height // 2, :].sum(-1) + spectrum[..., :, width // 2].sum(-1) \
         - spectrum[..., height // 2, width // 2]
     return nyquist / total.clamp_min(1e-20)
+
+
+def best_mean_worst(values: torch.Tensor) -> dict[str, torch.Tensor]:
+    """(N, S, T) a metric of S samples per sequence and step -> {"best", "mean", "worst"}: (N, T).
+
+    Best and worst are, per sequence, the samples with the highest and lowest mean over the steps, each
+    reported at every step (the protocol of Lee et al. 2018, SAVP, and Babaeizadeh et al. 2018); mean
+    averages the samples at each step.
+    """
+    overall = values.mean(dim=2)
+
+    def pick(index: torch.Tensor) -> torch.Tensor:
+        return values.gather(1, index[:, None, None].expand(-1, 1, values.shape[2]))[:, 0]
+
+    return {"best": pick(overall.argmax(dim=1)), "mean": values.mean(dim=1), "worst": pick(overall.argmin(dim=1))}
+
+
+def truth_rank(samples: torch.Tensor, truth: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """(N, S) a statistic of S samples, (N,) the truth's -> (N,) the truth's rank among the samples, 0..S,
+    ties split at random. Samples drawn from the true distribution give every rank with probability
+    1 / (S + 1) (a rank histogram, as ensemble forecasts are checked)."""
+    below = (samples < truth[:, None]).sum(dim=1)
+    ties = (samples == truth[:, None]).sum(dim=1)
+    return below + (torch.rand(below.shape, generator=generator) * (ties + 1)).floor().long().clamp(max=ties)
+
+
+def spearman(x: torch.Tensor, y: torch.Tensor) -> float:
+    """Spearman's rank correlation of two (N,) samples (no ties expected: continuous values)."""
+    ranks = [v.argsort().argsort().double() for v in (x, y)]
+    centred = [r - r.mean() for r in ranks]
+    return float((centred[0] * centred[1]).sum() / (centred[0].norm() * centred[1].norm()).clamp_min(1e-12))
