@@ -1,5 +1,6 @@
 """The trainer: losses, deterministic resume, divergence, checkpoints, DDP, evaluation and pictures."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -296,6 +297,26 @@ def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout
     with pytest.raises(InputError, match=r"init=.*dna.safetensors: a dna/small model at 64 px, this run trains "
                                          r"cdna/small at 64 px"):
         initialise_from(model, dna)
+
+
+def test_a_stochastic_model_from_a_deterministic_checkpoint_starts_as_that_model() -> None:
+    from vidpred_ros import assets
+    from vidpred_ros.model.network import build_model
+    from vidpred_ros.train.loop import initialise_from
+
+    shipped = load_model(assets.DEFAULT_MODEL)
+    stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1, latent_tower=(8, 16, 16)))
+    init = initialise_from(stochastic, assets.DEFAULT_MODEL)
+    assert init.partly == ("enc3.weight",) and all(name.startswith("posterior.") for name in init.fresh)
+    assert init.copied == len(shipped.state_dict()) - 1 and not init.layout_changed
+    g = torch.Generator().manual_seed(0)
+    frames, states, actions = torch.rand(2, 10, 3, 64, 64, generator=g), torch.randn(2, 10, 5), torch.randn(2, 9, 5)
+    stochastic.eval()
+    with torch.no_grad():
+        expected = shipped(frames, states, actions).frames
+        for seed in (1, 2):  # whatever the latent, the same prediction: it starts unused
+            drawn = stochastic(frames, states, actions, generator=torch.Generator().manual_seed(seed)).frames
+            torch.testing.assert_close(drawn, expected, rtol=1e-4, atol=1e-5)
 
 
 def test_fine_tuning_on_the_models_own_layout_keeps_its_normalisation_and_validates_first(tmp_path: Path) -> None:

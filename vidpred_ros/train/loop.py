@@ -148,16 +148,27 @@ VECTOR_LAYERS = ("enc3.weight", "state_pred.weight", "state_pred.bias")
 def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     """Copy a trained model's weights into ``model`` (fine-tuning). Where the vector layouts differ (other
     state or action names or sizes), the layers that read the vectors start fresh, but for the image
-    channels of the one that joins them to the features; every other tensor must match, else InputError."""
+    channels of the one that joins them to the features; every other tensor must match, else InputError.
+
+    A stochastic model from a deterministic checkpoint starts as that model: the latent's inputs to the
+    joining layer at zero (the latent changes nothing yet) and its inference network fresh. That is what
+    SV2P's first phase trains, so such a run can skip it (``latent_prior_steps=0``)."""
     source = load_model(checkpoint)
     ours, theirs = model.config, source.config
     layout_changed = _layout(ours) != _layout(theirs)
     weights, copied, partly, fresh = source.state_dict(), 0, [], []
     mismatched = []
+    adds_latent = ours.stochastic and not theirs.stochastic
     with torch.no_grad():
         for name, tensor in model.state_dict().items():
             given = weights.get(name)
-            if name in VECTOR_LAYERS and layout_changed:
+            if adds_latent and name.startswith("posterior."):
+                fresh.append(name)
+            elif adds_latent and name == "enc3.weight" and not layout_changed and given is not None and \
+                    given.shape[1] + ours.latent_channels == tensor.shape[1]:
+                tensor.zero_()[:, :given.shape[1]] = given  # the latent's channels come last
+                partly.append(name)
+            elif name in VECTOR_LAYERS and layout_changed:
                 if name == "enc3.weight" and given is not None and given.shape[0] == tensor.shape[0]:
                     tensor[:, :tensor.shape[0]] = given[:, :tensor.shape[0]]  # the image features' channels
                     partly.append(name)
