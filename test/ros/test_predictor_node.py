@@ -9,6 +9,7 @@ stops cleanly on SIGINT. Launch test: the node started by `ros2 launch` answers
 `ros2 service call` (the CLI is not on pip, so that one skips without it).
 """
 
+import contextlib
 import json
 import os
 import signal
@@ -49,22 +50,31 @@ def checkpoint(tmp_path_factory) -> Path:
     return path
 
 
-@pytest.fixture
-def ros_graph(checkpoint, request):
+@contextlib.contextmanager
+def served(checkpoint: Path, parameters=()):
+    """The predictor node serving ``checkpoint`` and a peer node, both spinning, in a context of their own."""
     os.environ["ROS_DOMAIN_ID"] = str(40 + os.getpid() % 100)
     context = rclpy.Context()
     rclpy.init(context=context)
     from vidpred_ros.ros.predictor_node import PredictorNode
-    overrides = [Parameter("model", value=str(checkpoint)), *getattr(request, "param", [])]
-    node = PredictorNode(context=context, parameter_overrides=overrides)
+    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
+                                                               *parameters])
     peer = rclpy.create_node("test_peer", context=context)
     spinners = [Spinner(n) for n in (node, node.service_node, peer)]
-    yield node, peer
-    for spinner in spinners:
-        spinner.stop()
-    node.destroy_node()
-    peer.destroy_node()
-    rclpy.shutdown(context=context)
+    try:
+        yield node, peer
+    finally:
+        for spinner in spinners:
+            spinner.stop()
+        node.destroy_node()
+        peer.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def ros_graph(checkpoint, request):
+    with served(checkpoint, getattr(request, "param", [])) as graph:
+        yield graph
 
 
 def image_msg(t_ns: int, value: int) -> Image:
@@ -282,6 +292,37 @@ def test_a_bad_request_gets_its_own_error_whatever_the_sensors_do(ros_graph) -> 
     good.actions, good.num_candidates, good.horizon = [0.0] * 5, 1, 1
     answer = call(peer, good)
     assert not answer.success and "no context yet" in answer.message and "images/s received" in answer.message
+
+
+def test_a_stochastic_model_answers_samples_and_their_costs(tmp_path: Path) -> None:
+    """Samples through the service: N x S rows, each sample's cost, and the candidate's over them."""
+    stochastic = tmp_path / "sv2p.safetensors"
+    save_checkpoint(stochastic, build_model(ModelConfig.for_name("cdna-sv2p", "small")))
+    with served(stochastic) as (node, peer):
+        request = srv.PredictActions.Request()
+        request.actions, request.num_candidates, request.horizon = [0.5, 0.0, 0.2, 0.0, 0.0] * 2 * 3, 2, 3
+        now = node.get_clock().now().nanoseconds
+        for k in range(node.core.config.context_frames):  # 100 ms apart, the newest now
+            image = Image(height=64, width=64, encoding="rgb8", step=64 * 3, data=bytes(range(192)) * 64)
+            stamp = now - (node.core.config.context_frames - 1 - k) * 10**8
+            image.header.stamp.sec, image.header.stamp.nanosec = stamp // 10**9, stamp % 10**9
+            pose = PoseStamped()
+            pose.header.stamp = image.header.stamp
+            pose.pose.position.x, pose.pose.orientation.x, pose.pose.orientation.w = 0.5, 1.0, 0.0
+            request.context_images.append(image)
+            request.context_poses.append(pose)
+        request.designated_pixels, request.goal_pixels = [32.0, 32.0], [10.0, 10.0]
+        request.num_samples, request.worst_fraction, request.return_frames = 4, 0.5, True
+        answer = call(peer, request)
+        assert answer.success, answer.message
+        assert answer.num_samples == 4 and len(answer.frames) == 2 * 4 * 3 * 64 * 64 * 3
+        assert len(answer.states) == 2 * 4 * 3 * 5 and len(answer.sample_costs) == 8 and len(answer.costs) == 2
+        per_sample = np.asarray(answer.sample_costs).reshape(2, 4)
+        np.testing.assert_allclose(answer.costs, np.sort(per_sample, axis=1)[:, 2:].mean(axis=1), rtol=1e-5)
+        frames = np.frombuffer(bytes(answer.frames), np.uint8).reshape(2, 4, 3, 64, 64, 3)
+        assert (frames[0, 0] != frames[0, 1]).any()
+        request.num_samples = 0  # the default: one future
+        assert call(peer, request).num_samples == 1
 
 
 def test_diagnostics_and_a_camera_subscription_that_follows_its_publisher(ros_graph) -> None:

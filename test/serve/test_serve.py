@@ -215,7 +215,7 @@ def test_bf16_only_where_the_cpu_has_it(monkeypatch) -> None:
 
 
 def test_int8_only_where_the_cpu_has_it_and_the_checkpoint_is_calibrated(monkeypatch) -> None:
-    from vidpred_ros.model.int8 import Int8Conv2d, calibrate
+    from vidpred_ros.model.int8 import ACTIVATION_LEVELS, Int8Conv2d, activation_levels, calibrate
 
     torch.manual_seed(0)
     model = build_model(ModelConfig.for_name("cdna", "small", image_size=16, context_frames=2))
@@ -231,7 +231,9 @@ def test_int8_only_where_the_cpu_has_it_and_the_checkpoint_is_calibrated(monkeyp
     int8 = PredictorCore(model, ServeOptions(precision="int8"), warn=warnings.append)
     assert int8.precision == "int8" and isinstance(int8.model.lstm1.gates, Int8Conv2d) and len(warnings) == 1
     assert not isinstance(model.lstm1.gates, Int8Conv2d)  # the caller's model is left as it was
-    assert np.abs(int8.predict(context(), request).frames.astype(int) - exact.astype(int)).max() <= 3  # of 255
+    # Within 3 of 255 levels; twice that with the 7-bit activations of a CPU without VNNI.
+    tolerance = 3 * ACTIVATION_LEVELS // activation_levels()
+    assert np.abs(int8.predict(context(), request).frames.astype(int) - exact.astype(int)).max() <= tolerance
 
     monkeypatch.setattr("vidpred_ros.model.device.native_int8", lambda device: False)  # no VNNI or AMX
     fallback = PredictorCore(model, ServeOptions(precision="int8"), warn=warnings.append)
@@ -318,3 +320,45 @@ def test_camera_goals_become_model_goals() -> None:
         camera_goal(np.zeros(3), np.zeros(2), None, np.zeros(0), (160, 128), 64)
     with pytest.raises(InputError, match="step_weights were given without a goal"):
         camera_goal(np.zeros(0), np.zeros(0), None, np.ones(2), (160, 128), 64)
+
+
+def test_a_stochastic_model_answers_samples_of_every_candidate_and_their_costs() -> None:
+    from vidpred_ros.serve.costs import Goal, over_samples, pixel_maps_at, score
+
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna-sv2p", "small", image_size=16, context_frames=2)).eval()
+    core = PredictorCore(model, ServeOptions(chunk_size=8))  # 2 candidates of 4 samples a chunk
+    actions = np.random.default_rng(1).normal(size=(5, 3, 5)).astype(np.float32)
+    goal = Goal(designated_pixels=np.array([[3.0, 4.0]]), goal_pixels=np.array([[12.0, 12.0]]))
+    request = PredictRequest(actions.reshape(-1), 5, 3, return_frames=True, goal=goal, num_samples=4,
+                             worst_fraction=0.25, return_step_costs=True, seed=7)
+    result = core.predict(context(), request)
+    assert result.samples == 4 and result.frames.shape == (20, 3, 16, 16, 3) and result.states.shape == (20, 3, 5)
+    assert result.sample_costs.shape == (5, 4) and result.costs.shape == (5,) and result.step_costs.shape == (5, 3)
+    np.testing.assert_allclose(result.costs, result.sample_costs.max(axis=1), rtol=1e-6)  # the worst of 4
+    frames = result.frames.reshape(5, 4, 3, 16, 16, 3)
+    assert (frames[:, 0] != frames[:, 1]).any()  # the samples of a candidate differ
+    # The same draws as one rollout of the model itself, scored the same way.
+    reference = model.rollout(torch.from_numpy(context().frames).permute(0, 3, 1, 2).float() / 255,
+                              torch.from_numpy(context().states), torch.from_numpy(context().actions),
+                              torch.from_numpy(actions), samples=4, generator=torch.Generator().manual_seed(7),
+                              pixel_maps=pixel_maps_at(goal.designated_pixels, 16), chunk_size=2)
+    np.testing.assert_allclose(result.sample_costs.reshape(-1), score(reference, goal).costs.numpy(), rtol=1e-4)
+    again = core.predict(context(), request)
+    np.testing.assert_array_equal(again.sample_costs, result.sample_costs)  # same seed, same answer
+    mean = core.predict(context(), PredictRequest(actions.reshape(-1), 5, 3, return_frames=False, goal=goal,
+                                                  num_samples=4, seed=7))
+    np.testing.assert_allclose(mean.costs, result.sample_costs.mean(axis=1), rtol=1e-5)
+    np.testing.assert_allclose(over_samples(torch.tensor([[1.0, 4.0, 2.0, 3.0]]), 0.5).numpy(), [3.5])
+    for bad, message in ((dict(num_samples=0), "num_samples"), (dict(worst_fraction=0.0), "worst_fraction"),
+                         (dict(num_samples=2000), "num_samples")):
+        with pytest.raises(InputError, match=message):
+            core.predict(context(), PredictRequest(actions.reshape(-1), 5, 3, **bad))
+    with pytest.raises(InputError, match="num_candidates x num_samples x horizon = 5 x 1000 x 5 = 25000 exceeds"):
+        core.predict(context(), PredictRequest(np.zeros(5 * 5 * 5, np.float32), 5, 5, num_samples=1000))
+
+
+def test_a_deterministic_model_answers_its_one_future_whatever_the_samples(core: PredictorCore) -> None:
+    actions = np.random.default_rng(1).normal(size=(3, 4, 5)).astype(np.float32)
+    result = core.predict(context(), PredictRequest(actions.reshape(-1), 3, 4, num_samples=16))
+    assert result.samples == 1 and result.frames.shape[0] == 3

@@ -129,6 +129,7 @@ class PlannerNode(Node):
         request = PredictActions.Request()
         request.num_candidates, request.horizon = int(candidates), int(self.mpc.horizon)
         request.designated_pixels, request.goal_pixels = goal.designated_pixels, goal.goal_pixels
+        request.num_samples, request.worst_fraction = self.planner.model_samples, self.planner.worst_fraction
         return request
 
     def estimate(self, goal: PixelGoal, candidates: int, stop: threading.Event) -> tuple[float, float]:

@@ -213,7 +213,9 @@ class PredictorNode(Node):
             predict = PredictRequest(
                 np.frombuffer(request.actions, dtype=np.float32), int(request.num_candidates), int(request.horizon),
                 return_frames=request.return_frames or request.publish, return_masks=request.return_masks,
-                return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8)
+                return_step_costs=request.return_step_costs, masks_uint8=request.masks_uint8,
+                num_samples=max(1, int(request.num_samples)), worst_fraction=float(request.worst_fraction) or 1.0,
+                seed=int(request.seed))
             pixels = len(goal.designated_pixels) if goal is not None else 0
             response.estimated_seconds = self.core.estimate(predict, pixels)
             if not request.estimate_only:
@@ -242,6 +244,7 @@ class PredictorNode(Node):
         result = self.core.predict(context, predict)
         response.image_size, response.state_dim = config.image_size, config.state_dim
         response.num_masks = int(getattr(self.core.model, "num_masks", 0))
+        response.num_samples = result.samples
         if request.return_frames:
             response.frames = result.frames.tobytes()
         if result.masks is not None and request.masks_uint8:
@@ -252,6 +255,7 @@ class PredictorNode(Node):
         if result.costs is not None:
             response.costs = array.array("f", result.costs.tobytes())
             response.best_candidate = int(np.argmin(result.costs))
+            response.sample_costs = array.array("f", result.sample_costs.tobytes())
         if result.step_costs is not None:
             response.step_costs = array.array("f", result.step_costs.tobytes())
         if result.pixel_positions is not None:

@@ -2,7 +2,10 @@
 
 The context is encoded once; candidates are then imagined a chunk at a time and,
 when the request carries a goal, scored as they come (``vidpred_ros.serve.costs``),
-so a planner's request for hundreds of candidates keeps costs, not frames.
+so a planner's request for hundreds of candidates keeps costs, not frames. A
+stochastic model imagines ``num_samples`` futures of every candidate; a
+candidate's cost is then the mean over its samples, or the mean of its worst
+ones (``worst_fraction``: a risk-averse planner's choice).
 Everything a ROS service answers comes from here, so it is tested without ROS.
 """
 
@@ -33,7 +36,7 @@ from vidpred_ros.serve.budget import (
     RolloutCost,
 )
 from vidpred_ros.serve.context import Context
-from vidpred_ros.serve.costs import Goal, pixel_maps_at, score
+from vidpred_ros.serve.costs import Goal, over_samples, pixel_maps_at, score
 from vidpred_ros.serve.fields import check_range, flag, integer, numbers
 from vidpred_ros.topics import Topics
 
@@ -48,17 +51,24 @@ class PredictRequest:
     goal: Goal | None = None          # score the candidates against it
     return_step_costs: bool = False
     masks_uint8: bool = False         # masks as 0-255 (a quarter of the bytes of float32)
+    num_samples: int = 1              # futures per candidate (a stochastic model's; a deterministic one has 1)
+    worst_fraction: float = 1.0       # a candidate's cost: the mean of this fraction of its worst samples
+    seed: int = 0                     # of the samples' latents: the same request, the same answer
 
 
 @dataclass
 class PredictResult:
-    frames: np.ndarray | None         # (N, T, S, S, 3) uint8
-    masks: np.ndarray | None          # (N, T, M, S, S) float32, or uint8 0-255 when asked
-    states: np.ndarray                # (N, T, D) float32
+    """Rows are candidate-major: with S samples (``samples``), rows n*S .. n*S+S-1 are candidate n's."""
+
+    frames: np.ndarray | None         # (N*S, T, S, S, 3) uint8
+    masks: np.ndarray | None          # (N*S, T, M, S, S) float32, or uint8 0-255 when asked
+    states: np.ndarray                # (N*S, T, D) float32
     model_seconds: float
-    costs: np.ndarray | None = None            # (N,) float32, when a goal was given
-    step_costs: np.ndarray | None = None       # (N, T) float32, on request
-    pixel_positions: np.ndarray | None = None  # (N, T, D, 2) expected (u, v) of the designated pixels
+    costs: np.ndarray | None = None            # (N,) float32 over the samples, when a goal was given
+    step_costs: np.ndarray | None = None       # (N, T) float32, the samples' mean, on request
+    pixel_positions: np.ndarray | None = None  # (N*S, T, D, 2) expected (u, v) of the designated pixels
+    sample_costs: np.ndarray | None = None     # (N, S) float32: each sample's cost, with a goal
+    samples: int = 1
 
 
 @dataclass(frozen=True)
@@ -91,7 +101,9 @@ class ServeOptions(RuntimeOptions):
     model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
     robot: str = option("sim", "robot mapping (camera, state and action streams): a shipped name or a YAML file; "
                                "the model must have been trained on the same vector layout")
-    max_candidate_steps: int = option(20_000, "largest num_candidates x horizon a request may ask for", low=1)
+    max_candidate_steps: int = option(20_000, "largest num_candidates x num_samples x horizon a request may ask "
+                                              "for", low=1)
+    max_samples: int = option(1000, "most samples per candidate a request may ask for", low=1)
     context_max_age: float = option(1.0, "seconds an image may be old to form a context", above=0.0)
     camera_reliability: str = option("auto", "camera subscription: auto follows the publishers (reliable when "
                                              "they all offer it, else best effort; rechecked every second), or "
@@ -257,7 +269,12 @@ class PredictorCore:
         """Seconds the request would take on this machine now; InputError for a bad shape. ``pixels``: the
         designated pixels of a goal not yet placed in the model's image (else the request's goal's)."""
         n, t, pixels = self._shape(request, pixels)
-        return self.cost.estimate(n, t, pixels, self.chunk_size(pixels))
+        return self.cost.estimate(n * self.samples(request), t, pixels, self.chunk_size(pixels))
+
+    def samples(self, request: PredictRequest) -> int:
+        """The futures imagined per candidate: as asked of a stochastic model, one of a deterministic one."""
+        asked = integer("num_samples", request.num_samples, 1, self.options.max_samples)
+        return asked if self.config.stochastic else 1
 
     def _shape(self, request: PredictRequest, pixels: int | None = None) -> tuple[int, int, int]:
         limit = self.options.max_candidate_steps
@@ -271,12 +288,14 @@ class PredictorCore:
     def response_bytes(self, request: PredictRequest, n: int, t: int) -> int:
         c = self.config
         masks = getattr(self.model, "num_masks", 0)
+        candidates, n = n, n * self.samples(request)  # rows
         size = n * t * c.state_dim * 4
         size += n * t * c.image_size ** 2 * 3 if request.return_frames else 0
         size += n * t * masks * c.image_size ** 2 * (1 if request.masks_uint8 else 4) if request.return_masks else 0
         if request.goal is not None:
             designated = 0 if request.goal.designated_pixels is None else len(request.goal.designated_pixels)
-            size += n * 4 + (n * t * 4 if request.return_step_costs else 0) + n * t * designated * 8
+            size += candidates * 4 + n * 4 + (candidates * t * 4 if request.return_step_costs else 0) \
+                + n * t * designated * 8
         return size
 
     def validate(self, request: PredictRequest, budget: bool = True, pixels: int | None = None) -> np.ndarray:
@@ -289,9 +308,14 @@ class PredictorCore:
         n, t, pixels = self._shape(request, pixels)
         for name in ("return_frames", "return_masks", "return_step_costs", "masks_uint8"):
             flag(name, getattr(request, name))
-        if n * t > limit:
-            raise InputError(f"num_candidates x horizon = {n} x {t} = {n * t} exceeds the limit "
-                             f"max_candidate_steps={limit}")
+        samples = self.samples(request)
+        fraction = request.worst_fraction
+        if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
+            raise InputError(f"worst_fraction must be in (0, 1] (1: the mean over the samples), got {fraction!r}")
+        integer("seed", request.seed, 0, 2**63 - 1)
+        if n * samples * t > limit:
+            raise InputError(f"num_candidates x num_samples x horizon = {n} x {samples} x {t} = {n * samples * t} "
+                             f"exceeds the limit max_candidate_steps={limit}")
         goal = request.goal
         if goal is not None:
             if not isinstance(goal, Goal):
@@ -302,13 +326,13 @@ class PredictorCore:
             raise InputError(f"the answer would be {size / 2**20:.1f} MiB (frames, masks, states), over "
                              f"max_response_bytes={options.max_response_bytes / 2**20:.1f} MiB; ask for fewer "
                              f"candidates or steps, no frames, or masks_uint8")
-        estimate = self.cost.estimate(n, t, pixels, self.chunk_size(pixels))
+        estimate = self.cost.estimate(n * samples, t, pixels, self.chunk_size(pixels))
         if budget and estimate > options.max_request_seconds:
             self.refused_for_time = time.monotonic()
-            self.last_shape = (min(n, self.chunk_size(pixels)), pixels)  # what an idle probe re-measures
+            self.last_shape = (min(n * samples, self.chunk_size(pixels)), pixels)  # what an idle probe re-measures
             cost = self.cost
             per_step = cost.load * (cost.per_candidate_step + pixels * cost.per_pixel_step)
-            raise OverBudget(f"the request would take ~{estimate:.1f} s on this machine now ({n} x {t} "
+            raise OverBudget(f"the request would take ~{estimate:.1f} s on this machine now ({n * samples} x {t} "
                              f"candidate-steps at {per_step * 1e3:.2f} ms"
                              + (f" with {pixels} designated pixels" if pixels else "")
                              + f", measured {max(0.0, time.monotonic() - cost.updated):.0f} s ago), over "
@@ -373,9 +397,12 @@ class PredictorCore:
         maps = pixel_maps_at(goal.designated_pixels, c.image_size).to(device) if goal and goal.uses_pixels else None
         parts: dict[str, list[np.ndarray]] = {name: [] for name in PARTS}
         pixels = 0 if maps is None else len(maps)
-        chunk_size, horizon = self.chunk_size(pixels), actions.shape[1]
+        samples = self.samples(request)
+        generator = torch.Generator().manual_seed(request.seed)
+        rows, horizon = self.chunk_size(pixels), actions.shape[1]   # a chunk's rows: candidates x samples
+        chunk_size = max(1, rows // samples)
         if observe:
-            self.last_shape = (min(chunk_size, len(actions)), pixels)
+            self.last_shape = (min(chunk_size, len(actions)) * samples, pixels)
         done = 0
         for chunk in torch.from_numpy(actions).to(device).split(chunk_size):
             count, chunk_start = len(chunk), time.perf_counter()
@@ -391,24 +418,27 @@ class PredictorCore:
 
             try:
                 prediction = model.imagine(encoded, chunk, return_masks=request.return_masks,
-                                           return_transforms=False, pixel_maps=maps, after_step=after_step)
+                                           return_transforms=False, pixel_maps=maps, after_step=after_step,
+                                           samples=samples, generator=generator)
             except _PastDeadline as cut:
                 if observe:
-                    self.cost.observe(time.perf_counter() - chunk_start, len(chunk), cut.steps, pixels, weight)
+                    self.cost.observe(time.perf_counter() - chunk_start, len(chunk) * samples, cut.steps, pixels,
+                                      weight)
                 raise OverBudget(f"stopped after {time.perf_counter() - start:.1f} s, at step {cut.steps} of "
                                  f"{horizon} of candidates {done}-{done + count - 1} ({done} of {len(actions)} "
                                  f"imagined): over max_request_seconds={self.options.max_request_seconds:g} (this "
                                  f"machine is slower now than measured); ask for fewer candidates or steps") from None
             if len(chunk) != count:
-                prediction = Prediction(*(None if v is None else v[:count] for v in
-                                          (getattr(prediction, f) for f in Prediction.FIELDS)))
+                prediction = Prediction(*(None if v is None else v[:count * samples] for v in
+                                          (getattr(prediction, f) for f in Prediction.FIELDS)),
+                                        samples=prediction.samples)
             self._collect(prediction, request, parts, done)
             done += count
             self.last_work = time.monotonic()
             if observe:
-                self.cost.observe(time.perf_counter() - chunk_start, len(chunk), horizon, pixels, weight)
+                self.cost.observe(time.perf_counter() - chunk_start, len(chunk) * samples, horizon, pixels, weight)
         joined = {name: np.concatenate(values) if values else None for name, values in parts.items()}
-        return PredictResult(model_seconds=time.perf_counter() - start, **joined)
+        return PredictResult(model_seconds=time.perf_counter() - start, samples=samples, **joined)
 
     def _collect(self, prediction: Prediction, request: PredictRequest, parts: dict[str, list[np.ndarray]],
                  done: int) -> None:
@@ -424,9 +454,12 @@ class PredictorCore:
         if request.goal is not None:
             scored = score(prediction, request.goal)
             finite("costs", scored.costs, done)
-            parts["costs"].append(scored.costs.float().cpu().numpy())
+            per_sample = scored.costs.float().view(-1, prediction.samples)
+            parts["sample_costs"].append(per_sample.cpu().numpy())
+            parts["costs"].append(over_samples(per_sample, request.worst_fraction).cpu().numpy())
             if request.return_step_costs:
-                parts["step_costs"].append(scored.step_costs.float().cpu().numpy())
+                steps = scored.step_costs.float()
+                parts["step_costs"].append(steps.view(-1, prediction.samples, steps.shape[-1]).mean(1).cpu().numpy())
             if scored.pixel_positions is not None:
                 parts["pixel_positions"].append(scored.pixel_positions.float().cpu().numpy())
 
@@ -462,4 +495,4 @@ def finite(name: str, values: torch.Tensor | None, offset: int) -> None:
                         f"so it is not sent")
 
 
-PARTS = ("frames", "masks", "states", "costs", "step_costs", "pixel_positions")
+PARTS = ("frames", "masks", "states", "costs", "step_costs", "pixel_positions", "sample_costs")

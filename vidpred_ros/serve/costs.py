@@ -7,7 +7,9 @@ no mass); a step's cost is the expected Euclidean distance of each renormalised
 map to its goal pixel, summed over the designated pixels. Goal-image cost: the
 mean squared error of a predicted frame to a goal image. Steps are weighted:
 by default every step 1 and the last ``FINAL_WEIGHT`` for designated pixels, the
-last step alone for a goal image.
+last step alone for a goal image. A stochastic model's samples of a candidate
+are scored one by one and joined by ``over_samples``: their mean, or the mean of
+the worst of them (the conditional value at risk of the cost).
 
 Pixels are (u, v) = (column, row) in the model's S x S image, pixel centres at
 integers; ``vidpred_ros.robot.preprocess`` maps camera pixels to these.
@@ -168,3 +170,12 @@ def score(prediction: Prediction, goal: Goal) -> Score:
         step_costs = ((prediction.frames.float().clamp(0, 1) - target) ** 2).mean(dim=(2, 3, 4))
         positions = None
     return Score(step_costs @ weights, step_costs, positions)
+
+
+def over_samples(costs: torch.Tensor, worst_fraction: float = 1.0) -> torch.Tensor:
+    """(N, S) each sample's cost -> (N,): the mean of each candidate's ceil(worst_fraction * S) costliest
+    samples; 1 is the mean over all of them, 0.25 the mean of the worst quarter (CVaR at 75 %)."""
+    if not 0 < worst_fraction <= 1:
+        raise InputError(f"worst_fraction must be in (0, 1], got {worst_fraction!r}")
+    keep = max(1, int(np.ceil(worst_fraction * costs.shape[1] - 1e-9)))
+    return costs.topk(keep, dim=1).values.mean(dim=1)
