@@ -51,7 +51,7 @@ from vidpred_ros.serve.core import (
 )
 from vidpred_ros.serve.costs import Goal
 from vidpred_ros.serve.goals import camera_goal
-from vidpred_ros.sim.scene import OBJECT_SETS, Frame
+from vidpred_ros.sim.scene import OBJECT_SETS, PHYSICS, Frame
 from vidpred_ros.sim.task import (
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
@@ -73,6 +73,9 @@ class PlanDemoOptions:
     steps: int = option(30, "10 Hz control steps per trial", low=1)
     seed: int = option(0, "first scene seed; seeds without a clean set-up are skipped", low=0)
     objects: str = option("novel", "object set", choices=tuple(OBJECT_SETS))
+    physics: str = option("scene", "scene, or random: every object's mass, friction and centre of mass drawn "
+                                   "anew (hidden from the camera, as in `vidpred simulate --physics random`)",
+                          choices=PHYSICS)
     success_distance: float = option(0.04, "a trial succeeds if the object ends this close to its goal (m)",
                                      above=0.0)
     policies: tuple[str, ...] = option(POLICIES, "comma-separated policies", choices=POLICIES)
@@ -134,11 +137,15 @@ def new_buffer(core: PredictorCore, period_ns: int) -> ContextBuffer:
                          Window(period_ns // 4, core.options.bridge_ns))
 
 
-def scorer(core: PredictorCore, context: Context, goal: Goal) -> ScoreFunction:
-    """Costs of candidate action sequences from one context, scored by the core like the node's service."""
+def scorer(core: PredictorCore, context: Context, goal: Goal, planner: PlannerOptions = PlannerOptions()
+           ) -> ScoreFunction:
+    """Costs of candidate action sequences from one context, scored by the core like the node's service (over
+    ``planner.model_samples`` futures of each, the same draws for every iteration of a plan)."""
     def score(actions: np.ndarray) -> np.ndarray:
         return core.predict(context, PredictRequest(actions.reshape(-1), len(actions), actions.shape[1],
-                                                    return_frames=False, goal=goal)).costs
+                                                    return_frames=False, goal=goal,
+                                                    num_samples=planner.model_samples,
+                                                    worst_fraction=planner.worst_fraction)).costs
     return score
 
 
@@ -179,7 +186,7 @@ class ClosedLoop:
                 if policy in PLANNERS:
                     start = time.perf_counter()
                     score = scorer(self.core, buffer.context(stamp, max_age_ns=10**9),
-                                   task_goal(task, config.image_size))
+                                   task_goal(task, config.image_size), planner)
                     found = mpc.plan(commanded, score)
                     plan = found.actions
                     plan_seconds.append(time.perf_counter() - start)
@@ -211,7 +218,7 @@ def run_plan_demo(out: Path, checkpoint: Path | None = None, options: PlanDemoOp
     core = PredictorCore(load_model(checkpoint), ServeOptions(**fields, max_candidate_steps=10**7,
                                                               max_request_seconds=1e9))
     loop = ClosedLoop(core, options)
-    task_options = PushTaskOptions(objects=options.objects)
+    task_options = PushTaskOptions(objects=options.objects, physics=options.physics)
     trials: list[Trial] = []
     seed = options.seed
     for trial in range(options.trials):

@@ -79,6 +79,11 @@ class PlannerOptions:
                                      "(at least a tenth of the step range), not the initial spread")
     temperature: float = option(0.1, "mppi: lambda as a fraction of each iteration's mean cost above its "
                                      "cheapest sample", above=0.0)
+    model_samples: int = option(1, "futures a stochastic model imagines per candidate, each candidate scored over "
+                                   "them (a deterministic model has one)", low=1)
+    worst_fraction: float = option(1.0, "a candidate's cost: the mean of this fraction of its costliest futures "
+                                        "(1: the mean of all; 0.25: the worst quarter, risk-averse)", above=0.0,
+                                   high=1.0)
 
     def __post_init__(self) -> None:
         check(self)

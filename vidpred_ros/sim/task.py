@@ -21,6 +21,7 @@ from vidpred_ros.options import check, option
 from vidpred_ros.sim.camera import CameraSetup
 from vidpred_ros.sim.scene import (
     OBJECT_SETS,
+    PHYSICS,
     PUSH_HEIGHT,
     TRAY_CENTER,
     TRAY_INNER_HALF,
@@ -48,6 +49,8 @@ class PushTaskOptions:
     start_gap: float = option(0.06, "the tool starts this far beyond the object's outline, away from the goal (m; "
                                     "the wrist is ~4 cm in radius)", above=0.0)
     camera: CameraSetup = field(default_factory=CameraSetup)
+    physics: str = option("scene", "scene, or random: each object's mass, friction and centre of mass drawn anew "
+                                   "(sim.scene.draw_hidden_physics)", choices=PHYSICS)
 
     def __post_init__(self) -> None:
         check(self)
@@ -71,8 +74,11 @@ class PushTask:
 
     def __init__(self, seed: int, options: PushTaskOptions = PushTaskOptions()):
         self.seed, self.options = seed, options
-        self.scene = PushScene(seed, SceneOptions(options.objects, options.num_objects, options.camera))
+        self.scene = PushScene(seed, SceneOptions(options.objects, options.num_objects, options.camera,
+                                                  options.physics))
         try:
+            if options.physics == "random":  # its own generator: the objects and the set-up stay the seed's
+                self.physics = self.scene.draw_hidden_physics(np.random.default_rng([seed, 1]))
             self.target, self.goal, start = self._choose(self.scene.rng)
             chosen = self.object_position()
             # Over the start from high up, then straight down, so no link sweeps through the objects.
