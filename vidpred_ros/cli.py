@@ -443,7 +443,7 @@ class Claims(Verb):
         options = from_flags(ClaimsOptions, args)
         base = TrainConfig.load(options.config, list(args.overrides))
         summary = run_claims(args.train, args.test, args.out, base, models=options.models,
-                             horizon=options.horizon, progress=not args.quiet)
+                             horizon=options.horizon, progress=not args.quiet, samples=options.samples)
         _answer(summary, args, plot_claims, claims_table)
 
 

@@ -192,6 +192,29 @@ def test_evaluation_of_samples_beside_a_reference(tmp_path: Path, tiny_shards: P
     assert Image.open(tmp_path / "samples.png").size[0] > 500
 
 
+def test_claims_compare_a_stochastic_model_with_its_deterministic_one(capsys, tmp_path: Path,
+                                                                    tiny_shards: Path) -> None:
+    from vidpred_ros.cli import main
+    from vidpred_ros.train.claims import deterministic_counterpart
+
+    assert deterministic_counterpart("dna-noskip-sv2p-tv") == "dna-noskip"
+    args = ["claims", "--train", str(tiny_shards), "--test", str(tiny_shards), "--out", str(tmp_path / "claims"),
+            "--models", "cdna-sv2p,cdna", "--horizon", "10", "--samples", "4", "--quiet", "--json"] + \
+        [f"{k}={v}" for k, v in BASE.items() if k not in ("model",)] + \
+        ["iterations=2", "latent_prior_steps=0", "latent_posterior_steps=1", "kl_anneal_steps=1"]
+    assert main(args) == 0
+    report = load(ClaimsReport, json.loads(capsys.readouterr().out), "claims JSON")
+    assert list(report.results) == ["cdna-sv2p", "cdna"]
+    stochastic = report.results["cdna-sv2p"]
+    assert stochastic.reference.endswith("cdna/checkpoints/step-00000002/model.safetensors")
+    assert stochastic.groups["seen"].reference == report.results["cdna"].groups["seen"].model
+    claims = [t.claim for t in report.targets]
+    for phrase in ("the best of 4 beats cdna at steps 5-10", "the mean of 4 stays near cdna",
+                   "samples spread where the prediction errs", "the truth lies among the samples"):
+        assert any(phrase in c for c in claims), phrase
+    assert "best of 4" in claims_table(report)
+
+
 def test_claims_command_trains_and_compares(capsys, tmp_path: Path, tiny_shards: Path) -> None:
     from vidpred_ros.cli import main
     args = ["claims", "--train", str(tiny_shards), "--test", str(tiny_shards), "--out", str(tmp_path / "claims"),

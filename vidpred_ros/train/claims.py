@@ -5,6 +5,12 @@ actions on the same seen-object shards with the same settings, evaluates each
 on seen and novel objects against copy-last-frame (with counterfactual actions
 and where the masks copy), and prints one table and the paper's claims as
 targets. Runs resume, so an interrupted comparison continues where it stopped.
+
+A stochastic model in the list (``cdna-sv2p``) is trained alike (its SV2P
+phases from the same settings) and evaluated with ``samples`` futures per
+window beside its deterministic counterpart (``cdna``) on the same windows; its
+claims (best of S above the deterministic model, the mean of S near it, samples
+that spread where the outcome does) join the targets.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ class ClaimsOptions:
                                            "is set per run")
     models: tuple[str, ...] = option(MODELS, "comma-separated models to train and compare")
     horizon: int = option(18, "predicted steps in the evaluation", low=QUOTED_STEP)
+    samples: int = option(100, "futures per window for the stochastic models' best, mean and worst", low=1)
 
     def __post_init__(self) -> None:
         check(self)
@@ -69,16 +76,30 @@ class ClaimsReport:
     plot: str | None = None           # the PNG of the curves, where one was written
 
 
+def deterministic_counterpart(name: str) -> str:
+    """The model a stochastic one is compared with: its name without the latent's suffixes."""
+    return "-".join(part for part in name.split("-") if part not in ("sv2p", "tv"))
+
+
 def run_claims(train_data: Path, test_data: list[Path], out: Path, base: TrainConfig,
-               models: tuple[str, ...] = MODELS, horizon: int = 18, progress: bool = True) -> ClaimsReport:
+               models: tuple[str, ...] = MODELS, horizon: int = 18, progress: bool = True,
+               samples: int = 100) -> ClaimsReport:
     rows: dict[str, EvalReport] = {}
-    for name in models:
+    checkpoints: dict[str, Path] = {}
+    # Deterministic models first: each stochastic one is evaluated beside its counterpart's checkpoint.
+    for name in sorted(models, key=lambda m: deterministic_counterpart(m) != m):
         run = RunFolder(Path(out) / name)
         config = dataclasses.replace(base, model=name, data=str(train_data), out=str(run.root))
         if not run.finished(config.iterations):
             train(config, resume=run.latest() is not None, progress=progress)
-        rows[name] = evaluate(run.latest_model(), test_data, EvalOptions(horizon=horizon), progress=progress)
-    return ClaimsReport(base.iterations, base.preset, horizon, rows, tuple(targets(rows)))
+        checkpoints[name] = run.latest_model()
+        options = EvalOptions(horizon=horizon)
+        if deterministic_counterpart(name) != name:
+            reference = checkpoints.get(deterministic_counterpart(name))
+            options = EvalOptions(horizon=horizon, samples=samples,
+                                  reference=None if reference is None else str(reference))
+        rows[name] = evaluate(checkpoints[name], test_data, options, progress=progress)
+    return ClaimsReport(base.iterations, base.preset, horizon, {m: rows[m] for m in models}, tuple(targets(rows)))
 
 
 def targets(results: dict[str, EvalReport]) -> list[Target]:
@@ -129,6 +150,36 @@ def targets(results: dict[str, EvalReport]) -> list[Target]:
                 loss = g.model.psnr[at] - results[blind].groups[group].model.psnr[at]
                 out.append(Target(f"{name} without actions is worse at step {QUOTED_STEP} ({group}): PSNR loss, dB",
                                   float(loss), 1.0, loss >= 1.0))
+    for name, result in results.items():
+        out += stochastic_targets(name, result)
+    return out
+
+
+#: The steps where a stochastic model's best sample should be clearly better than one blurred future.
+LATE_STEPS = slice(4, 10)
+
+
+def stochastic_targets(name: str, result: EvalReport) -> list[Target]:
+    """A stochastic model's claims against the deterministic model scored beside it (SV2P, SAVP)."""
+    out = []
+    for group, g in result.groups.items():
+        if g.samples is None or g.samples.samples < 2:
+            continue
+        s = g.samples
+        if g.reference is not None:
+            versus = result.reference_model
+            late = min(np.subtract(s.psnr["best"], g.reference.psnr)[LATE_STEPS])
+            out.append(Target(f"{name}: the best of {s.samples} beats {versus} at steps 5-10 ({group}): worst PSNR "
+                              "margin, dB", float(late), 1.0, late >= 1.0))
+            mean = min(np.subtract(s.psnr["mean"], g.reference.psnr))
+            out.append(Target(f"{name}: the mean of {s.samples} stays near {versus} ({group}): worst PSNR margin at "
+                              "any step, dB", float(mean), -0.5, mean >= -0.5))
+        out.append(Target(f"{name}: samples spread where the prediction errs ({group}): Spearman correlation of "
+                          f"spread and error over the windows at step {QUOTED_STEP}", s.spread_error_correlation,
+                          0.3, s.spread_error_correlation >= 0.3))
+        out.append(Target(f"{name}: the truth lies among the samples ({group}): share of windows whose motion at step "
+                          f"{QUOTED_STEP} is beyond every sample's (calibrated {2 / (s.samples + 1):.2f})",
+                          s.truth_outside, 0.25, s.truth_outside <= 0.25))
     return out
 
 
@@ -143,6 +194,10 @@ def claims_table(summary: ClaimsReport) -> str:
         for group, values in result.groups.items():
             copy_rows[group] = values.copy
             lines.append(_row(name, group, values.model, values.fidelity))
+            if values.samples is not None:
+                for kind in ("best", "mean", "worst"):
+                    picked = StepMetrics(values.samples.psnr[kind], values.samples.ssim[kind])
+                    lines.append(_row(f"  {kind} of {values.samples.samples}", group, picked, None))
     for group, values in copy_rows.items():
         lines.append(_row("copy", group, values, None))
     lines.append("")
