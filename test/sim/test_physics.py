@@ -125,3 +125,17 @@ def test_stops_reach_the_recording_and_the_arm_holds_still() -> None:
     steps = np.linalg.norm(np.diff(measured, axis=0), axis=1)
     holds = np.flatnonzero(still[:-3] & still[1:-2] & still[2:-1] & still[3:] & low[:-3])
     assert holds.size and np.all(steps[holds + 3] < 2e-3)
+
+
+def test_a_push_task_draws_hidden_physics_of_its_own_seed() -> None:
+    from vidpred_ros.sim.task import PushTaskOptions, first_usable_task
+
+    options = PushTaskOptions(camera=CameraSetup(width=64, height=48), physics="random")
+    tasks = [first_usable_task(0, options) for _ in range(2)]
+    try:
+        assert tasks[0].seed == tasks[1].seed and len(tasks[0].physics) == options.num_objects
+        assert tasks[0].physics == tasks[1].physics  # a function of the seed
+        np.testing.assert_array_equal(tasks[0].object_position(), tasks[1].object_position())
+    finally:
+        for task in tasks:
+            task.scene.close()
