@@ -25,6 +25,17 @@ def test_info_reports_parameters_and_flops(capsys) -> None:
     assert info["gflop_per_frame"] == pytest.approx(3.63, rel=0.02)  # with resize-convolutions (docs/paper.md)
     copy = run_json(capsys, "info", "--model", "copy", "--preset", "small")
     assert copy["parameters"] == 0 and copy["macs_per_frame"] == 0
+    assert not info["stochastic"] and info["latent"] is None
+
+
+def test_info_says_a_checkpoint_is_stochastic(capsys, tmp_path: Path) -> None:
+    from vidpred_ros.model import ModelConfig, build_model
+    from vidpred_ros.model.checkpoint import save_checkpoint
+
+    path = tmp_path / "sv2p.safetensors"
+    save_checkpoint(path, build_model(ModelConfig.for_name("dna-sv2p-tv", "small")))
+    info = run_json(capsys, "info", "--checkpoint", str(path))
+    assert info["model"] == "dna-sv2p-tv" and info["stochastic"] and info["latent"] == "per step"
 
 
 def test_bench_prints_throughput_and_reference(capsys) -> None:

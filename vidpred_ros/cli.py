@@ -59,13 +59,16 @@ class Info(Verb):
     def arguments(self, parser):
         from vidpred_ros.model.config import ModelChoice
         add_flags(parser, ModelChoice)
+        parser.add_argument("--checkpoint", type=Path, default=None, help="a checkpoint's model instead")
 
     def run(self, args):
+        from vidpred_ros.model.checkpoint import load_model
         from vidpred_ros.model.config import ModelChoice
         from vidpred_ros.model.flops import model_info
         from vidpred_ros.model.network import build_model
 
-        info = model_info(build_model(from_flags(ModelChoice, args).config()))
+        model = load_model(args.checkpoint) if args.checkpoint else build_model(from_flags(ModelChoice, args).config())
+        info = model_info(model)
         if not args.json:
             info.pop("macs_by_layer")
         _print(info, args.json)

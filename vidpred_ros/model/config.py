@@ -222,7 +222,7 @@ class ModelChoice:
     """A named model of a preset, fresh weights (``vidpred info``, ``bench``)."""
 
     model: str = option("cdna", f"one of {list(KINDS)}, optionally with suffixes -noskip, -noaction, -faithful, "
-                                "-gen/-nogen (e.g. dna-noaction)")
+                                "-gen/-nogen, -sv2p (stochastic), -tv (e.g. dna-noaction, cdna-sv2p)")
     preset: str = option("paper", "channel widths", choices=tuple(sorted(PRESETS)))
 
     def __post_init__(self) -> None:

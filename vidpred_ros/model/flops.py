@@ -90,6 +90,10 @@ def model_info(model: Predictor) -> dict[str, Any]:
         "preset": model.config.preset,
         "image_size": model.config.image_size,
         "parameters": count_parameters(model),
+        # Stochastic (SV2P): latent channels at 1/8 of the side, one latent per sequence or per step.
+        "stochastic": model.config.stochastic,
+        "latent": ("per step" if model.config.latent_time_variant else "per sequence") if model.config.stochastic
+        else None,
         "macs_per_frame": macs["total"],
         "gflop_per_frame": 2 * macs["total"] / 1e9,
         "convlstm_share": lstm / macs["total"] if macs["total"] else 0.0,
