@@ -59,7 +59,7 @@ MAX_CONFIG_BYTES = 64 * 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
-                "latent_time_variant": False, "posterior_frames": 10, "latent_tower": list(LATENT_TOWERS["paper"])}
+                "latent_time_variant": False, "posterior_frames": 10}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -207,7 +207,10 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise InputError(f"unknown model config field(s) {unknown}")
-        return typed_json.load(cls, {**ADDED_FIELDS, **data}, "model config")
+        # The inference network's widths, where a checkpoint predates them: its preset's, as for_name gives.
+        preset = data.get("preset")
+        tower = list(LATENT_TOWERS.get(preset if isinstance(preset, str) else "paper", LATENT_TOWERS["paper"]))
+        return typed_json.load(cls, {**ADDED_FIELDS, "latent_tower": tower, **data}, "model config")
 
     @classmethod
     def from_json(cls, text: str) -> "ModelConfig":
