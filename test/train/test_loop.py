@@ -130,11 +130,14 @@ def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path: Path, tin
     assert sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir()) == ["last", "step-00000001"]
 
 
-def test_two_process_ddp_on_cpu(tmp_path: Path, tiny_shards: Path) -> None:
+@pytest.mark.parametrize("model,port", [("cdna", 29517), ("cdna-sv2p", 29518)])
+def test_two_process_ddp_on_cpu(tmp_path: Path, tiny_shards: Path, model: str, port: int) -> None:
+    """A stochastic model's inference network sits out phase 1 (steps 0-1) and trains after it."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", str(port),
                "-m", "vidpred_ros.cli", "train", "--data", str(tiny_shards), "--out", str(tmp_path / "ddp"),
-               "--quiet", "--json"] + [f"{k}={v}" for k, v in BASE.items()]
+               "--quiet", "--json"] + [f"{k}={v}" for k, v in {**BASE, "model": model}.items()] + \
+        ["latent_prior_steps=2", "latent_posterior_steps=1", "kl_anneal_steps=1"]
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads(result.stdout[result.stdout.index("{"):])
