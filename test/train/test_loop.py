@@ -325,24 +325,26 @@ def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout
         initialise_from(model, dna)
 
 
-def test_a_stochastic_model_from_a_deterministic_checkpoint_starts_as_that_model() -> None:
+def test_a_stochastic_model_from_a_deterministic_checkpoint_keeps_its_fresh_latent_weights() -> None:
+    """All of the checkpoint is taken; the inference network and the latent's inputs to the joining layer
+    keep their fresh weights (at zero, the inference network would get no gradient)."""
     from vidpred_ros import assets
     from vidpred_ros.model.network import build_model
     from vidpred_ros.train.loop import initialise_from
 
     shipped = load_model(assets.DEFAULT_MODEL)
     stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1, latent_tower=(8, 16, 16)))
+    fresh = {k: v.clone() for k, v in stochastic.state_dict().items()}
     init = initialise_from(stochastic, assets.DEFAULT_MODEL)
     assert init.partly == ("enc3.weight",) and all(name.startswith("posterior.") for name in init.fresh)
     assert init.copied == len(shipped.state_dict()) - 1 and not init.layout_changed
-    g = torch.Generator().manual_seed(0)
-    frames, states, actions = torch.rand(2, 10, 3, 64, 64, generator=g), torch.randn(2, 10, 5), torch.randn(2, 9, 5)
-    stochastic.eval()
-    with torch.no_grad():
-        expected = shipped(frames, states, actions).frames
-        for seed in (1, 2):  # whatever the latent, the same prediction: it starts unused
-            drawn = stochastic(frames, states, actions, generator=torch.Generator().manual_seed(seed)).frames
-            torch.testing.assert_close(drawn, expected, rtol=1e-4, atol=1e-5)
+    ours, theirs = stochastic.state_dict(), shipped.state_dict()
+    inputs = theirs["enc3.weight"].shape[1]
+    assert torch.equal(ours["enc3.weight"][:, :inputs], theirs["enc3.weight"])
+    assert torch.equal(ours["enc3.weight"][:, inputs:], fresh["enc3.weight"][:, inputs:])
+    assert ours["enc3.weight"][:, inputs:].abs().min() > 0
+    assert all(torch.equal(ours[n], fresh[n]) for n in ours if n.startswith("posterior."))
+    assert all(torch.equal(ours[n], theirs[n]) for n in theirs if n != "enc3.weight")
 
 
 def test_fine_tuning_on_the_models_own_layout_keeps_its_normalisation_and_validates_first(tmp_path: Path) -> None:

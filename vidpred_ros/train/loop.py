@@ -150,9 +150,11 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     state or action names or sizes), the layers that read the vectors start fresh, but for the image
     channels of the one that joins them to the features; every other tensor must match, else InputError.
 
-    A stochastic model from a deterministic checkpoint starts as that model: the latent's inputs to the
-    joining layer at zero (the latent changes nothing yet) and its inference network fresh. That is what
-    SV2P's first phase trains, so such a run can skip it (``latent_prior_steps=0``)."""
+    A stochastic model from a deterministic checkpoint takes all of it, and keeps its own fresh weights for
+    the inference network and for the latent's inputs to the joining layer. Those must not start at zero:
+    the inference network's gradient passes through them, and with zeros it would get none until they
+    grew. A short phase 1 (``latent_prior_steps``) then teaches the network to live with the latent's
+    noise, as SV2P's first phase does."""
     source = load_model(checkpoint)
     ours, theirs = model.config, source.config
     layout_changed = _layout(ours) != _layout(theirs)
@@ -166,7 +168,7 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
                 fresh.append(name)
             elif adds_latent and name == "enc3.weight" and not layout_changed and given is not None and \
                     given.shape[1] + ours.latent_channels == tensor.shape[1]:
-                tensor.zero_()[:, :given.shape[1]] = given  # the latent's channels come last
+                tensor[:, :given.shape[1]] = given  # the latent's channels come last and stay fresh
                 partly.append(name)
             elif name in VECTOR_LAYERS and layout_changed:
                 if name == "enc3.weight" and given is not None and given.shape[0] == tensor.shape[0]:
