@@ -151,7 +151,7 @@ def test_publishes_images_and_poses_calls_the_service_and_watches_topics(ros_gra
     # Parameters carry the options' help and bounds, and are read-only (a later set would change nothing).
     described = node.describe_parameter("max_candidate_steps")
     assert described.read_only and described.additional_constraints == "at least 1" and not described.integer_range
-    assert "num_candidates x horizon" in described.description
+    assert "num_candidates x num_samples x horizon" in described.description
 
     empty = srv.PredictActions.Request()
     empty.actions, empty.num_candidates, empty.horizon = [0.0] * 5, 1, 1

@@ -59,7 +59,9 @@ def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
     """The shape model prices a single candidate's fixed costs, so calls of one candidate (a user's `ros2
     service call`) do not make the estimate for a planner's hundred several times larger. The estimate is
     meant to follow the machine, whose speed moves when it is busy, so its change is compared with the
-    change of the planner's request's own time (the faster of two runs), measured before and after."""
+    change of the planner's request's own time (the faster of two runs), measured before and after. A
+    process that starts or ends beside it in between changes the machine's speed several times over within
+    a second, which no estimate can follow at once: the measurement is taken again, up to three times."""
     core = small_core()
     core.warm_up()
     planner = PredictRequest(np.zeros(100 * 8 * 5, np.float32), 100, 8, return_frames=False)
@@ -72,13 +74,18 @@ def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
             took.append(time.perf_counter() - start)
         return min(took)
 
-    took_before = timed()
-    before = core.estimate(planner)  # once it has followed the planner's own requests
-    for _ in range(5):
-        core.predict(context(), PredictRequest(np.zeros(5, np.float32), 1, 1))
-    after = core.estimate(planner)
-    took_after = timed()
-    assert 0.5 < (after / before) / (took_after / took_before) < 2.0
+    ratios = []
+    for _ in range(3):
+        took_before = timed()
+        before = core.estimate(planner)  # once it has followed the planner's own requests
+        for _ in range(5):
+            core.predict(context(), PredictRequest(np.zeros(5, np.float32), 1, 1))
+        after = core.estimate(planner)
+        took_after = timed()
+        ratios.append((after / before) / (took_after / took_before))
+        if 0.5 < ratios[-1] < 2.0:
+            break
+    assert 0.5 < ratios[-1] < 2.0, ratios
 
 
 def test_the_deadline_holds_inside_a_chunk() -> None:
