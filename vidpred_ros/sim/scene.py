@@ -122,6 +122,12 @@ class Frame:
     visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
 
 
+def box_inertia(mass: float, size: np.ndarray) -> list[float]:
+    """The principal moments of inertia of a solid box of this mass and size (x, y, z)."""
+    x, y, z = np.square(size)
+    return list(mass / 12.0 * np.array([y + z, x + z, x + y]))
+
+
 class PushScene:
     """One bin of objects and the arm, advanced in 10 Hz frames."""
 
@@ -197,10 +203,8 @@ class PushScene:
             mass = float(rng.uniform(0.05, 0.4))
             low, high = client.getAABB(body)
             size = np.subtract(high, low)
-            inertia = mass / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2,
-                                              size[0] ** 2 + size[1] ** 2])
             # The meshes ship with a unit inertia; give each a box-like one of its own size.
-            client.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=list(inertia),
+            client.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=box_inertia(mass, size),
                                   lateralFriction=float(rng.uniform(0.3, 1.0)),
                                   spinningFriction=0.001, rollingFriction=0.0005)
             colour = rng.uniform(0.05, 1.0, size=3)
@@ -241,10 +245,8 @@ class PushScene:
                 physics.mass_kg, client.createCollisionShape(**shape),
                 client.createVisualShape(**shape, rgbaColor=colour), basePosition=mesh_origin.tolist(),
                 baseOrientation=orientation, baseInertialFramePosition=list(physics.com_offset_m))
-            size = 2 * half
-            inertia = physics.mass_kg / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2,
-                                                         size[0] ** 2 + size[1] ** 2])
-            client.changeDynamics(rebuilt, -1, localInertiaDiagonal=list(inertia), lateralFriction=physics.friction,
+            client.changeDynamics(rebuilt, -1, localInertiaDiagonal=box_inertia(physics.mass_kg, 2 * half),
+                                  lateralFriction=physics.friction,
                                   spinningFriction=0.001, rollingFriction=0.0005)
             self.object_ids[n] = rebuilt
             self.meshes[rebuilt] = (mesh, scale)

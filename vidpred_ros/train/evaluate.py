@@ -159,7 +159,7 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         spreads.append((predicted - mean).square().mean(dim=(0, 2, 3, 4)).sqrt().cpu())
         errors.append((mean - truth).square().mean(dim=(1, 2, 3)).sqrt().cpu())
         last = frames[context - 1:context][None]
-        sample_energy.append(motion_energy(last, predicted)[:, :].cpu())
+        sample_energy.append(motion_energy(last, predicted).cpu())
         true_energy.append(motion_energy(last, truth[None])[0].cpu())
     at = min(QUOTED_STEP, predicted.shape[1]) - 1
     ranks = truth_rank(torch.stack(sample_energy)[:, :, at], torch.stack(true_energy)[:, at], generator)
