@@ -14,11 +14,13 @@ from PIL import Image
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import build_model
 from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
 from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
+from vidpred_ros.train.metrics import best_mean_worst, psnr
 from vidpred_ros.typed_json import load
 
 BASE = {"model": "cdna", "preset": "small", "iterations": 4, "batch_size": 4, "val_every": 2, "val_batches": 1,
@@ -96,6 +98,44 @@ def test_the_latent_phases_follow_sv2p() -> None:
         ("posterior", 1e-3)
     default = TrainConfig()
     assert (default.latent_prior_steps, default.latent_posterior_steps, default.kl_weight) == (25_000, 25_000, 1e-3)
+
+
+def two_futures(sequences: int) -> tuple[torch.Tensor, ...]:
+    """One context (a still square), two futures (it slides left or right) the actions do not tell apart:
+    the case a deterministic model can only blur."""
+    frames = torch.zeros(sequences, 6, 3, 16, 16)
+    for b in range(sequences):
+        side = 1 if b % 2 else -1
+        for t in range(6):
+            x = 6 + side * max(t - 1, 0)
+            frames[b, t, :, 6:10, x:x + 4] = 1.0
+    return frames, torch.zeros(sequences, 6, 5), torch.zeros(sequences, 5, 5)
+
+
+def test_the_latent_learns_what_the_context_cannot_tell() -> None:
+    """Through SV2P's three phases, the samples from the prior split into the two futures: the best of
+    eight is sharp where the mean blurs, and the KL keeps the latent to a few nats (one bit would do)."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna-sv2p", "small", image_size=16, posterior_frames=6)).train()
+    phases = TrainConfig(latent_prior_steps=10, latent_posterior_steps=50, kl_anneal_steps=50, kl_weight=1e-3)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    frames, states, actions = two_futures(8)
+    for step in range(150):
+        latent, kl_weight = phases.latent_phase(step)
+        out = model(frames, states, actions, num_ground_truth=2, latent=latent,
+                    generator=torch.Generator().manual_seed(step))
+        loss, _, _, kl = sequence_loss(out, frames, states, 2, 0.0, kl_weight)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert 0.3 < kl.item() < 5.0
+    generator = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        scores = torch.stack([psnr(model.eval()(frames, states, actions, num_ground_truth=2,
+                                                 generator=generator).frames[:, 1:], frames[:, 2:])
+                              for _ in range(8)], dim=1)
+    picked = best_mean_worst(scores)
+    assert (picked["best"].mean(0) > picked["mean"].mean(0) + 10.0).all()
 
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
