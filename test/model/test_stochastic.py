@@ -30,7 +30,8 @@ def test_names_parse_and_print_back() -> None:
     for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p"):
         config = ModelConfig.for_name(name, "small")
         assert config.stochastic and ModelConfig.for_name(config.name, "small") == config
-    assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == (8, 16, 16)
+    assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == ModelConfig.for_name("cdna-sv2p").latent_tower \
+        == (32, 64, 64)
     assert ModelConfig.for_name("cdna-sv2p-tv", posterior_frames=10).latent_steps == 8
     assert not ModelConfig.for_name("cdna").stochastic
     with pytest.raises(InputError, match="latent_time_variant"):

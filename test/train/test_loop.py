@@ -373,7 +373,7 @@ def test_a_stochastic_model_from_a_deterministic_checkpoint_keeps_its_fresh_late
     from vidpred_ros.train.loop import initialise_from
 
     shipped = load_model(assets.DEFAULT_MODEL)
-    stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1, latent_tower=(8, 16, 16)))
+    stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1))
     fresh = {k: v.clone() for k, v in stochastic.state_dict().items()}
     init = initialise_from(stochastic, assets.DEFAULT_MODEL)
     assert init.partly == ("enc3.weight",) and all(name.startswith("posterior.") for name in init.fresh)

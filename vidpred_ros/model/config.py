@@ -42,9 +42,9 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "tv": {"latent_time_variant": True},
 }
 
-#: The inference network's convolution widths by preset: SV2P's three stride-2 layers, and a quarter of
-#: them beside the small trunk.
-LATENT_TOWERS: dict[str, tuple[int, ...]] = {"paper": (32, 64, 64), "small": (8, 16, 16)}
+#: The inference network's convolution widths: SV2P's three stride-2 layers, beside either trunk. It runs
+#: once per training sequence and never at test time, so its width costs little (docs/paper.md).
+LATENT_TOWER = (32, 64, 64)
 
 #: How the decoder doubles its resolution: "resize" (nearest-neighbour x2, then a 3x3 convolution) or
 #: "transposed" (the 2016 code's 3x3 stride-2 transposed convolutions, whose output pixels get 1, 2, 2
@@ -59,7 +59,7 @@ MAX_CONFIG_BYTES = 64 * 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
-                "latent_time_variant": False, "posterior_frames": 10}
+                "latent_time_variant": False, "posterior_frames": 10, "latent_tower": list(LATENT_TOWER)}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -103,7 +103,7 @@ class ModelConfig:
                                               "model; else one per sequence)")
     posterior_frames: int = option(10, "frames the inference network reads: the training sequence's length",
                                    low=2, high=64)
-    latent_tower: tuple[int, ...] = option(LATENT_TOWERS["paper"], "the inference network's widths", low=1,
+    latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
                                            high=MAX_WIDTH, length=3)
     frame_rate_hz: float = option(10.0, "the training data's frame rate", above=0.0, high=1000.0)
     state_mean: tuple[float, ...] = option((), "the training data's state mean (physical units); empty: zeros")
@@ -151,7 +151,7 @@ class ModelConfig:
             if value not in choices:
                 raise InputError(f"unknown {what} {value!r}; choose from {list(choices)}")
         options: dict[str, Any] = {"kind": kind, "preset": preset, "lstm_sizes": PRESETS[preset],
-                                   "latent_tower": LATENT_TOWERS[preset], "generate_pixels": kind != "dna"}
+                                   "generate_pixels": kind != "dna"}
         for suffix in suffixes:
             if suffix not in NAME_SUFFIXES:
                 raise InputError(f"unknown model name suffix {suffix!r} in model={name!r}; "
@@ -207,10 +207,7 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise InputError(f"unknown model config field(s) {unknown}")
-        # The inference network's widths, where a checkpoint predates them: its preset's, as for_name gives.
-        preset = data.get("preset")
-        tower = list(LATENT_TOWERS.get(preset if isinstance(preset, str) else "paper", LATENT_TOWERS["paper"]))
-        return typed_json.load(cls, {**ADDED_FIELDS, "latent_tower": tower, **data}, "model config")
+        return typed_json.load(cls, {**ADDED_FIELDS, **data}, "model config")
 
     @classmethod
     def from_json(cls, text: str) -> "ModelConfig":
