@@ -2,7 +2,7 @@
 # trained alike, with SV2P's three phases scaled to 1,200 iterations as the scheduled sampling is:
 # 300 with the latent from the prior, 300 from the inference network without the KL term, then the
 # KL weight rising over 300 to SV2P's 1e-3 (the paper: 25k, 25k, and to 100k of 100k+).
-# It can start from a trained deterministic checkpoint (init=CKPT; docs/paper.md).
+# It can start from a trained deterministic checkpoint (init=CKPT latent_prior_steps=0; docs/paper.md).
 model: cdna-sv2p
 preset: small
 iterations: 1200
