@@ -129,11 +129,11 @@ def test_the_latent_learns_what_the_context_cannot_tell() -> None:
         loss.backward()
         optimizer.step()
     assert 0.3 < kl.item() < 5.0
+    model.eval()
     generator = torch.Generator().manual_seed(1)
     with torch.no_grad():
-        scores = torch.stack([psnr(model.eval()(frames, states, actions, num_ground_truth=2,
-                                                 generator=generator).frames[:, 1:], frames[:, 2:])
-                              for _ in range(8)], dim=1)
+        scores = torch.stack([psnr(model(frames, states, actions, num_ground_truth=2, generator=generator)
+                                   .frames[:, 1:], frames[:, 2:]) for _ in range(8)], dim=1)
     picked = best_mean_worst(scores)
     assert (picked["best"].mean(0) > picked["mean"].mean(0) + 10.0).all()
 
