@@ -192,6 +192,17 @@ def test_a_handful_of_pushes_trains(capsys, tmp_path: Path) -> None:
     report = run_json(capsys, "train", "--config", "cdna-small-cpu", "--data", str(shards), "--out",
                       str(tmp_path / "run"), "--quiet", "iterations=1", "val_every=1", "batch_size=2", "val_batches=1")
     assert report["steps"] == 1 and report["last_val"] is not None
+    # Resumed by its folder alone, the run keeps its own settings (data, batch) under the command's overrides.
+    run = tmp_path / "run"
+    report = run_json(capsys, "train", "--out", str(run), "--resume", "--quiet", "iterations=2")
+    assert report["steps"] == 2 and report["trained_steps"] == 1
+    settings = (run / "config.json").read_text()
+    assert json.loads(settings)["batch_size"] == 2 and json.loads(settings)["iterations"] == 2
+    # A resume its checkpoints refuse leaves the run's settings as they were.
+    assert main(["train", "--config", "cdna-sv2p-small-cpu", "--data", str(shards), "--out", str(run), "--resume",
+                 "--quiet", "iterations=3"]) == 2
+    assert "holds model cdna with another config" in capsys.readouterr().out  # cdna-sv2p: another network
+    assert (run / "config.json").read_text() == settings
 
 
 def test_the_device_benchmark_runs_on_a_cpu(capsys) -> None:

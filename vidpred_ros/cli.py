@@ -304,7 +304,8 @@ class Train(Verb):
                             help="training settings: a YAML file or a shipped name (cdna, cdna-small-cpu, ...)")
         parser.add_argument("--data", default=None, help="shard folder")
         parser.add_argument("--out", default=None, help="run folder (checkpoints, TensorBoard)")
-        parser.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+        parser.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint; "
+                            "without --config, with the run's own settings (config.json) under the overrides")
         parser.add_argument("--init", default=None, help="start from this model's weights (fine-tuning); where "
                             "the data's vector layout differs, the layers that read the vectors start fresh")
         parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -312,12 +313,16 @@ class Train(Verb):
     def run(self, args):
         from vidpred_ros.train.config import TrainConfig
         from vidpred_ros.train.loop import TrainingError, train
+        from vidpred_ros.train.run_folder import RunFolder
 
         overrides = list(args.overrides)
         overrides += [f"data={args.data}"] if args.data else []
         overrides += [f"out={args.out}"] if args.out else []
         overrides += [f"init={args.init}"] if args.init else []
         config = TrainConfig.load(args.config, overrides)
+        saved = RunFolder(config.out).config.resolve()
+        if args.resume and args.config is None and saved.is_file():
+            config = TrainConfig.load(saved, overrides)  # the run's own settings, and what the command changes
         try:
             result = train(config, resume=args.resume, progress=not args.quiet)
         except TrainingError as error:

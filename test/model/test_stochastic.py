@@ -34,6 +34,9 @@ def test_names_parse_and_print_back() -> None:
         == (32, 64, 64)
     assert ModelConfig.for_name("cdna-sv2p-tv", posterior_frames=10).latent_steps == 8
     assert not ModelConfig.for_name("cdna").stochastic
+    # Without a latent there is no inference network: its settings do not tell two such models apart.
+    assert ModelConfig.for_name("cdna", "small", latent_tower=(8, 16, 16), posterior_frames=8) == \
+        ModelConfig.for_name("cdna", "small")
     with pytest.raises(InputError, match="latent_time_variant"):
         ModelConfig.for_name("cdna-tv")
     with pytest.raises(InputError, match="copy baseline"):

@@ -133,6 +133,11 @@ class ModelConfig:
                 raise InputError(f"{prefix}_names must have {prefix}_dim={dim} entries, got {list(names)}")
         if self.background_init is not None and not self.background_init < 1.0:
             raise InputError(f"background_init must be in (0, 1) or None, got {self.background_init!r}")
+        if not self.latent_channels:  # no inference network: its settings describe nothing this model builds, and
+            # kept at their defaults they let two configs of the same network compare equal (a checkpoint of
+            # a release with other defaults resumes)
+            for name in ("latent_tower", "posterior_frames"):
+                object.__setattr__(self, name, self.__dataclass_fields__[name].default)
         if self.latent_time_variant and not self.latent_channels:
             raise InputError("latent_time_variant ('tv') needs a latent: set latent_channels (or name 'sv2p')")
         if self.latent_channels and self.kind == "copy":

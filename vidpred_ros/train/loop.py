@@ -311,11 +311,11 @@ def train(config: TrainConfig, resume: bool = False, progress: bool = True) -> T
     if not resume and run.latest() is not None:
         raise InputError(f"run folder {run.root} already holds checkpoints: pass --resume or choose another --out")
     train_set, val_set = _datasets(config, device if config.in_memory else torch.device("cpu"))
-    if rank == 0:  # only once the data is known to train on: a failed start leaves no run folder behind
+    model, optimizer, step, last_val, init = _start(config, train_set, run, resume, device)
+    if rank == 0:  # only once the data and the checkpoint are known to train on: a failed start leaves no run
+        # folder behind, and a refused --resume the run's settings as they were
         run.root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run.config, json.dumps(config.to_dict(), indent=1, sort_keys=True) + "\n")
-
-    model, optimizer, step, last_val, init = _start(config, train_set, run, resume, device)
     if rank == 0 and run.checkpoints.is_dir():
         remove_staging(run.checkpoints)  # what a killed run left
     # A stochastic model's inference network sits out phase 1, and DDP has to expect it.
