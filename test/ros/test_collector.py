@@ -28,7 +28,9 @@ from vidpred_ros.ros.processes import VIDPRED
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_processes import node_command, process_environment, start, stop_cleanly
 
-PUSHES, HELD_OUT = 15, 2
+#: Three held-out pushes: what the collector records depends on the machine's timing, and over two pushes
+#: the margin over copy-last-frame at the first step ranged from 1.0 to 2.2 dB between runs (once below 0).
+PUSHES, HELD_OUT = 16, 3
 #: Another robot's view of the same bin: the shipped model was trained on the simulator's default camera,
 #: so the robot's own pushes teach it something (on the default view it has little left to learn).
 CAMERA = ["-p", "camera_eye:=[0.84, 0.06, 0.87]", "-p", "camera_target:=[0.555, 0.01, 0.0]"]
@@ -93,15 +95,23 @@ def fine_tune_and_compare(episodes: list[Path], tmp_path: Path) -> None:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     scalars = EventAccumulator(str(run / "tensorboard")).Reload()
-    val = [(event.step, event.value) for event in scalars.Scalars("val/loss")]
-    assert [step for step, _ in val] == [0, 200] and val[-1][1] < val[0][1], val
-    # Every second window of the held-out pushes: their first windows alone are two.
-    report = vidpred("eval", "--checkpoint", str(run / "checkpoints" / "step-00000200" / "model.safetensors"),
-                     "--data", str(held_out), "--horizon", "8", "--stride", "2", "--quiet")
-    group = next(iter(report["groups"].values()))
-    model, copy = group["model"], group["copy"]
+    assert [event.step for event in scalars.Scalars("val/loss")] == [0, 200]
+
+    def held_out_scores(checkpoint: Path) -> tuple[dict, dict]:
+        """Model and copy-last-frame on every window of the held-out pushes (their first windows alone are
+        three)."""
+        report = vidpred("eval", "--checkpoint", str(checkpoint), "--data", str(held_out), "--horizon", "8",
+                         "--stride", "1", "--quiet")
+        group = next(iter(report["groups"].values()))
+        return group["model"], group["copy"]
+
+    model, copy = held_out_scores(run / "checkpoints" / "step-00000200" / "model.safetensors")
     assert all(m > c for m, c in zip(model["psnr"], copy["psnr"], strict=True)), (model, copy)
     assert all(m > c for m, c in zip(model["ssim"], copy["ssim"], strict=True)), (model, copy)
+    # Fine-tuning taught it the robot's view: above the model it started from, on pushes it never saw. (The
+    # validation loss on a few of the training pushes moved by -0.2 to -5.6 % between runs, once +0.4 %.)
+    untrained, _ = held_out_scores(DEFAULT_MODEL)
+    assert sum(model["psnr"]) > sum(untrained["psnr"]), (model, untrained)
 
 
 def test_the_collector_refuses_to_move_without_a_box(tmp_path: Path) -> None:
