@@ -1,7 +1,7 @@
 """The layout of a training run's folder, owned here for the trainer, the claims and the users.
 
 ```
-RUN/config.json                               the run's settings
+RUN/config.json                               the run's settings: --resume without --config starts from them
 RUN/tensorboard/                              scalars and images
 RUN/checkpoints/step-00001200/model.safetensors     weights + model config: alone rebuilds the model
 RUN/checkpoints/step-00001200/trainer.safetensors   Adam state and step, for --resume
