@@ -9,7 +9,6 @@ stops cleanly on SIGINT. Launch test: the node started by `ros2 launch` answers
 `ros2 service call` (the CLI is not on pip, so that one skips without it).
 """
 
-import contextlib
 import json
 import os
 import signal
@@ -34,10 +33,10 @@ from sensor_msgs.msg import Image
 from vidpred_ros import assets
 from vidpred_ros.model import ModelConfig, build_model
 from vidpred_ros.model.checkpoint import save_checkpoint
-from vidpred_ros.ros.runner import Spinner
 from vidpred_ros.topics import Topics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_nodes import served
 from ros_processes import ROS2, node_command, process_environment, start, stop_cleanly
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -48,27 +47,6 @@ def checkpoint(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("model") / "small.safetensors"
     save_checkpoint(path, build_model(ModelConfig.for_name("cdna", "small")))
     return path
-
-
-@contextlib.contextmanager
-def served(checkpoint: Path, parameters=()):
-    """The predictor node serving ``checkpoint`` and a peer node, both spinning, in a context of their own."""
-    os.environ["ROS_DOMAIN_ID"] = str(40 + os.getpid() % 100)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    from vidpred_ros.ros.predictor_node import PredictorNode
-    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
-                                                               *parameters])
-    peer = rclpy.create_node("test_peer", context=context)
-    spinners = [Spinner(n) for n in (node, node.service_node, peer)]
-    try:
-        yield node, peer
-    finally:
-        for spinner in spinners:
-            spinner.stop()
-        node.destroy_node()
-        peer.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 @pytest.fixture
@@ -107,13 +85,17 @@ class Camera:
         self.frames = 0
 
     def run(self) -> None:
+        due = time.monotonic()
         while not self.stop.is_set():
             t = self.node.get_clock().now().nanoseconds
             self.images.publish(image_msg(t, (10 * self.frames) % 256))
             self.poses.publish(pose_msg(t))
             self.commands.publish(pose_msg(t))
             self.frames += 1
-            self.stop.wait(1 / 30)
+            # On a frame clock, as a camera's: on a busy machine a late frame does not put the next one off
+            # (waiting a period after each publish ran it at 28.7 Hz beside a busy loop per core and two trainings).
+            due += 1 / 30
+            self.stop.wait(max(0.0, due - time.monotonic()))
 
     def __enter__(self) -> "Camera":
         self.thread.start()
@@ -337,7 +319,9 @@ def test_diagnostics_and_a_camera_subscription_that_follows_its_publisher(ros_gr
         return {v.key: v.value for v in status.values}
 
     def healthy() -> bool:  # the rates' 2 s window full of a 30 Hz camera, a context formed
-        last = values(statuses[-1].status[0]) if statuses else {}
+        if not statuses:  # the first report comes a second after start-up, later on a busy machine
+            return False
+        last = values(statuses[-1].status[0])
         return statuses[-1].status[0].level == bytes([0]) and 20 < float(last.get("camera received Hz", 0)) < 40 \
             and last.get("context") == "ok"
 

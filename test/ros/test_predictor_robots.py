@@ -7,6 +7,7 @@ from the composed chain and answers ~/predict.
 
 import io
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -26,7 +27,9 @@ from tf2_msgs.msg import TFMessage
 from vidpred_ros.model import ModelConfig, build_model
 from vidpred_ros.model.checkpoint import save_checkpoint
 from vidpred_ros.ros.conversions import set_header
-from vidpred_ros.ros.runner import Spinner
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ros_nodes import served
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CAMERA = "/arm/camera/compressed"
@@ -48,15 +51,8 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
     mapping = tmp_path / "arm.yaml"
     mapping.write_text(f"camera: {{topic: {CAMERA}, type: sensor_msgs/msg/CompressedImage}}\n"
                        "state: {source: tf, parent: base_link, child: tool0}\naction: {source: next_state}\n")
-    os.environ["ROS_DOMAIN_ID"] = str(60 + os.getpid() % 50)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    from vidpred_ros.ros.predictor_node import PredictorNode
-    node = PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
-                                                               Parameter("robot", value=str(mapping))])
-    peer = rclpy.create_node("arm_driver", context=context)
-    spinners = [Spinner(n) for n in (node, node.service_node, peer)]
-    try:
+    with served(checkpoint, [Parameter("robot", value=str(mapping))], domain=60, peer_name="arm_driver") as \
+            (node, peer):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         static = peer.create_publisher(TFMessage, "/tf_static", latched)
@@ -93,12 +89,7 @@ def test_tf_mapping_under_rclpy(tmp_path: Path) -> None:
                           "action: {source: next_state}\n")
         from vidpred_ros.errors import InputError
         expected = r"takes states \['x', 'y', 'z', 'pitch', 'yaw'\].*gives states \['a', 'b'\]"
+        from vidpred_ros.ros.predictor_node import PredictorNode
         with pytest.raises(InputError, match=expected):
-            PredictorNode(context=context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
+            PredictorNode(context=node.context, parameter_overrides=[Parameter("model", value=str(checkpoint)),
                                                                 Parameter("robot", value=str(joints))])
-    finally:
-        for spinner in spinners:
-            spinner.stop()
-        node.destroy_node()
-        peer.destroy_node()
-        rclpy.shutdown(context=context)
