@@ -61,8 +61,10 @@ def test_a_one_candidate_call_leaves_the_planners_estimate_alone() -> None:
     meant to follow the machine, whose speed moves when it is busy, so its change is compared with the
     change of the planner's request's own time (the faster of two runs), measured before and after. A
     process that starts or ends beside it in between changes the machine's speed several times over within
-    a second, which no estimate can follow at once: the measurement is taken again, up to three times."""
-    core = small_core()
+    a second, which no estimate can follow at once: the measurement is taken again, up to three times.
+    What is measured is the estimate, not the refusal: the budget is wide enough for the planner's request
+    on a machine slowed many times over (~33 s estimated beside two trainings, an evaluation and the suite)."""
+    core = small_core(max_request_seconds=3600.0)
     core.warm_up()
     planner = PredictRequest(np.zeros(100 * 8 * 5, np.float32), 100, 8, return_frames=False)
 
