@@ -320,9 +320,10 @@ class Train(Verb):
         overrides += [f"out={args.out}"] if args.out else []
         overrides += [f"init={args.init}"] if args.init else []
         config = TrainConfig.load(args.config, overrides)
-        saved = RunFolder(config.out).config.resolve()
-        if args.resume and args.config is None and saved.is_file():
-            config = TrainConfig.load(saved, overrides)  # the run's own settings, and what the command changes
+        if args.resume and args.config is None:
+            saved = RunFolder(config.out).config.resolve()
+            if saved.is_file():  # the run's own settings, and what the command changes
+                config = TrainConfig.load(saved, overrides)
         try:
             result = train(config, resume=args.resume, progress=not args.quiet)
         except TrainingError as error:
