@@ -157,10 +157,12 @@ def test_the_status_on_diagnostics() -> None:
 
 
 @pytest.mark.parametrize("case, expected", [("exact", 30.0), ("jitter", 30.0), ("bursts", 30.0), ("lost 93 %", 30.0),
-                                            ("lost half, jitter", 30.0), ("10 Hz, jitter", 10.0)])
+                                            ("lost half, jitter", 30.0), ("10 Hz, jitter", 10.0),
+                                            ("late now and then", 30.0), ("late every third", 30.0)])
 def test_the_cameras_rate_by_its_stamps(case: str, expected: float) -> None:
-    """Lost frames leave gaps of whole periods, a busy sender's clock jitters, and a late frame sent with the
-    next one leaves a gap of a millisecond: the rate by the stamps is the sender's in each case."""
+    """Lost frames leave gaps of whole periods, a busy sender's clock jitters, a late frame sent with the
+    next one leaves a gap of a millisecond, and a sender on a frame clock that is late now and then leaves a
+    long gap and a short one: the rate by the stamps is the sender's in each case."""
     rng = np.random.default_rng(0)
     period = 1e9 / (10 if case.startswith("10 Hz") else 30)
     stamps = np.arange(0, 5e9, period)
@@ -170,6 +172,10 @@ def test_the_cameras_rate_by_its_stamps(case: str, expected: float) -> None:
         stamps = np.sort(np.concatenate([stamps, stamps[::7] + 1.28e6]))
     if case.startswith("lost"):
         stamps = stamps[rng.random(len(stamps)) < (0.07 if "93" in case else 0.5)]
+    if case == "late now and then":  # one frame in 15 late by 0.3-0.7 period, the next one on time
+        stamps = stamps + (rng.random(len(stamps)) < 1 / 15) * rng.uniform(0.3, 0.7, len(stamps)) * period
+    if case == "late every third":  # gaps of 37.0, 29.6, 33.3 ms over and over, as a busy node's clock gave
+        stamps = stamps + (np.arange(len(stamps)) % 3 == 0) * 3.7e6 + rng.uniform(0, 0.1e6, len(stamps))
     meter = RateMeter()
     for stamp in stamps.astype(np.int64):
         meter.add(int(stamp) + 5 * MS, int(stamp))

@@ -71,26 +71,55 @@ class RateMeter:
 
     def stamped_hz(self, now_ns: int, slack: float = 0.15) -> float | None:
         """The sender's rate by the stamps that arrived: the longest period of which the gaps between them are
-        whole multiples, within ``slack`` of a period (all of them, or 80 % of ten or more: a jittery clock);
-        else the median of the shorter gaps (one period apart, with jitter). Gaps far under most (a late
-        frame, then one on time) say nothing of the period and are left out. None with fewer than three
-        stamps."""
+        whole multiples, within ``slack`` of a period; else, for a jittery or now-and-then late sender, the
+        longest of which 80 % of ten or more gaps are; else the median of the shorter gaps (one period apart,
+        with jitter). Gaps far under most (a late frame, then one on time) say nothing of the period and are
+        left out. None with fewer than three stamps."""
         gaps = np.diff(np.unique(self._since(now_ns - self.history_ns)[:, 1])).astype(np.float64)
         if gaps.size < 2:
             return None
         quartile = np.percentile(gaps, 25)
         gaps = gaps[gaps >= 0.3 * quartile]
-        shortest = float(gaps.min())
-        for divisor in range(1, 51):  # the sender's period divides the shortest gap, when frames are lost
-            period = shortest / divisor
-            if period < 1e6:
-                break
-            multiples = gaps / period
-            near = np.abs(multiples - np.round(multiples)) <= slack
-            if near.all() or (near.size >= 10 and near.mean() >= 0.8):
-                # the period from all the gaps that fit it, not just the shortest
-                return float(1e9 * np.round(multiples[near]).sum() / gaps[near].sum())
+        divisors = np.arange(1, 51)
+        # Lost frames: the period divides every gap, the shortest too.
+        period = self._longest_period(gaps, gaps.min() / divisors, slack, share=1.0)
+        if period is None and gaps.size >= 10:
+            # 80 % of the gaps fit: a late frame's gap (a frame clock's 10 ms after 57 ms) may be the shortest,
+            # and a few periods of it fit the rest by chance (a bogus 3.3 ms), so the bases are spread over all
+            # the gaps, most of which fit, and the longest period that fits wins.
+            bases = np.unique(np.quantile(gaps, np.linspace(0, 1, 16)))
+            period = self._longest_period(gaps, (bases[:, None] / divisors).ravel(), slack, share=0.8)
+        if period is not None:
+            return period
         return float(1e9 / np.median(gaps[gaps <= 1.5 * quartile]))  # one period apart: the shorter gaps
+
+    @staticmethod
+    def _longest_period(gaps: np.ndarray, periods: np.ndarray, slack: float, share: float,
+                        chance: float = 1e-3) -> float | None:
+        """The rate (Hz) of the longest of ``periods`` (ns, 1 ms or more) of which ``share`` of the gaps are
+        whole multiples within ``slack``, refined by all the gaps that fit it; None if none is.
+
+        A clock late every few frames by the same amount (gaps of 29.6, 33.3 and 37.0 ms, over and over) also
+        fits a short period (3.7 ms: 8, 9 and 10 of them) with most frames lost; but frames lost at random
+        would leave some gaps of fewer periods. A period is kept only where the shortest gap's multiple m is
+        not less likely than ``chance`` under random loss at the rate it implies (q: no gap under m periods,
+        q**(m-1) for each of the n gaps)."""
+        periods = np.sort(periods[periods >= 1e6])[::-1]
+        multiples = gaps[None, :] / periods[:, None]
+        whole = np.round(multiples)
+        near = (np.abs(multiples - whole) <= slack) & (whole >= 1)
+        count = near.sum(axis=1)
+        fits = count >= share * gaps.size - 1e-9
+        whole_near = np.where(near, whole, 0.0)
+        lost = 1.0 - count / np.maximum(whole_near.sum(axis=1), 1.0)
+        shortest = np.where(near, whole, np.inf).min(axis=1, initial=np.inf)
+        shortest[count == 0] = 1.0  # fits nothing: no likelihood to weigh
+        log_likelihood = count * (shortest - 1) * np.log(np.maximum(lost, 1e-12))
+        fits &= (shortest <= 1) | (log_likelihood >= np.log(chance))
+        if not fits.any():
+            return None
+        best = int(np.flatnonzero(fits)[0])
+        return float(1e9 * whole_near[best].sum() / gaps[near[best]].sum())
 
     def describe(self, now_ns: int) -> str:
         received, stamped = self.received_hz(now_ns), self.stamped_hz(now_ns)
