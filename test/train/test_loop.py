@@ -281,19 +281,39 @@ def test_fidelity_of_a_model_that_copies_through_its_background_mask(tiny_shards
     """All mask weight on the background: static pixels fully copied, no motion under any action set."""
     from vidpred_ros.data.dataset import ShardDataset
     from vidpred_ros.model import ModelConfig, build_model
-    from vidpred_ros.train.evaluate import ACTION_SETS, fidelity
+    from vidpred_ros.train.evaluate import ACTION_SETS, model_metrics
 
     model = build_model(ModelConfig.for_name("cdna", "small", image_size=16)).eval()
     with torch.no_grad():
         model.mask_logits.weight.zero_()
         model.mask_logits.bias.copy_(torch.tensor([30.0] + [0.0] * (model.num_masks - 1)))
     data = ShardDataset(tiny_shards, 8, "all", stride=10**9)
-    result = fidelity(model, data, context=2, batch_size=4, device=torch.device("cpu"))
+    _, result = model_metrics(model, data, context=2, batch_size=4, device=torch.device("cpu"))
     for kind in ACTION_SETS:
         assert max(result.motion_energy[kind]) < 1e-6
     assert result.background_static > 0.999 and result.copy_static > 0.999
     assert result.mask_nyquist < 1e-6
     assert len(result.action_psnr["zero"]) == 6
+
+
+@pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-noaction"])
+def test_the_recorded_pass_scores_the_model_as_its_own_pass_does(tiny_shards: Path, name: str) -> None:
+    """The counterfactual pass under the recorded actions is the model's score (a stochastic model's latent drawn
+    as `per_step_metrics` draws it), and every action set sees the same latent: a model blind to its actions
+    moves alike under all of them."""
+    from vidpred_ros.data.dataset import ShardDataset
+    from vidpred_ros.model import ModelConfig, build_model
+    from vidpred_ros.train.evaluate import model_metrics, per_step_metrics
+
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name(name, "small", image_size=16)).eval()
+    data = ShardDataset(tiny_shards, 8, "all", stride=1)
+    scores, result = model_metrics(model, data, context=2, batch_size=4, device=torch.device("cpu"))
+    alone = per_step_metrics(model, data, context=2, batch_size=4, device=torch.device("cpu"))
+    assert scores.psnr == pytest.approx(alone.psnr, abs=1e-4) and scores.ssim == pytest.approx(alone.ssim, abs=1e-5)
+    if model.config.stochastic:
+        energies = list(result.motion_energy.values())
+        assert all(e == pytest.approx(energies[0], rel=1e-5) for e in energies[1:]), result.motion_energy
 
 
 def test_resume_passes_over_a_corrupt_checkpoint_and_cleans_staging(tmp_path: Path, tiny_shards: Path, capsys) -> None:

@@ -8,7 +8,7 @@ from vidpred_ros.data.bags import ConversionOptions
 from vidpred_ros.data.convert import convert_all
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.model.checkpoint import load_model
-from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, fidelity
+from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, model_metrics
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +21,8 @@ def shipped(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     data = ShardDataset(out, sequence_length=model.config.context_frames + 10, split="all",
                         stride=ONE_WINDOW_PER_EPISODE)
     with torch.no_grad():
-        return model, fidelity(model, data, context=model.config.context_frames, batch_size=8,
-                               device=torch.device("cpu"))
+        return model, model_metrics(model, data, context=model.config.context_frames, batch_size=8,
+                                    device=torch.device("cpu"))[1]
 
 
 def test_the_shipped_masks_carry_no_checkerboard_and_pick_out_the_static_background(shipped: tuple) -> None:

@@ -193,25 +193,33 @@ def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Te
 
 
 @torch.no_grad()
-def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
-             device: torch.device, progress: str | None = None) -> Fidelity:
-    """Counterfactual motion and PSNR, and where the masks copy, over the dataset's windows."""
+def model_metrics(model: Predictor, dataset: ShardDataset, context: int, batch_size: int,
+                  device: torch.device, progress: str | None = None) -> tuple[StepMetrics, Fidelity]:
+    """Per-step PSNR/SSIM under the recorded actions, and the counterfactual motion and PSNR and where the
+    masks copy, over the dataset's windows: one pass per action set, the recorded one scored for both. A
+    stochastic model draws one latent per window, the same under every action set (and every run), so the
+    action sets differ by their actions alone."""
+    generator = torch.Generator().manual_seed(0)
     energy = {kind: [] for kind in ACTION_SETS}
     action_psnr = {kind: [] for kind in ACTION_SETS}
-    static, changing, copy, nyquist = [], [], [], []
+    recorded_ssim, static, changing, copy, nyquist = [], [], [], [], []
     for batch in batches(dataset, batch_size, progress):
         frames, states, actions = (batch[k].to(device) for k in ("frames", "states", "actions"))
         last = frames[:, context - 1:context]
         origin = counterfactual_origin(states.cpu().numpy(), actions.cpu().numpy(), context)
+        draws = generator.get_state()
         for kind in ACTION_SETS:
             varied = actions.clone()
             future = counterfactual(kind, actions[:, context - 1:].cpu().numpy(), origin)
             varied[:, context - 1:] = torch.from_numpy(np.ascontiguousarray(future, np.float32)).to(device)
+            generator.set_state(draws)
             out = model(frames, states, varied, return_masks=kind == "recorded",
-                        return_transforms=kind == "recorded").finite()
+                        return_transforms=kind == "recorded", generator=generator).finite()
             predicted = out.frames[:, context - 1:].float().clamp(0, 1)
             energy[kind].append(motion_energy(last, predicted).cpu())
             action_psnr[kind].append(psnr(predicted, frames[:, context:]).cpu())
+            if kind == "recorded":
+                recorded_ssim.append(ssim(predicted, frames[:, context:]).cpu())
             if kind == "recorded" and out.masks is not None:
                 masks, transforms = out.masks[:, context - 1:].float(), out.transforms[:, context - 1:].float()
                 moved = (frames[:, context:] - last).abs().amax(dim=2)
@@ -230,9 +238,10 @@ def fidelity(model: Predictor, dataset: ShardDataset, context: int, batch_size: 
         total = torch.stack(parts).sum(0) if parts else None
         return None if total is None or total[1] == 0 else float(total[0] / total[1])
 
-    return Fidelity({k: per_step(v) for k, v in energy.items()}, {k: per_step(v) for k, v in action_psnr.items()},
-                    ratio(static), ratio(changing), ratio(copy),
-                    float(torch.cat(nyquist).mean()) if nyquist else None)
+    recorded = StepMetrics(per_step(action_psnr["recorded"]), per_step(recorded_ssim))
+    return recorded, Fidelity({k: per_step(v) for k, v in energy.items()},
+                              {k: per_step(v) for k, v in action_psnr.items()}, ratio(static), ratio(changing),
+                              ratio(copy), float(torch.cat(nyquist).mean()) if nyquist else None)
 
 
 @dataclass(frozen=True)
@@ -278,14 +287,18 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
             key = group if group not in groups else f"{group}:{root.name}"
             dev = torch.device(device)
             label = {what: f"{key}: {what}" if progress else None
-                     for what in ("model", "copy", "counterfactuals", "samples", "reference")}
+                     for what in ("model", "copy", "samples", "reference")}
             try:
+                if config.kind == "copy":  # no actions to vary
+                    scores = per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"])
+                    counterfactuals = None
+                else:
+                    scores, counterfactuals = model_metrics(model, dataset, config.context_frames, batch_size, dev,
+                                                            label["model"])
                 groups[key] = GroupResult(
-                    str(root), len(dataset),
-                    per_step_metrics(model, dataset, config.context_frames, batch_size, dev, label["model"]),
+                    str(root), len(dataset), scores,
                     per_step_metrics(baseline, dataset, config.context_frames, batch_size, dev, label["copy"]),
-                    fidelity(model, dataset, config.context_frames, batch_size, dev, label["counterfactuals"])
-                    if config.kind != "copy" else None,
+                    counterfactuals,
                     sample_metrics(model, dataset, config.context_frames, options.samples, dev, label["samples"])
                     if options.samples else None,
                     per_step_metrics(reference, dataset, config.context_frames, batch_size, dev, label["reference"])
