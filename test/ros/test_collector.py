@@ -97,20 +97,17 @@ def fine_tune_and_compare(episodes: list[Path], tmp_path: Path) -> None:
     scalars = EventAccumulator(str(run / "tensorboard")).Reload()
     assert [event.step for event in scalars.Scalars("val/loss")] == [0, 200]
 
-    def held_out_scores(checkpoint: Path) -> tuple[dict, dict]:
-        """Model and copy-last-frame on every window of the held-out pushes (their first windows alone are
-        three)."""
-        report = vidpred("eval", "--checkpoint", str(checkpoint), "--data", str(held_out), "--horizon", "8",
-                         "--stride", "1", "--quiet")
-        group = next(iter(report["groups"].values()))
-        return group["model"], group["copy"]
-
-    model, copy = held_out_scores(run / "checkpoints" / "step-00000200" / "model.safetensors")
+    # Model, copy-last-frame and the model it started from on every window of the held-out pushes (their first
+    # windows alone are three).
+    report = vidpred("eval", "--checkpoint", str(run / "checkpoints" / "step-00000200" / "model.safetensors"),
+                     "--reference", str(DEFAULT_MODEL), "--data", str(held_out), "--horizon", "8", "--stride", "1",
+                     "--quiet")
+    group = next(iter(report["groups"].values()))
+    model, copy, untrained = group["model"], group["copy"], group["reference"]
     assert all(m > c for m, c in zip(model["psnr"], copy["psnr"], strict=True)), (model, copy)
     assert all(m > c for m, c in zip(model["ssim"], copy["ssim"], strict=True)), (model, copy)
     # Fine-tuning taught it the robot's view: above the model it started from, on pushes it never saw. (The
     # validation loss on a few of the training pushes moved by -0.2 to -5.6 % between runs, once +0.4 %.)
-    untrained, _ = held_out_scores(DEFAULT_MODEL)
     assert sum(model["psnr"]) > sum(untrained["psnr"]), (model, untrained)
 
 
