@@ -18,7 +18,6 @@ from typing import Any, Callable, ClassVar
 
 from vidpred_ros.errors import InputError
 from vidpred_ros.options import add_flags, from_flags
-from vidpred_ros.resources import wait_passively
 from vidpred_ros.typed_json import dump, to_text
 
 
@@ -667,7 +666,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run a verb. Bad input, and files that cannot be read or written, end in one line on stderr (exit 2);
     an --out folder the failed verb created, and left empty, is removed."""
     argv = sys.argv[1:] if argv is None else argv
-    wait_passively()  # before any verb imports torch
     chosen = next((a for a in argv if a in {cls.name for cls in Verb.registry}), "")
     verb = next((cls for cls in Verb.registry if cls.name == chosen), None)
     settings = [a for a in argv if SETTING.match(a)] if verb is not None and verb.takes_settings else []

@@ -8,8 +8,9 @@ progress, and a rollout ran 3-10x slower than its fair share
 (docs/benchmarks.md, "Under load"). Passive waiting (``OMP_WAIT_POLICY=PASSIVE``)
 costs a few per cent on a quiet machine and keeps the slowdown at the share of
 the cores the process really gets. OpenMP reads the policy once, when PyTorch
-loads it, so the entry points (the ``vidpred`` command and the ROS executables)
-set it before anything imports torch; a user's own setting is kept.
+loads it, so importing ``vidpred_ros`` sets it: the ``vidpred`` command, the ROS
+executables, the tests and a user's own script that imports the package before
+torch all wait passively; a user's own setting is kept.
 """
 
 from __future__ import annotations
