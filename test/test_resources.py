@@ -18,4 +18,3 @@ def test_importing_the_package_waits_passively_unless_told_otherwise(given: str 
         env[WAIT_POLICY] = given
     shown = subprocess.run([sys.executable, "-c", SHOW], env=env, capture_output=True, text=True, check=True)
     assert shown.stdout.split() == [in_force, "False"]  # set before anything loads torch
-

@@ -305,7 +305,6 @@ def test_the_recorded_pass_scores_the_model_as_its_own_pass_does(tiny_shards: Pa
     from vidpred_ros.model import ModelConfig, build_model
     from vidpred_ros.train.evaluate import model_metrics, per_step_metrics
 
-    torch.manual_seed(0)
     model = build_model(ModelConfig.for_name(name, "small", image_size=16)).eval()
     data = ShardDataset(tiny_shards, 8, "all", stride=1)
     scores, result = model_metrics(model, data, context=2, batch_size=4, device=torch.device("cpu"))
