@@ -32,17 +32,20 @@ def dna_transform(image: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     k*k axis laid out row-major over offsets (-r..r, -r..r). Zero padding.
     Returns (B, C, H, W), in the image's dtype. Accumulated one offset at a time
     over views of the padded image: the k*k shifted copies are never built.
+    The offsets' weights are taken apart by one ``unbind``, whose gradient is one
+    stack: indexing them one by one made each offset's gradient a zero-filled
+    (B, k*k, H, W) tensor added into the next, a sixth of a training step.
     """
     size = int(round(kernels.shape[1] ** 0.5))
     r = size // 2
     height, width = image.shape[-2:]
     padded = F.pad(image, (r, r, r, r))
-    weights = kernels.to(image.dtype).unsqueeze(2)
+    weights = kernels.to(image.dtype).unsqueeze(2).unbind(1)
     out = None
     for index in range(size * size):
         i, j = divmod(index, size)
         # The view holds I(x + i - r, y + j - r); the paper weights I(x - k): the offsets reversed.
-        view, weight = padded[..., i:i + height, j:j + width], weights[:, size * size - 1 - index]
+        view, weight = padded[..., i:i + height, j:j + width], weights[size * size - 1 - index]
         out = view * weight if out is None else out.addcmul_(view, weight)
     return out
 
@@ -89,17 +92,15 @@ def composite(parts: Sequence[torch.Tensor], masks: torch.Tensor) -> torch.Tenso
 
     Accumulated one component at a time, in the parts' widest dtype: neither the concatenated
     components nor their (B, M, C, H, W) product with the masks is built, which took a quarter of a
-    planning rollout's time (the parts are often views, e.g. the CDNA's colour-major output)."""
+    planning rollout's time (the parts are often views, e.g. the CDNA's colour-major output). The
+    masks and components are taken apart by ``unbind``, as in ``dna_transform``."""
     count = sum(part.shape[1] for part in parts)
     if count != masks.shape[1]:
         raise ValueError(f"composite: {count} components for {masks.shape[1]} masks")
     dtype = functools.reduce(torch.promote_types, (part.dtype for part in parts))
-    weights = masks.to(dtype).unsqueeze(2)
+    weights = masks.to(dtype).unsqueeze(2).unbind(1)
+    components = [component for part in parts for component in part.unbind(1)]
     out = None
-    index = 0
-    for part in parts:
-        for j in range(part.shape[1]):
-            weight = weights[:, index]
-            out = part[:, j] * weight if out is None else out.addcmul_(part[:, j], weight)
-            index += 1
+    for component, weight in zip(components, weights, strict=True):
+        out = component * weight if out is None else out.addcmul_(component, weight)
     return out
