@@ -14,7 +14,7 @@ from vidpred_ros.robot.motions import MOTIONS, plan_motion
 from vidpred_ros.robot.vectors import pose_to_vector
 from vidpred_ros.sim.camera import CameraSetup
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, simulate, simulate_scene
-from vidpred_ros.sim.scene import OBJECT_SETS, PUSH_BOX, SceneOptions
+from vidpred_ros.sim.scene import OBJECT_SETS, PUSH_BOX, SceneOptions, draw_objects, mesh_is_finite
 from vidpred_ros.topics import Topics
 
 SMALL = SceneOptions(num_objects=5, camera=CameraSetup(width=80, height=64))
@@ -28,6 +28,22 @@ def records():
 def test_object_sets_are_disjoint_and_large() -> None:
     seen, novel = set(OBJECT_SETS["seen"]), set(OBJECT_SETS["novel"])
     assert not seen & novel and len(seen) >= 100 and len(novel) >= 100
+
+
+def test_the_one_broken_mesh_is_found() -> None:
+    broken = [i for name in OBJECT_SETS for i in OBJECT_SETS[name] if not mesh_is_finite(i)]
+    assert broken == [168]  # pybullet_data's random_urdfs/168.obj: every vertex NaN
+
+
+def test_a_broken_mesh_drawn_is_replaced_and_other_draws_are_unchanged() -> None:
+    seeds = {seed: np.random.default_rng(seed).choice(OBJECT_SETS["seen"], size=6, replace=False).tolist()
+             for seed in range(2000)}
+    hit = next(seed for seed, plain in seeds.items() if 168 in plain)
+    drawn = draw_objects(np.random.default_rng(hit), "seen", 6)
+    assert 168 not in drawn and len(set(drawn)) == 6 and set(drawn) <= set(OBJECT_SETS["seen"])
+    assert [d for d, p in zip(drawn, seeds[hit], strict=True) if p != 168] == [p for p in seeds[hit] if p != 168]
+    for seed in [s for s, plain in seeds.items() if 168 not in plain][:50]:
+        assert draw_objects(np.random.default_rng(seed), "seen", 6) == seeds[seed]
 
 
 def test_motions_last_3_to_5_seconds_at_10hz(records) -> None:

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import math
 import os
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -56,7 +58,8 @@ FRAME_RATE_HZ = 10.0
 PHYSICS_HZ = 240
 SUBSTEPS = int(PHYSICS_HZ / FRAME_RATE_HZ)
 
-#: PyBullet's random_urdfs 000..999: the first 800 are "seen", the last 200 "novel".
+#: PyBullet's random_urdfs 000..999: the first 800 are "seen", the last 200 "novel" (``draw_objects``
+#: skips a mesh that cannot be simulated).
 OBJECT_SETS: dict[str, range] = {"seen": range(0, 800), "novel": range(800, 1000)}
 
 TRAY_CENTER = np.array([0.55, 0.0])
@@ -120,6 +123,34 @@ class Frame:
     command_joints: np.ndarray             # (7,) the joint targets its servos track (the command's IK)
     object_positions: np.ndarray           # (num_objects, 3), ground truth, not recorded
     visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
+
+
+@functools.cache
+def mesh_is_finite(index: int) -> bool:
+    """Whether every vertex of random_urdfs/``index`` is a finite number.
+
+    Mesh 168 of pybullet_data (3.2.7) has NaN for every vertex: loaded, it is an invisible body
+    without a collision hull, whose bounding box PyBullet answers with whatever its memory held
+    (1e161 m in one process, NaN in the next), so that its inertia and drawn centre of mass are
+    garbage and the recording depends on the process it ran in.
+    """
+    path = Path(pybullet_data.getDataPath()) / "random_urdfs" / f"{index:03d}" / f"{index:03d}.obj"
+    vertices = [line.split()[1:4] for line in path.read_text().splitlines() if line.startswith("v ")]
+    return bool(vertices) and bool(np.isfinite(np.asarray(vertices, dtype=float)).all())
+
+
+def draw_objects(rng: np.random.Generator, objects: str, count: int) -> list[int]:
+    """``count`` different mesh indices of set ``objects``, every one of them finite.
+
+    A broken mesh drawn is replaced by a draw among the set's unused meshes, so that the scenes
+    without one draw exactly what they drew before the check existed (their bags are unchanged).
+    """
+    pool = OBJECT_SETS[objects]
+    indices = [int(i) for i in rng.choice(pool, size=count, replace=False)]
+    for n in range(count):
+        while not mesh_is_finite(indices[n]):
+            indices[n] = int(rng.choice([i for i in pool if i not in indices]))
+    return indices
 
 
 def box_inertia(mass: float, size: np.ndarray) -> list[float]:
@@ -190,7 +221,7 @@ class PushScene:
 
     def _drop_objects(self) -> list[int]:
         rng, client = self.rng, self.client
-        indices = rng.choice(OBJECT_SETS[self.options.objects], size=self.options.num_objects, replace=False)
+        indices = draw_objects(rng, self.options.objects, self.options.num_objects)
         ids = []
         self.meshes: dict[int, tuple[str, float]] = {}  # body -> (mesh file, scale), for draw_hidden_physics
         for n, index in enumerate(indices):
