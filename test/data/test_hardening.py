@@ -33,6 +33,16 @@ def test_non_finite_poses_zero_quaternions_and_empty_images_are_dropped_and_coun
                parse_constant=lambda c: pytest.fail(f"the manifest holds {c}"))
 
 
+def test_a_non_finite_number_in_a_push_event_is_refused_by_bag_and_field(write_bag, tmp_path) -> None:
+    physics = [{"mass_kg": 0.1, "com_offset_m": [0.0, 0.0, 0.0]},
+               {"mass_kg": 0.2, "com_offset_m": [0.01, float("nan"), 0.0]}]
+    bag = write_bag("nan_event", event_fields={"physics": physics})
+    with pytest.raises(InputError, match=r"nan_event, events topic '/push/event': the event received at \d+ ns "
+                                         r"has physics\[1\]\.com_offset_m\[1\] = nan; its fields must be finite"):
+        convert_all([bag], tmp_path / "shards", OPTIONS, progress=False)
+    assert not list((tmp_path / "shards").glob("*/shard.json"))
+
+
 @pytest.fixture
 def shards(write_bag, tmp_path: Path) -> Path:
     out = tmp_path / "shards"

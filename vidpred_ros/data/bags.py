@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -106,12 +107,28 @@ def _messages(reader: AnyReader, connections: list):
     return reader.messages(connections=connections) if connections else iter(())
 
 
+def _non_finite_field(value: Any, path: str = "") -> tuple[str, float] | None:
+    """The first NaN or infinity in parsed JSON and where it is (``physics[4].com_offset_m[0]``), or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else (path, value)
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        found = _non_finite_field(item, f"{path}[{key}]" if isinstance(key, int) else f"{path}.{key}".lstrip("."))
+        if found is not None:
+            return found
+    return None
+
+
 def _event_stamps(events: list[tuple[int, str]], image_receive: np.ndarray, image_header: np.ndarray,
-                  tolerance_ns: int) -> list[tuple[int, dict[str, Any]]]:
+                  tolerance_ns: int, where: str) -> list[tuple[int, dict[str, Any]]]:
     """Each event as (header-time stamp, fields): its own ``stamp_ns``; else its receive time moved by
     the camera's receive-minus-header offset at that moment (a re-recorded bag shifts receive times),
     and where it had to be moved, onto the nearest camera stamp within the tolerance, since delivery
-    jitter blurs the offset by milliseconds and a push's markers are sent with its frames."""
+    jitter blurs the offset by milliseconds and a push's markers are sent with its frames.
+
+    An event with a NaN or an infinity is refused (``where`` names the bag and topic): Python's
+    ``json`` reads them, but a shard's JSON may not hold them, and they mark a broken recording.
+    """
     out = []
     order = np.argsort(image_receive, kind="stable")
     receive, offset = image_receive[order], (image_receive - image_header)[order]
@@ -123,6 +140,10 @@ def _event_stamps(events: list[tuple[int, str]], image_receive: np.ndarray, imag
             event = {"event": text.strip()}
         if not isinstance(event, dict):
             event = {"event": str(event)}
+        bad = _non_finite_field(event)
+        if bad is not None:
+            raise InputError(f"{where}: the event received at {received} ns has {bad[0]} = {bad[1]}; "
+                             f"its fields must be finite numbers")
         stamp = event.pop("stamp_ns", None)
         if not isinstance(stamp, int) and receive.size:
             index, _ = nearest(receive, np.array([received], dtype=np.int64))
@@ -361,8 +382,8 @@ def _read_episodes(bag: Path, options: ConversionOptions, mapping: RobotMapping)
         for role, spec in (("state", mapping.state), ("action", mapping.action)):
             if spec.source != "next_state" and streams.count(spec) == 0:
                 raise InputError(f"bag {bag}: the {role} stream {spec.describe()} has no messages; {INSPECT_HINT}")
-        events = _event_stamps(recorded.events, image_receive, image_stamps, options.sync_window.tolerance_ns) \
-            if recorded.events else None
+        events = _event_stamps(recorded.events, image_receive, image_stamps, options.sync_window.tolerance_ns,
+                               f"bag {bag}, events topic {mapping.events!r}") if recorded.events else None
         image_order = np.argsort(image_stamps, kind="stable")
         sorted_images = image_stamps[image_order]
         gap_spec = mapping.action if mapping.action.source != "next_state" else mapping.state
