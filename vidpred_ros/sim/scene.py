@@ -227,7 +227,7 @@ class PushScene:
         for n, index in enumerate(indices):
             xy = TRAY_CENTER + rng.uniform(-0.65, 0.65, size=2) * TRAY_INNER_HALF
             yaw = rng.uniform(0, 2 * math.pi)
-            scale = rng.uniform(1.4, 2.0)  # random_urdfs are ~4 cm across at scale 1
+            scale = rng.uniform(1.4, 2.0)  # random_urdfs are 9-12 cm across at scale 1 (10th-90th percentile)
             body = client.loadURDF(f"random_urdfs/{index:03d}/{index:03d}.urdf",
                                    [*xy, 0.04 + 0.03 * n], client.getQuaternionFromEuler([0, 0, yaw]),
                                    globalScaling=scale)
