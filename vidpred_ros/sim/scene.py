@@ -125,6 +125,11 @@ class Frame:
     visible_pixels: dict[int, int]         # body id -> pixels in view, ground truth, not recorded
 
 
+def object_file(index: int, suffix: str) -> str:
+    """Object ``index``'s file of this suffix (".urdf", ".obj"), relative to pybullet_data."""
+    return f"random_urdfs/{index:03d}/{index:03d}{suffix}"
+
+
 @functools.cache
 def mesh_is_finite(index: int) -> bool:
     """Whether every vertex of random_urdfs/``index`` is a finite number.
@@ -134,7 +139,7 @@ def mesh_is_finite(index: int) -> bool:
     (1e161 m in one process, NaN in the next), so that its inertia and drawn centre of mass are
     garbage and the recording depends on the process it ran in.
     """
-    path = Path(pybullet_data.getDataPath()) / "random_urdfs" / f"{index:03d}" / f"{index:03d}.obj"
+    path = Path(pybullet_data.getDataPath()) / object_file(index, ".obj")
     vertices = [line.split()[1:4] for line in path.read_text().splitlines() if line.startswith("v ")]
     return bool(vertices) and bool(np.isfinite(np.asarray(vertices, dtype=float)).all())
 
@@ -228,7 +233,7 @@ class PushScene:
             xy = TRAY_CENTER + rng.uniform(-0.65, 0.65, size=2) * TRAY_INNER_HALF
             yaw = rng.uniform(0, 2 * math.pi)
             scale = rng.uniform(1.4, 2.0)  # random_urdfs are 9-12 cm across at scale 1 (10th-90th percentile)
-            body = client.loadURDF(f"random_urdfs/{index:03d}/{index:03d}.urdf",
+            body = client.loadURDF(object_file(index, ".urdf"),
                                    [*xy, 0.04 + 0.03 * n], client.getQuaternionFromEuler([0, 0, yaw]),
                                    globalScaling=scale)
             mass = float(rng.uniform(0.05, 0.4))
@@ -240,7 +245,7 @@ class PushScene:
                                   spinningFriction=0.001, rollingFriction=0.0005)
             colour = rng.uniform(0.05, 1.0, size=3)
             client.changeVisualShape(body, -1, rgbaColor=[*colour, 1.0])
-            self.meshes[body] = (f"random_urdfs/{index:03d}/{index:03d}.obj", MESH_SCALE * scale)
+            self.meshes[body] = (object_file(index, ".obj"), MESH_SCALE * scale)
             ids.append(body)
         return ids
 
