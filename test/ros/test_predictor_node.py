@@ -234,16 +234,18 @@ def test_ros2_launch_and_service_call(tmp_path: Path, checkpoint: Path) -> None:
     assert launch.returncode == 0, output[-2000:]
 
 
-def test_bad_parameters_exit_2_with_a_fatal_line_and_set_parameters_is_refused(checkpoint: Path) -> None:
+def test_bad_parameters_exit_2_with_a_fatal_line() -> None:
+    """The four nodes start at once: each exits before it joins the graph, so they cannot meet."""
     env = process_environment(170)
-    for argument, message in (("device:=cuda9", "device 'cuda9'"),
-                              ("chunk_size:=-5", "parameter chunk_size must be at least 1, got -5"),
-                              ("camera_reliability:=loud", "camera_reliability must be one of"),
-                              ("robot:=forklift", "no shipped robots config 'forklift'")):
-        result = subprocess.run([*node_command("predictor"), "--ros-args", "-p", argument], env=env,
-                                capture_output=True, text=True, timeout=120)
-        output = result.stdout + result.stderr
-        assert result.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
+    cases = (("device:=cuda9", "device 'cuda9'"),
+             ("chunk_size:=-5", "parameter chunk_size must be at least 1, got -5"),
+             ("camera_reliability:=loud", "camera_reliability must be one of"),
+             ("robot:=forklift", "no shipped robots config 'forklift'"))
+    nodes = [subprocess.Popen([*node_command("predictor"), "--ros-args", "-p", argument], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for argument, _ in cases]
+    for node, (_, message) in zip(nodes, cases, strict=True):
+        output, _ = node.communicate(timeout=120)
+        assert node.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
         assert "Traceback" not in output
 
 
