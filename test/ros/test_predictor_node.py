@@ -243,10 +243,16 @@ def test_bad_parameters_exit_2_with_a_fatal_line() -> None:
              ("robot:=forklift", "no shipped robots config 'forklift'"))
     nodes = [subprocess.Popen([*node_command("predictor"), "--ros-args", "-p", argument], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for argument, _ in cases]
-    for node, (_, message) in zip(nodes, cases, strict=True):
-        output, _ = node.communicate(timeout=120)
-        assert node.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
-        assert "Traceback" not in output
+    try:
+        for node, (_, message) in zip(nodes, cases, strict=True):
+            output, _ = node.communicate(timeout=120)
+            assert node.returncode == 2 and "[FATAL]" in output and message in output, output[-1500:]
+            assert "Traceback" not in output
+    finally:  # a node that did not exit must not outlive the test
+        for node in nodes:
+            if node.poll() is None:
+                node.kill()
+                node.wait()
 
 
 def test_a_bad_request_gets_its_own_error_whatever_the_sensors_do(ros_graph) -> None:
