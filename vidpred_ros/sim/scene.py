@@ -290,6 +290,23 @@ class PushScene:
         self._settle()
         return drawn
 
+    def redraw_mass_and_friction(self, rng: np.random.Generator) -> list[HiddenPhysics]:
+        """New mass and friction for every object from ``draw_hidden_physics``'s ranges, at once and in place:
+        nothing moves and nothing in the image changes, so a push played on from here is another future of
+        the same past. The centre of mass stays (moving it needs a rebuilt body, and a moved one tips a
+        resting object over before anything touches it, which no recording shows)."""
+        client = self.client
+        drawn = []
+        for body in self.object_ids:
+            low, high = client.getAABB(body)
+            physics = HiddenPhysics(mass_kg=float(np.exp(rng.uniform(*np.log(RANDOM_MASS_KG)))),
+                                    friction=float(rng.uniform(*RANDOM_FRICTION)),
+                                    com_offset_m=tuple(client.getDynamicsInfo(body, -1)[3]))
+            client.changeDynamics(body, -1, mass=physics.mass_kg, lateralFriction=physics.friction,
+                                  localInertiaDiagonal=box_inertia(physics.mass_kg, np.subtract(high, low)))
+            drawn.append(physics)
+        return drawn
+
     def _in_bin(self, body: int) -> bool:
         position = np.array(self.client.getBasePositionAndOrientation(body)[0])
         return bool(np.abs(position[:2] - TRAY_CENTER).max() < TRAY_INNER_HALF + 0.03 and -0.01 < position[2] < 0.2)
