@@ -77,6 +77,7 @@ def test_the_report_scores_the_shipped_model_against_the_true_futures() -> None:
     simulation = SimulationOptions(pushes=1, objects="novel", seed=1, image_size="80x64", num_objects=4)
     report = run_counterfactuals(simulation, CounterfactualOptions(horizon=QUOTED_STEP), progress=False)
     assert report.pushes == 1 and set(report.psnr) == {"recorded", "zero", "scale:1.5"} and report.outcomes is None
+    assert report.targets == ()
     assert all(len(v) == QUOTED_STEP for v in (*report.psnr.values(), *report.physics.per_step.values()))
     assert report.physics.relative["zero"] < 0.3
     # Copying the last frame is the true "zero" future, nearly: far better than any other action set's copy.
@@ -142,3 +143,9 @@ def test_the_spread_report_sets_a_stochastic_models_samples_beside_the_truths(tm
                                               strict=True))
     assert -1 <= o.spread_correlation <= 1
     assert "draws of mass and friction" in counterfactual_table(report)
+    correlation, ratio = report.targets
+    assert correlation.value == o.spread_correlation and correlation.met == (o.spread_correlation >= 0.3)
+    step = QUOTED_STEP - 1
+    assert ratio.value == pytest.approx(min(o.model_spread[step], o.spread[step]) /
+                                        max(o.model_spread[step], o.spread[step]))
+    assert "(target 0.5)" in counterfactual_table(report)

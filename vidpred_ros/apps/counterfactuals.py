@@ -40,6 +40,7 @@ from vidpred_ros.robot.preprocess import crop_and_resize, to_model_input
 from vidpred_ros.robot.vectors import counterfactual, pose_to_vector
 from vidpred_ros.sim.record import SceneJob, SimulationOptions, map_in_order, simulate_scene
 from vidpred_ros.sim.scene import Frame, PushScene
+from vidpred_ros.train.claims import Target
 from vidpred_ros.train.metrics import QUOTED_STEP, best_mean_worst, motion_energy, psnr, relative_motion, spearman
 
 
@@ -84,6 +85,7 @@ class CounterfactualReport:
     psnr: dict[str, tuple[float, ...]]       # action set -> the model's PSNR against the true future
     copy_psnr: dict[str, tuple[float, ...]]  # ... of the last context frame
     outcomes: OutcomeSpread | None = None    # with physics_draws
+    targets: tuple[Target, ...] = ()         # a stochastic model's samples against the outcomes' spread
 
 
 @dataclass(frozen=True)
@@ -187,12 +189,27 @@ def run_counterfactuals(simulation: SimulationOptions, options: CounterfactualOp
             predicted[kind].append(frames)
     predicted_frames = {kind: torch.stack(p) for kind, p in predicted.items()}
     copy = last.expand_as(true["recorded"])
+    outcomes = outcome_spread(model, windows, options) if options.physics_draws else None
     return CounterfactualReport(
         len(windows), options.start, options.horizon, str(checkpoint),
         energy_report(last, true), energy_report(last, predicted_frames),
         {kind: tuple(psnr(f, true[kind]).mean(0).tolist()) for kind, f in predicted_frames.items()},
         {kind: tuple(psnr(copy, f).mean(0).tolist()) for kind, f in true.items()},
-        outcome_spread(model, windows, options) if options.physics_draws else None)
+        outcomes, tuple(spread_targets(outcomes)) if outcomes is not None else ())
+
+
+def spread_targets(o: OutcomeSpread) -> list[Target]:
+    """A stochastic model's samples should spread where the simulator's futures of the same past do, and
+    about as far (within a factor of 2) at QUOTED_STEP."""
+    if o.samples < 2:
+        return []
+    at = min(QUOTED_STEP, len(o.spread)) - 1
+    ratio = o.model_spread[at] / max(o.spread[at], 1e-12)
+    return [Target(f"samples spread where the true futures do: Spearman over the pushes of their spread and the "
+                   f"truth's at step {at + 1}", o.spread_correlation, 0.3, o.spread_correlation >= 0.3),
+            Target(f"samples spread as far as the true futures at step {at + 1}: the smaller of the two spreads "
+                   f"over the larger (model {o.model_spread[at]:.4f}, truth {o.spread[at]:.4f})",
+                   min(ratio, 1 / max(ratio, 1e-12)), 0.5, 0.5 <= ratio <= 2.0)]
 
 
 def _rms_from_mean(futures: torch.Tensor) -> torch.Tensor:
@@ -243,4 +260,6 @@ def counterfactual_table(report: CounterfactualReport) -> str:
                   f"  model, {o.samples} sample{'s' if o.samples > 1 else ''}: spread {o.model_spread[at]:.4f}; "
                   f"best {o.model_psnr['best'][at]:.2f} dB, mean {o.model_psnr['mean'][at]:.2f}; its spread "
                   f"against the truth's over the pushes: Spearman {o.spread_correlation:.2f}"]
+    lines += [f"{'met' if t.met else 'MISSED':<6} {t.claim}: {t.value:.3f} (target {t.threshold:g})"
+              for t in report.targets]
     return "\n".join(lines)
