@@ -34,6 +34,7 @@ from tqdm import tqdm
 from vidpred_ros.assets import model_path
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
+from vidpred_ros.model.network import Predictor
 from vidpred_ros.options import check, option
 from vidpred_ros.pictures.counterfactual import COUNTERFACTUALS, predict_sequences
 from vidpred_ros.robot.preprocess import crop_and_resize, to_model_input
@@ -218,7 +219,7 @@ def _rms_from_mean(futures: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def outcome_spread(model, windows: list[Window], options: CounterfactualOptions) -> OutcomeSpread:
+def outcome_spread(model: Predictor, windows: list[Window], options: CounterfactualOptions) -> OutcomeSpread:
     """The true futures' spread under redrawn physics beside the model's samples' (``options.samples`` for a
     stochastic model, seeded by the push's place in the list)."""
     context = model.config.context_frames

@@ -158,6 +158,11 @@ def draw_objects(rng: np.random.Generator, objects: str, count: int) -> list[int
     return indices
 
 
+def draw_mass_and_friction(rng: np.random.Generator) -> tuple[float, float]:
+    """One object's hidden mass (kg, log-uniform) and lateral friction (uniform) in the random ranges."""
+    return float(np.exp(rng.uniform(*np.log(RANDOM_MASS_KG)))), float(rng.uniform(*RANDOM_FRICTION))
+
+
 def box_inertia(mass: float, size: np.ndarray) -> list[float]:
     """The principal moments of inertia of a solid box of this mass and size (x, y, z)."""
     x, y, z = np.square(size)
@@ -270,10 +275,9 @@ class PushScene:
             mesh_origin = np.asarray(com) - rotation @ np.asarray(old_offset)
             low, high = client.getAABB(body)
             half = np.subtract(high, low) / 2
-            physics = HiddenPhysics(
-                mass_kg=float(np.exp(rng.uniform(*np.log(RANDOM_MASS_KG)))),
-                friction=float(rng.uniform(*RANDOM_FRICTION)),
-                com_offset_m=tuple(float(v) for v in rng.uniform((-1, -1, -1), (1, 1, 0)) * com_fraction * half))
+            mass, friction = draw_mass_and_friction(rng)
+            physics = HiddenPhysics(mass, friction, tuple(
+                float(v) for v in rng.uniform((-1, -1, -1), (1, 1, 0)) * com_fraction * half))
             colour = client.getVisualShapeData(body)[0][7]
             client.removeBody(body)
             shape = {"shapeType": pybullet.GEOM_MESH, "fileName": mesh, "meshScale": [scale] * 3}
@@ -299,9 +303,7 @@ class PushScene:
         drawn = []
         for body in self.object_ids:
             low, high = client.getAABB(body)
-            physics = HiddenPhysics(mass_kg=float(np.exp(rng.uniform(*np.log(RANDOM_MASS_KG)))),
-                                    friction=float(rng.uniform(*RANDOM_FRICTION)),
-                                    com_offset_m=tuple(client.getDynamicsInfo(body, -1)[3]))
+            physics = HiddenPhysics(*draw_mass_and_friction(rng), tuple(client.getDynamicsInfo(body, -1)[3]))
             client.changeDynamics(body, -1, mass=physics.mass_kg, lateralFriction=physics.friction,
                                   localInertiaDiagonal=box_inertia(physics.mass_kg, np.subtract(high, low)))
             drawn.append(physics)
