@@ -261,6 +261,5 @@ def counterfactual_table(report: CounterfactualReport) -> str:
                   f"  model, {o.samples} sample{'s' if o.samples > 1 else ''}: spread {o.model_spread[at]:.4f}; "
                   f"best {o.model_psnr['best'][at]:.2f} dB, mean {o.model_psnr['mean'][at]:.2f}; its spread "
                   f"against the truth's over the pushes: Spearman {o.spread_correlation:.2f}"]
-    lines += [f"{'met' if t.met else 'MISSED':<6} {t.claim}: {t.value:.3f} (target {t.threshold:g})"
-              for t in report.targets]
+    lines += [t.line() for t in report.targets]
     return "\n".join(lines)

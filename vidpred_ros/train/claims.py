@@ -65,6 +65,10 @@ class Target:
         object.__setattr__(self, "threshold", float(self.threshold))
         object.__setattr__(self, "met", bool(self.met))
 
+    def line(self) -> str:
+        """The target as a table prints it: met or MISSED, the claim, its value and threshold."""
+        return f"{'met' if self.met else 'MISSED':<6} {self.claim}: {self.value:.3f} (target {self.threshold:g})"
+
 
 @dataclass(frozen=True)
 class ClaimsReport:
@@ -201,8 +205,7 @@ def claims_table(summary: ClaimsReport) -> str:
     for group, values in copy_rows.items():
         lines.append(_row("copy", group, values, None))
     lines.append("")
-    lines += [f"{'met' if t.met else 'MISSED':<6} {t.claim}: {t.value:.3f} (target {t.threshold:g})"
-              for t in summary.targets]
+    lines += [t.line() for t in summary.targets]
     return "\n".join(lines)
 
 
