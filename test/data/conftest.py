@@ -70,7 +70,8 @@ def write_bag(tmp_path: Path) -> Callable[..., Path]:
               storage: str = "mcap", compress: bool = False, encoding: str = "rgb8", pad: int = 0,
               compressed: str | None = None, camera_gap: tuple[float, float] | None = None,
               events: bool = True, state_type: str = "geometry_msgs/msg/PoseStamped", bad_poses: bool = False,
-              empty_images: bool = False, event_fields: dict | None = None) -> Path:
+              empty_images: bool = False, event_fields: dict | None = None, event_offset_s: float | None = None
+              ) -> Path:
         path = tmp_path / name
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         writer = Writer(path, version=9, storage_plugin=plugin)
@@ -115,9 +116,11 @@ def write_bag(tmp_path: Path) -> Callable[..., Path]:
                     messages.append((ns, action, pose_msg(ns, t0 + k / 10 + 0.1)))
                 if events:
                     for kind, t in (("start", t0), ("end", t0 + push_s)):
-                        text = json.dumps({"event": kind, "push": push, "motion": "push", "objects": "seen",
-                                           **(event_fields or {})})
-                        messages.append((START + round(t * 1e9), event, T["std_msgs/msg/String"](data=text)))
+                        ns = START + round((t + (event_offset_s or 0.0)) * 1e9)
+                        own = {} if event_offset_s is None else {"stamp_ns": ns}  # another node's clock
+                        text = json.dumps({"event": kind, "push": push, "motion": "push",
+                                           "objects": "seen", **own, **(event_fields or {})})
+                        messages.append((ns, event, T["std_msgs/msg/String"](data=text)))
             for ns, connection, msg in sorted(messages, key=lambda m: m[0]):
                 writer.write(connection, ns, TS.serialize_cdr(msg, connection.msgtype))
         return path

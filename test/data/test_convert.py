@@ -10,7 +10,7 @@ import yaml
 
 from vidpred_ros.assets import CONFIG
 from vidpred_ros.data.bags import ConversionOptions, read_episodes
-from vidpred_ros.data.convert import BatchOptions, convert_all
+from vidpred_ros.data.convert import BatchOptions, convert_all, convert_source
 from vidpred_ros.data.shards import load_manifest, verify
 from vidpred_ros.errors import InputError
 from vidpred_ros.robot.sync import complete_runs, grid, nearest
@@ -164,3 +164,24 @@ def test_bad_bags_are_named_and_keep_going_converts_the_rest(write_bag, tmp_path
     assert result.converted == (str(good),) and set(result.failed) == {str(truncated), str(wrong_type)}
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no partial shard
     assert verify(out) == [] and len(load_manifest(out).episodes) == 2
+
+
+def test_markers_stamped_between_frames_keep_the_grid_on_the_frames(write_bag) -> None:
+    """A collector stamps its markers with its own timer, 48 ms after a 10 Hz camera's frames here: a grid
+    laid from the marker would sit 45-51 ms from every frame (jitter 3 ms) and lose those past the
+    49 ms tolerance; laid from the frame nearest the marker it keeps all of them, within the jitter."""
+    bag = write_bag(camera_hz=10.0, event_offset_s=0.048)
+    episodes, report = read_episodes(bag, OPTIONS)
+    assert report.dropped_grid_points == 0, report.lost_frames
+    for episode in episodes:  # from the frame 48 ms before the marker or the one 52 ms after it (jitter)
+        assert len(episode.images) in (20, 21)
+        assert episode.info.sync_error_ms["image"]["max"] <= 6.0, episode.info.sync_error_ms
+
+
+def test_a_bag_without_a_long_enough_push_says_why_each_grid_point_was_lost(write_bag, tmp_path: Path) -> None:
+    bag = write_bag(pushes=1, camera_hz=10.0, camera_gap=(0.45, 1.45))  # pieces of 5 and 6 frames
+    with pytest.raises(InputError, match=r"bag .*bag: no synchronised push of at least 10 frames \(segmentation "
+                                         r"events, dropped 21 grid points: 10 no image within the tolerance "
+                                         r"\(or one camera period\); 11 a piece shorter than min_frames\)"):
+        convert_source("bag", bag, tmp_path / "shards", OPTIONS)
+    assert not (tmp_path / "shards").exists()

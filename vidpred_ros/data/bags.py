@@ -159,11 +159,13 @@ def _event_stamps(events: list[tuple[int, str]], image_receive: np.ndarray, imag
 
 @dataclass(frozen=True)
 class _Segment:
-    """One push: its start and end (header time, ns) and the fields its start event carried."""
+    """One push: its start and end (header time, ns), the fields its start event carried, and whether
+    its bounds are markers (stamped by any node's clock) rather than stamps of the streams."""
 
     start_ns: int
     end_ns: int
     push: dict[str, Any]
+    marked: bool = False
 
 
 def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, events: list[tuple[int, dict]] | None,
@@ -182,7 +184,7 @@ def _segments(bag: Path, options: ConversionOptions, mapping: RobotMapping, even
             if kind == "start":
                 start, meta = stamp, {k: v for k, v in event.items() if k != "event"}
             elif kind == "end" and start is not None:
-                segments.append(_Segment(start, stamp, meta))
+                segments.append(_Segment(start, stamp, meta, marked=True))
                 start = None
         return segment, segments
     if segment == "gaps":
@@ -465,7 +467,8 @@ def _pieces(segments: list[_Segment], windowed: bool, sorted_images: np.ndarray,
     window, period = options.sync_window, options.period_ns
     pieces, covered = [], 0
     for segment in segments:
-        times = grid(sorted_images, segment.start_ns, segment.end_ns, period, image_tolerance)
+        times = grid(sorted_images, segment.start_ns, segment.end_ns, period, image_tolerance,
+                     start_within_ns=window.tolerance_ns if segment.marked else None)
         if times.size == 0:
             continue
         covered += times.size

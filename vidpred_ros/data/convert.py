@@ -120,8 +120,9 @@ def convert_source(kind: str, source: Path, out: Path, options: ConversionOption
     episodes, report, meta, conversion = read_source(kind, source, options, lerobot)
     if not episodes:
         how = f"segmentation {report.segment}, " if report.segment else ""
+        why = "; ".join(f"{count} {reason}" for reason, count in (report.lost_frames or {}).items())
         raise InputError(f"{kind} {source}: no synchronised push of at least {options.min_frames} frames "
-                         f"({how}dropped {report.dropped_grid_points} grid points)")
+                         f"({how}dropped {report.dropped_grid_points} grid points{': ' + why if why else ''})")
     write_shard(out, shard_name(source), episodes, source_id(source), meta, conversion)
     return dataclasses.replace(report, seconds=time.perf_counter() - start)
 

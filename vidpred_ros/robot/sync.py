@@ -39,13 +39,22 @@ def nearest(stamps: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.nda
     return index, np.abs(stamps[index] - targets)
 
 
-def grid(anchor_stamps: np.ndarray, start_ns: int, end_ns: int, period_ns: int, tolerance_ns: int) -> np.ndarray:
-    """Grid times over [start_ns, end_ns]: from the segment's start when the anchor stream has a
-    message there, else from its first message inside; empty when it has none."""
+def grid(anchor_stamps: np.ndarray, start_ns: int, end_ns: int, period_ns: int, tolerance_ns: int,
+         start_within_ns: int | None = None) -> np.ndarray:
+    """Grid times over [start_ns, end_ns]; empty when the anchor stream has no message in it (or within
+    ``tolerance_ns`` of it). They start at ``start_ns`` when an anchor message lies within
+    ``start_within_ns`` of it (default ``tolerance_ns``), else at the anchor message nearest it.
+
+    A push marker stamped on the robot's clock starts the grid on the commands' timeline; one stamped
+    by another node's clock falls anywhere between two frames, and a grid laid from it half a period
+    off the frames would lose every frame that jitters past the tolerance, so the grid moves onto them.
+    """
     inside = anchor_stamps[(anchor_stamps >= start_ns - tolerance_ns) & (anchor_stamps <= end_ns + tolerance_ns)]
     if inside.size == 0:
         return np.zeros(0, dtype=np.int64)
-    first = start_ns if abs(int(inside[0]) - start_ns) <= tolerance_ns else int(inside[0])
+    index, distance = nearest(inside, np.array([start_ns], dtype=np.int64))
+    within = tolerance_ns if start_within_ns is None else start_within_ns
+    first = start_ns if distance[0] <= within else int(inside[index[0]])
     last = min(end_ns, int(inside[-1]))
     return np.arange(first, last + tolerance_ns + 1, period_ns, dtype=np.int64)
 
