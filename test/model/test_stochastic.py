@@ -27,7 +27,7 @@ def sequence(batch: int = 2, length: int = 6, seed: int = 0) -> tuple[torch.Tens
 
 
 def test_names_parse_and_print_back() -> None:
-    for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p"):
+    for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p", "cdna-sv2p-global", "dna-sv2p-tv-global"):
         config = ModelConfig.for_name(name, "small")
         assert config.stochastic and ModelConfig.for_name(config.name, "small") == config
     assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == ModelConfig.for_name("cdna-sv2p").latent_tower \
@@ -39,6 +39,10 @@ def test_names_parse_and_print_back() -> None:
         ModelConfig.for_name("cdna", "small")
     with pytest.raises(InputError, match="latent_time_variant"):
         ModelConfig.for_name("cdna-tv")
+    with pytest.raises(InputError, match=r"latent_global \('global'\) needs a latent"):
+        ModelConfig.for_name("cdna-global")
+    assert ModelConfig.for_name("cdna-sv2p-global", image_size=64).latent_side == 1
+    assert ModelConfig.for_name("cdna-sv2p", image_size=64).latent_side == 8
     with pytest.raises(InputError, match="copy baseline"):
         ModelConfig.for_name("copy-sv2p")
     with pytest.raises(InputError, match="posterior_frames=2 must be above context_frames"):
@@ -54,13 +58,13 @@ def test_kl_is_the_gaussians_kl_summed_over_the_latent() -> None:
     assert kl_to_prior(torch.zeros(1, 4), torch.zeros(1, 4)).item() == 0.0
 
 
-@pytest.mark.parametrize("name", ["cdna-sv2p", "dna-sv2p-tv", "stp-sv2p"])
+@pytest.mark.parametrize("name", ["cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-sv2p-global"])
 def test_the_posterior_reads_the_whole_sequence_and_trains(name: str) -> None:
     model = tiny(name).train()
     frames, states, actions = sequence()
     out = model(frames, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
-    steps = model.config.latent_steps
-    assert out.latent_mean.shape == out.latent_logvar.shape == (2, steps, 2, 2)
+    steps, side = model.config.latent_steps, model.config.latent_side
+    assert out.latent_mean.shape == out.latent_logvar.shape == (2, steps, side, side)
     assert out.latent_logvar.min() >= MIN_LOGVAR
     (out.frames.square().mean() + kl_to_prior(out.latent_mean, out.latent_logvar).mean()).backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.posterior.parameters())
@@ -82,6 +86,23 @@ def test_the_context_steps_do_not_see_the_latent_and_the_future_does() -> None:
     with torch.no_grad():
         a = model(frames, states, actions, latent=torch.zeros(2, 1, 2, 2))
         b = model(frames, states, actions, latent=torch.full((2, 1, 2, 2), 3.0))
+    context = model.config.context_frames
+    torch.testing.assert_close(a.frames[:, :context - 1], b.frames[:, :context - 1], rtol=0, atol=0)
+    assert (a.frames[:, context - 1:] - b.frames[:, context - 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-4
+
+
+def test_a_global_latent_is_one_vector_that_every_position_sees() -> None:
+    """Its posterior pools the image into one value per channel, a map is refused, and the one value moves
+    every predicted step's frame (the context's stay as they were)."""
+    model = tiny("cdna-sv2p-global", length=6)
+    frames, states, actions = sequence()
+    out = model(frames, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
+    assert out.latent_mean.shape == (2, 1, 1, 1)
+    with pytest.raises(InputError, match="latent"):
+        model(frames, states, actions, latent=torch.zeros(2, 1, 2, 2))
+    with torch.no_grad():
+        a = model(frames, states, actions, latent=torch.zeros(2, 1, 1, 1))
+        b = model(frames, states, actions, latent=torch.full((2, 1, 1, 1), 3.0))
     context = model.config.context_frames
     torch.testing.assert_close(a.frames[:, :context - 1], b.frames[:, :context - 1], rtol=0, atol=0)
     assert (a.frames[:, context - 1:] - b.frames[:, context - 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-4
@@ -110,7 +131,7 @@ def test_prior_draws_follow_the_generator() -> None:
     assert not torch.allclose(runs[0], runs[2])
 
 
-@pytest.mark.parametrize("name", ["cdna-sv2p", "cdna-sv2p-tv"])
+@pytest.mark.parametrize("name", ["cdna-sv2p", "cdna-sv2p-tv", "cdna-sv2p-global"])
 def test_a_rollout_imagines_samples_of_every_candidate(name: str) -> None:
     model = tiny(name)
     frames, states, actions = sequence(batch=1, length=6)

@@ -40,6 +40,7 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "deconv": {"upsample": "transposed", "background_init": None},
     "sv2p": {"latent_channels": 1},
     "tv": {"latent_time_variant": True},
+    "global": {"latent_global": True},
 }
 
 #: The inference network's convolution widths: SV2P's three stride-2 layers, beside either trunk. It runs
@@ -59,7 +60,8 @@ MAX_CONFIG_BYTES = 64 * 1024
 
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
-                "latent_time_variant": False, "posterior_frames": 10, "latent_tower": list(LATENT_TOWER)}
+                "latent_time_variant": False, "latent_global": False, "posterior_frames": 10,
+                "latent_tower": list(LATENT_TOWER)}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -101,6 +103,11 @@ class ModelConfig:
                                   high=64)
     latent_time_variant: bool = option(False, "a latent of its own for every predicted step (SV2P's time-variant "
                                               "model; else one per sequence)")
+    #: A few numbers for the whole scene (as SVG's vector z, Denton & Fergus 2018) rather than a map: hidden
+    #: physics is a few numbers per object, and a prior over a handful of dimensions is covered by a hundred
+    #: draws, where one over a 64-value map is not.
+    latent_global: bool = option(False, "one latent vector for the whole image, given to every position of "
+                                        "the trunk's 1/8 map; else a map of its own value per position")
     posterior_frames: int = option(10, "frames the inference network reads: the training sequence's length",
                                    low=2, high=64)
     latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
@@ -138,8 +145,9 @@ class ModelConfig:
             # a release with other defaults resumes)
             for name in ("latent_tower", "posterior_frames"):
                 object.__setattr__(self, name, self.__dataclass_fields__[name].default)
-        if self.latent_time_variant and not self.latent_channels:
-            raise InputError("latent_time_variant ('tv') needs a latent: set latent_channels (or name 'sv2p')")
+        for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global")):
+            if getattr(self, name) and not self.latent_channels:
+                raise InputError(f"{name} ('{suffix}') needs a latent: set latent_channels (or name 'sv2p')")
         if self.latent_channels and self.kind == "copy":
             raise InputError("the copy baseline has no trunk to take a latent")
         if self.latent_channels and self.posterior_frames <= self.context_frames:
@@ -185,11 +193,18 @@ class ModelConfig:
             parts.append("sv2p")
         if self.latent_time_variant:
             parts.append("tv")
+        if self.latent_global:
+            parts.append("global")
         return "-".join(parts)
 
     @property
     def stochastic(self) -> bool:
         return self.latent_channels > 0
+
+    @property
+    def latent_side(self) -> int:
+        """The latent's side: the trunk's 1/8 map, or 1 where one vector stands for the whole image."""
+        return 1 if self.latent_global else self.image_size // 8
 
     @property
     def latent_steps(self) -> int:

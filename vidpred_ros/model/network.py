@@ -174,8 +174,8 @@ class Predictor(nn.Module):
 
         ``latent`` (stochastic models; ignored by deterministic ones): None draws z from the prior,
         "posterior" infers it from these frames (training; then the Prediction holds the posterior's
-        mean and log-variance), a tensor (B, latent_steps * latent_channels, H/8, W/8) is used as
-        given. ``generator`` draws the noise of either.
+        mean and log-variance), a tensor (B, latent_steps * latent_channels, side, side) is used as
+        given (side: ``config.latent_side``, H/8 or 1). ``generator`` draws the noise of either.
         """
         batch, length = self._check_sequence(frames, states, actions)
         if num_ground_truth is not None and not 0 <= num_ground_truth <= batch:
@@ -196,7 +196,7 @@ class Predictor(nn.Module):
         if not config.stochastic:
             return None, None
         batch, length = frames.shape[:2]
-        side = config.image_size // 8
+        side = config.latent_side
         shape = (batch, config.latent_channels, side, side)
         if latent is None:
             if config.latent_time_variant:
@@ -405,7 +405,7 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
 class LatentTower(nn.Module):
     """SV2P's inference network q(z | x_0..x_L-1): the whole training sequence stacked along the channels,
     three stride-2 convolutions (ReLU, layer norm) to 1/8 of the side, then the mean and log-variance of
-    one latent map per sequence or per predicted step."""
+    one latent map (or, pooled over the image, one vector) per sequence or per predicted step."""
 
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -416,12 +416,15 @@ class LatentTower(nn.Module):
         outputs = config.latent_channels * config.latent_steps
         self.mean = nn.Conv2d(widths[-1], outputs, 3, padding=1)
         self.logvar = nn.Conv2d(widths[-1], outputs, 3, padding=1)
+        self.pool = config.latent_global
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = frames.flatten(1, 2)
         x = x.contiguous(memory_format=memory_format(self.convs[0].weight))
         for conv, norm in zip(self.convs, self.norms, strict=True):
             x = norm(F.relu(conv(x)))
+        if self.pool:  # one vector: the features averaged over the image (the heads see their centre taps)
+            x = x.mean(dim=(2, 3), keepdim=True)
         return self.mean(x), self.logvar(x).clamp(min=MIN_LOGVAR)
 
 
@@ -491,7 +494,7 @@ class VideoPredictor(Predictor):
             enc2 = torch.cat([enc2, tiled.to(enc2.dtype)], dim=1)
         if config.stochastic:  # the context steps see zeros: they are the same for every sample
             latent = enc2.new_zeros(enc2.shape[0], config.latent_channels, *enc2.shape[2:]) if latent is None \
-                else _expand(latent.to(enc2.dtype), enc2.shape[0])
+                else latent.to(enc2.dtype).expand(enc2.shape[0], -1, *enc2.shape[2:])
             enc2 = torch.cat([enc2, latent.contiguous(memory_format=memory_format(enc2))], dim=1)
         enc3 = F.relu(self.enc3(enc2))
         hidden5, lstm[4] = self.lstm5(enc3, lstm[4])
@@ -598,7 +601,7 @@ class VideoPredictor(Predictor):
                              f"{self.config.kind} regresses pixels")
         maps = pixel_maps.to(image.dtype)[None].expand(actions.shape[0], -1, -1, -1) if track else None
         steps: list[_Step] = []
-        shape = (actions.shape[0], self.config.latent_channels, *[self.config.image_size // 8] * 2)
+        shape = (actions.shape[0], self.config.latent_channels, *[self.config.latent_side] * 2)
         drawn = _normal(shape, generator, image) if self.config.stochastic else None
         for t in range(actions.shape[1]):
             if self.config.latent_time_variant and t:
