@@ -12,13 +12,14 @@ import pytest
 import torch
 from PIL import Image
 
+from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.network import build_model
 from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
-from vidpred_ros.train.evaluate import EvalOptions, evaluate, metrics_table, plot_metrics
+from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, EvalOptions, evaluate, metrics_table, plot_metrics
 from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
 from vidpred_ros.train.metrics import best_mean_worst, psnr
 from vidpred_ros.typed_json import load
@@ -229,8 +230,20 @@ def test_evaluation_of_samples_beside_a_reference(tmp_path: Path, tiny_shards: P
     assert alone.samples.samples == 1 and alone.samples.spread == (0.0,) * 8
     for kind in ("best", "mean", "worst"):
         assert alone.samples.psnr[kind] == pytest.approx(alone.model.psnr, abs=1e-3)
+    # The latent the inference network reads from each window's recorded future, scored as the samples are.
+    model = load_model(stochastic)
+    windows = ShardDataset(tiny_shards, 10, "all", stride=ONE_WINDOW_PER_EPISODE, objects="seen")
+    batch = windows.batch(np.arange(len(windows)))
+    with torch.no_grad():
+        inferred = model(batch["frames"], batch["states"], batch["actions"], latent=model.posterior(batch["frames"])[0])
+    expected = psnr(inferred.frames[:, 1:].clamp(0, 1), batch["frames"][:, 2:]).mean(0)
+    assert sampled.posterior_psnr == pytest.approx(expected.tolist(), abs=1e-3)
+    assert alone.samples.posterior_psnr is None  # no latent
+    assert evaluate(stochastic, [tiny_shards], EvalOptions(horizon=6, samples=2)).groups["seen"].samples \
+        .posterior_psnr is None  # the inference network reads 10 frames, not 8
     table = metrics_table(results)
     assert "PSNR best-of-6" in table and "PSNR reference" in table and "rank histogram" in table
+    assert "PSNR posterior" in table
     plot_metrics(results, tmp_path / "samples.png")
     assert Image.open(tmp_path / "samples.png").size[0] > 500
 

@@ -89,6 +89,10 @@ class SampleMetrics:
     spread_error_correlation: float
     rank_histogram: tuple[int, ...]
     truth_outside: float
+    #: Per step, PSNR with the latent the inference network reads from the recorded future (its mean): what
+    #: the latent can carry. Near the samples' mean, it carries little of the outcome. None for a
+    #: deterministic model, or where the windows are not the inference network's length (posterior_frames).
+    posterior_psnr: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -145,7 +149,8 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
     """Each window imagined ``samples`` times from its context and recorded actions (one shared context,
     ``Predictor.rollout``), scored against the recorded future."""
     generator = torch.Generator().manual_seed(0)
-    psnrs, ssims, spreads, errors, sample_energy, true_energy = [], [], [], [], [], []
+    psnrs, ssims, spreads, errors, sample_energy, true_energy, posterior = [], [], [], [], [], [], []
+    infers = model.config.stochastic and len(dataset) > 0 and dataset.sequence_length == model.config.posterior_frames
     for index in tqdm(range(len(dataset)), desc=progress, unit="window", leave=False, disable=progress is None):
         window = dataset.batch(np.array([index]))
         frames, states, actions = (window[k][0].to(device) for k in ("frames", "states", "actions"))
@@ -161,6 +166,10 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         last = frames[context - 1:context][None]
         sample_energy.append(motion_energy(last, predicted).cpu())
         true_energy.append(motion_energy(last, truth[None])[0].cpu())
+        if infers:
+            mean, _ = model.posterior(frames[None])
+            inferred = model(frames[None], states[None], actions[None], latent=mean).finite().frames
+            posterior.append(psnr(inferred[:, context - 1:].float().clamp(0, 1), truth[None])[0].cpu())
     at = min(QUOTED_STEP, predicted.shape[1]) - 1
     ranks = truth_rank(torch.stack(sample_energy)[:, :, at], torch.stack(true_energy)[:, at], generator)
     spread, error = torch.stack(spreads), torch.stack(errors)
@@ -171,7 +180,8 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         tuple(spread.square().mean(0).sqrt().tolist()), tuple(error.square().mean(0).sqrt().tolist()),
         spearman(spread[:, at], error[:, at]) if len(spread) > 1 else float("nan"),
         tuple(torch.histc((ranks.double() + 0.5) / (out.samples + 1), bins=10, min=0, max=1).long().tolist()),
-        float(((ranks == 0) | (ranks == out.samples)).double().mean()))
+        float(((ranks == 0) | (ranks == out.samples)).double().mean()),
+        tuple(torch.stack(posterior).mean(0).tolist()) if posterior else None)
 
 
 def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
@@ -323,6 +333,8 @@ def metrics_table(results: EvalReport) -> str:
             columns["PSNR reference"] = values.reference.psnr
         if values.samples is not None:
             columns.update({f"PSNR {k}-of-{values.samples.samples}": v for k, v in values.samples.psnr.items()})
+            if values.samples.posterior_psnr is not None:
+                columns["PSNR posterior"] = values.samples.posterior_psnr
         columns.update({"SSIM model": values.model.ssim, "SSIM copy": values.copy.ssim})
         if values.reference is not None:
             columns["SSIM reference"] = values.reference.ssim
