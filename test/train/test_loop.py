@@ -20,7 +20,7 @@ from vidpred_ros.model.network import build_model
 from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, EvalOptions, evaluate, metrics_table, plot_metrics
-from vidpred_ros.train.loop import TrainingError, batch_indices, sequence_loss, train
+from vidpred_ros.train.loop import TrainingError, batch_indices, parameter_groups, sequence_loss, train
 from vidpred_ros.train.metrics import best_mean_worst, psnr
 from vidpred_ros.typed_json import load
 
@@ -137,6 +137,31 @@ def test_the_latent_learns_what_the_context_cannot_tell() -> None:
                                    .frames[:, 1:], frames[:, 2:]) for _ in range(8)], dim=1)
     picked = best_mean_worst(scores)
     assert (picked["best"].mean(0) > picked["mean"].mean(0) + 10.0).all()
+
+
+@pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-global"])
+def test_the_inference_network_steps_at_its_own_learning_rate(name: str) -> None:
+    """Adam's first step moves every parameter with a gradient by its group's rate: the inference network's
+    by lr x latent_lr_scale, the rest's by lr; a deterministic model has one group."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name(name, "small", image_size=16, posterior_frames=6)).train()
+    settings = TrainConfig(lr=1e-3, latent_lr_scale=20.0)
+    groups = parameter_groups(model, settings)
+    assert len(groups) == (2 if model.config.stochastic else 1)
+    assert sum(len(g["params"]) for g in groups) == len(list(model.parameters()))
+    before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    optimizer = torch.optim.Adam(groups, lr=settings.lr)
+    frames, states, actions = two_futures(4)
+    out = model(frames, states, actions, num_ground_truth=2, latent="posterior",
+                generator=torch.Generator().manual_seed(0))
+    sequence_loss(out, frames, states, 2, 0.0, 0.0)[0].backward()
+    optimizer.step()
+    moved = {n: (p.detach() - before[n]).abs().max().item() for n, p in model.named_parameters()}
+    tower = [v for n, v in moved.items() if n.startswith("posterior.")]
+    trunk = [v for n, v in moved.items() if not n.startswith("posterior.")]
+    assert max(trunk) == pytest.approx(1e-3, rel=1e-3)
+    if model.config.stochastic:
+        assert max(tower) == pytest.approx(2e-2, rel=1e-3)
 
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:

@@ -403,9 +403,21 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
     if not any(True for _ in model.parameters()):
         raise InputError(f"model {config.model!r} has no parameters to train")
     init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.lr)
     step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
     return model, optimizer, step, last_val, init
+
+
+def parameter_groups(model: Predictor, config: TrainConfig) -> list[dict]:
+    """Adam's groups: the inference network of a stochastic model at ``latent_lr_scale`` times the rest's
+    learning rate. Beside a trunk fine-tuned from a trained model it is the one part that starts from
+    nothing, and with the trunk's rate it stays a constant for hundreds of steps (docs/paper.md)."""
+    posterior = getattr(model, "posterior", None)
+    if posterior is None:
+        return [{"params": list(model.parameters())}]
+    own = {id(p) for p in posterior.parameters()}
+    return [{"params": [p for p in model.parameters() if id(p) not in own]},
+            {"params": list(posterior.parameters()), "lr": config.lr * config.latent_lr_scale}]
 
 
 def _join(config: TrainConfig) -> _Process:
