@@ -137,6 +137,13 @@ def test_the_latent_learns_what_the_context_cannot_tell() -> None:
                                    .frames[:, 1:], frames[:, 2:]) for _ in range(8)], dim=1)
     picked = best_mean_worst(scores)
     assert (picked["best"].mean(0) > picked["mean"].mean(0) + 10.0).all()
+    # The latent inferred from a sequence's own future gives that future; the one inferred from its
+    # neighbour's, the other future (what `eval` reports as "PSNR other's posterior").
+    with torch.no_grad():
+        latents = model.posterior(frames)[0]
+        own, other = (psnr(model(frames, states, actions, num_ground_truth=2, latent=z).frames[:, 1:], frames[:, 2:])
+                      .mean().item() for z in (latents, latents.roll(1, 0)))
+    assert own > other + 10.0, (own, other)
 
 
 @pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-global"])
@@ -260,15 +267,18 @@ def test_evaluation_of_samples_beside_a_reference(tmp_path: Path, tiny_shards: P
     windows = ShardDataset(tiny_shards, 10, "all", stride=ONE_WINDOW_PER_EPISODE, objects="seen")
     batch = windows.batch(np.arange(len(windows)))
     with torch.no_grad():
-        inferred = model(batch["frames"], batch["states"], batch["actions"], latent=model.posterior(batch["frames"])[0])
-    expected = psnr(inferred.frames[:, 1:].clamp(0, 1), batch["frames"][:, 2:]).mean(0)
-    assert sampled.posterior_psnr == pytest.approx(expected.tolist(), abs=1e-3)
+        latents = model.posterior(batch["frames"])[0]
+        for inferred_from, measured in ((latents, sampled.posterior_psnr),
+                                        (latents.roll(1, 0), sampled.other_posterior_psnr)):  # the window before's
+            inferred = model(batch["frames"], batch["states"], batch["actions"], latent=inferred_from)
+            expected = psnr(inferred.frames[:, 1:].clamp(0, 1), batch["frames"][:, 2:]).mean(0)
+            assert measured == pytest.approx(expected.tolist(), abs=1e-3)
     assert alone.samples.posterior_psnr is None  # no latent
     assert evaluate(stochastic, [tiny_shards], EvalOptions(horizon=6, samples=2)).groups["seen"].samples \
         .posterior_psnr is None  # the inference network reads 10 frames, not 8
     table = metrics_table(results)
     assert "PSNR best-of-6" in table and "PSNR reference" in table and "rank histogram" in table
-    assert "PSNR posterior" in table
+    assert "PSNR posterior" in table and "PSNR other's posterior" in table
     plot_metrics(results, tmp_path / "samples.png")
     assert Image.open(tmp_path / "samples.png").size[0] > 500
 

@@ -89,10 +89,13 @@ class SampleMetrics:
     spread_error_correlation: float
     rank_histogram: tuple[int, ...]
     truth_outside: float
-    #: Per step, PSNR with the latent the inference network reads from the recorded future (its mean): what
-    #: the latent can carry. Near the samples' mean, it carries little of the outcome. None for a
-    #: deterministic model, or where the windows are not the inference network's length (posterior_frames).
+    #: Per step, PSNR with the latent the inference network reads from the recorded future (its mean), and
+    #: with the one it reads from the window before's future (the first window takes the last's): a latent
+    #: that carries this window's outcome scores above the other's; one the same for every window scores
+    #: alike. None for a deterministic model, or where the windows are not the inference network's length
+    #: (posterior_frames) or are fewer than two.
     posterior_psnr: tuple[float, ...] | None = None
+    other_posterior_psnr: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -150,7 +153,9 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
     ``Predictor.rollout``), scored against the recorded future."""
     generator = torch.Generator().manual_seed(0)
     psnrs, ssims, spreads, errors, sample_energy, true_energy, posterior = [], [], [], [], [], [], []
-    infers = model.config.stochastic and len(dataset) > 0 and dataset.sequence_length == model.config.posterior_frames
+    infers = model.config.stochastic and len(dataset) > 1 and dataset.sequence_length == model.config.posterior_frames
+    inferred_means = [model.posterior(dataset.batch(np.array([i]))["frames"].to(device))[0]
+                      for i in range(len(dataset))] if infers else []
     for index in tqdm(range(len(dataset)), desc=progress, unit="window", leave=False, disable=progress is None):
         window = dataset.batch(np.array([index]))
         frames, states, actions = (window[k][0].to(device) for k in ("frames", "states", "actions"))
@@ -167,9 +172,10 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         sample_energy.append(motion_energy(last, predicted).cpu())
         true_energy.append(motion_energy(last, truth[None])[0].cpu())
         if infers:
-            mean, _ = model.posterior(frames[None])
-            inferred = model(frames[None], states[None], actions[None], latent=mean).finite().frames
-            posterior.append(psnr(inferred[:, context - 1:].float().clamp(0, 1), truth[None])[0].cpu())
+            latents = torch.cat([inferred_means[index], inferred_means[index - 1]])   # own, the window before's
+            repeated = [x[None].expand(2, *x.shape) for x in (frames, states, actions)]
+            inferred = model(*repeated, latent=latents).finite().frames
+            posterior.append(psnr(inferred[:, context - 1:].float().clamp(0, 1), truth[None]).cpu())
     at = min(QUOTED_STEP, predicted.shape[1]) - 1
     ranks = truth_rank(torch.stack(sample_energy)[:, :, at], torch.stack(true_energy)[:, at], generator)
     spread, error = torch.stack(spreads), torch.stack(errors)
@@ -181,7 +187,7 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         spearman(spread[:, at], error[:, at]) if len(spread) > 1 else float("nan"),
         tuple(torch.histc((ranks.double() + 0.5) / (out.samples + 1), bins=10, min=0, max=1).long().tolist()),
         float(((ranks == 0) | (ranks == out.samples)).double().mean()),
-        tuple(torch.stack(posterior).mean(0).tolist()) if posterior else None)
+        *((tuple(v.tolist()) for v in torch.stack(posterior).mean(0)) if posterior else (None, None)))
 
 
 def _identity_weight(model: Predictor, masks: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
@@ -335,6 +341,7 @@ def metrics_table(results: EvalReport) -> str:
             columns.update({f"PSNR {k}-of-{values.samples.samples}": v for k, v in values.samples.psnr.items()})
             if values.samples.posterior_psnr is not None:
                 columns["PSNR posterior"] = values.samples.posterior_psnr
+                columns["PSNR other's posterior"] = values.samples.other_posterior_psnr
         columns.update({"SSIM model": values.model.ssim, "SSIM copy": values.copy.ssim})
         if values.reference is not None:
             columns["SSIM reference"] = values.reference.ssim
