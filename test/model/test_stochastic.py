@@ -10,7 +10,7 @@ from torch.distributions import Normal, kl_divergence
 from vidpred_ros.errors import InputError
 from vidpred_ros.model.checkpoint import load_model, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
-from vidpred_ros.model.network import MIN_LOGVAR, build_model, kl_to_prior
+from vidpred_ros.model.network import build_model, kl_to_prior
 from vidpred_ros.model.plain import PlainPredictor
 
 
@@ -58,6 +58,22 @@ def test_kl_is_the_gaussians_kl_summed_over_the_latent() -> None:
     assert kl_to_prior(torch.zeros(1, 4), torch.zeros(1, 4)).item() == 0.0
 
 
+@pytest.mark.parametrize("floor", [-5.0, -12.0])
+def test_the_posterior_is_never_narrower_than_its_floor(floor: float) -> None:
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.for_name("cdna-sv2p-global", "small", image_size=16, posterior_frames=6,
+                                             latent_min_logvar=floor)).eval()
+    frames, _, _ = sequence()
+    with torch.no_grad():
+        model.posterior.logvar.bias.fill_(-30.0)  # asks for a narrower posterior than the floor allows
+        _, logvar = model.posterior(frames)
+        assert torch.equal(logvar, torch.full_like(logvar, floor))
+        model.posterior.logvar.bias.fill_(floor + 3.0)
+        assert model.posterior(frames)[1].min() > floor
+    with pytest.raises(InputError, match="latent_min_logvar"):
+        ModelConfig.for_name("cdna-sv2p", "small", latent_min_logvar=1.0)
+
+
 @pytest.mark.parametrize("name", ["cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-sv2p-global"])
 def test_the_posterior_reads_the_whole_sequence_and_trains(name: str) -> None:
     model = tiny(name).train()
@@ -65,7 +81,7 @@ def test_the_posterior_reads_the_whole_sequence_and_trains(name: str) -> None:
     out = model(frames, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
     steps, side = model.config.latent_steps, model.config.latent_side
     assert out.latent_mean.shape == out.latent_logvar.shape == (2, steps, side, side)
-    assert out.latent_logvar.min() >= MIN_LOGVAR
+    assert out.latent_logvar.min() >= model.config.latent_min_logvar == -5.0  # SV2P's floor
     (out.frames.square().mean() + kl_to_prior(out.latent_mean, out.latent_logvar).mean()).backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.posterior.parameters())
     # The last frame is read: another future gives another posterior.

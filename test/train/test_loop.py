@@ -173,7 +173,7 @@ def test_the_inference_network_steps_at_its_own_learning_rate(name: str) -> None
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
     settings = {"model": "cdna-sv2p", "iterations": 6, "latent_prior_steps": 2, "latent_posterior_steps": 2,
-                "kl_anneal_steps": 2, "kl_weight": 0.01}
+                "kl_anneal_steps": 2, "kl_weight": 0.01, "latent_min_logvar": -8.0}
     straight = train(config(tmp_path / "a", tiny_shards, **settings), progress=False)
     train(config(tmp_path / "b", tiny_shards, **{**settings, "iterations": 3}), progress=False)
 
@@ -194,6 +194,7 @@ def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path,
     steps = tmp_path / "a" / "run" / "checkpoints"
     model = load_model(steps / "step-00000006" / "model.safetensors")
     assert model.config.stochastic and model.config.posterior_frames == 10 and straight.last_val.psnr
+    assert model.config.latent_min_logvar == -8.0
 
 
 def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path: Path, tiny_shards: Path) -> None:

@@ -61,7 +61,7 @@ MAX_CONFIG_BYTES = 64 * 1024
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
                 "latent_time_variant": False, "latent_global": False, "posterior_frames": 10,
-                "latent_tower": list(LATENT_TOWER)}
+                "latent_tower": list(LATENT_TOWER), "latent_min_logvar": -5.0}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -112,6 +112,10 @@ class ModelConfig:
                                    low=2, high=64)
     latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
                                            high=MAX_WIDTH, length=3)
+    #: SV2P's -5 keeps every posterior a little wide. Beside a trained trunk, a fresh inference network's
+    #: means differ between sequences by less than that noise (docs/paper.md); a lower floor lets them count.
+    latent_min_logvar: float = option(-5.0, "the posterior's smallest log-variance (SV2P's -5)", low=-20.0,
+                                      high=0.0)
     frame_rate_hz: float = option(10.0, "the training data's frame rate", above=0.0, high=1000.0)
     state_mean: tuple[float, ...] = option((), "the training data's state mean (physical units); empty: zeros")
     state_std: tuple[float, ...] = option((), "its standard deviation, positive; empty: ones", above=0.0)
@@ -143,7 +147,7 @@ class ModelConfig:
         if not self.latent_channels:  # no inference network: its settings describe nothing this model builds, and
             # kept at their defaults they let two configs of the same network compare equal (a checkpoint of
             # a release with other defaults resumes)
-            for name in ("latent_tower", "posterior_frames"):
+            for name in ("latent_tower", "posterior_frames", "latent_min_logvar"):
                 object.__setattr__(self, name, self.__dataclass_fields__[name].default)
         for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global")):
             if getattr(self, name) and not self.latent_channels:

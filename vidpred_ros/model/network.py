@@ -48,8 +48,6 @@ from vidpred_ros.model.transforms import (
 )
 
 IDENTITY_AFFINE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
-#: The posterior's smallest log-variance (SV2P's latent_std_min): no latent is ever quite a point.
-MIN_LOGVAR = -5.0
 
 
 @dataclass
@@ -417,6 +415,7 @@ class LatentTower(nn.Module):
         self.mean = nn.Conv2d(widths[-1], outputs, 3, padding=1)
         self.logvar = nn.Conv2d(widths[-1], outputs, 3, padding=1)
         self.pool = config.latent_global
+        self.min_logvar = config.latent_min_logvar  # SV2P's latent_std_min: no latent is ever quite a point
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = frames.flatten(1, 2)
@@ -425,7 +424,7 @@ class LatentTower(nn.Module):
             x = norm(F.relu(conv(x)))
         if self.pool:  # one vector: the features averaged over the image (the heads see their centre taps)
             x = x.mean(dim=(2, 3), keepdim=True)
-        return self.mean(x), self.logvar(x).clamp(min=MIN_LOGVAR)
+        return self.mean(x), self.logvar(x).clamp(min=self.min_logvar)
 
 
 def kl_to_prior(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:

@@ -60,6 +60,9 @@ class TrainConfig:
                                   low=0)
     kl_weight: float = option(1e-3, "the KL term's weight at the end (SV2P's), on the KL of a sequence's latent "
                                     "in nats beside the per-pixel image MSE", low=0.0)
+    latent_min_logvar: float = option(-5.0, "stochastic models: the posterior's smallest log-variance (SV2P's "
+                                            "-5; lower where the inference network starts fresh beside a trained "
+                                            "trunk)", low=-20.0, high=0.0)
     latent_lr_scale: float = option(1.0, "the inference network's learning rate as a multiple of lr (fine-tuning "
                                          "a trained trunk, where it alone starts fresh)", above=0.0)
     init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
