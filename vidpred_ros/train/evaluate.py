@@ -146,6 +146,10 @@ def per_step_metrics(model: Predictor, dataset: ShardDataset, context: int, batc
     return StepMetrics(tuple(torch.cat(psnrs).mean(0).tolist()), tuple(torch.cat(ssims).mean(0).tolist()))
 
 
+#: Windows per pass of the inference network over the test set (it runs once per window, ahead of the samples).
+POSTERIOR_BATCH = 32
+
+
 @torch.no_grad()
 def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, samples: int, device: torch.device,
                    progress: str | None = None) -> SampleMetrics:
@@ -154,8 +158,8 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
     generator = torch.Generator().manual_seed(0)
     psnrs, ssims, spreads, errors, sample_energy, true_energy, posterior = [], [], [], [], [], [], []
     infers = model.config.stochastic and len(dataset) > 1 and dataset.sequence_length == model.config.posterior_frames
-    inferred_means = [model.posterior(dataset.batch(np.array([i]))["frames"].to(device))[0]
-                      for i in range(len(dataset))] if infers else []
+    inferred_means = torch.cat([model.posterior(batch["frames"].to(device))[0]
+                                for batch in batches(dataset, POSTERIOR_BATCH)]) if infers else None
     for index in tqdm(range(len(dataset)), desc=progress, unit="window", leave=False, disable=progress is None):
         window = dataset.batch(np.array([index]))
         frames, states, actions = (window[k][0].to(device) for k in ("frames", "states", "actions"))
@@ -172,7 +176,7 @@ def sample_metrics(model: Predictor, dataset: ShardDataset, context: int, sample
         sample_energy.append(motion_energy(last, predicted).cpu())
         true_energy.append(motion_energy(last, truth[None])[0].cpu())
         if infers:
-            latents = torch.cat([inferred_means[index], inferred_means[index - 1]])   # own, the window before's
+            latents = inferred_means[[index, index - 1]]   # own, the window before's
             repeated = [x[None].expand(2, *x.shape) for x in (frames, states, actions)]
             inferred = model(*repeated, latent=latents).finite().frames
             posterior.append(psnr(inferred[:, context - 1:].float().clamp(0, 1), truth[None]).cpu())

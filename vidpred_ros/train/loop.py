@@ -410,8 +410,8 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
 
 def parameter_groups(model: Predictor, config: TrainConfig) -> list[dict]:
     """Adam's groups: the inference network of a stochastic model at ``latent_lr_scale`` times the rest's
-    learning rate. Beside a trunk fine-tuned from a trained model it is the one part that starts from
-    nothing, and with the trunk's rate it stays a constant for hundreds of steps (docs/paper.md)."""
+    learning rate: beside a trunk fine-tuned from a trained model it is the one part that starts from
+    nothing (docs/paper.md)."""
     posterior = getattr(model, "posterior", None)
     if posterior is None:
         return [{"params": list(model.parameters())}]
