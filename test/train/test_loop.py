@@ -99,6 +99,12 @@ def test_the_latent_phases_follow_sv2p() -> None:
         ("posterior", 1e-3)
     default = TrainConfig()
     assert (default.latent_prior_steps, default.latent_posterior_steps, default.kl_weight) == (25_000, 25_000, 1e-3)
+    assert default.latent_posterior_noise
+    quiet = TrainConfig(latent_prior_steps=1, latent_posterior_steps=2, kl_anneal_steps=2, kl_weight=0.01,
+                        latent_posterior_noise=False)
+    # Phase 2 reads the posterior's mean alone; phase 3's KL term needs its noise back.
+    assert [quiet.latent_phase(s) for s in (0, 1, 2, 3)] == \
+        [(None, 0.0), ("posterior_mean", 0.0), ("posterior_mean", 0.0), ("posterior", 0.005)]
 
 
 def two_futures(sequences: int) -> tuple[torch.Tensor, ...]:

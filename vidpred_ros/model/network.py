@@ -172,8 +172,9 @@ class Predictor(nn.Module):
 
         ``latent`` (stochastic models; ignored by deterministic ones): None draws z from the prior,
         "posterior" infers it from these frames (training; then the Prediction holds the posterior's
-        mean and log-variance), a tensor (B, latent_steps * latent_channels, side, side) is used as
-        given (side: ``config.latent_side``, H/8 or 1). ``generator`` draws the noise of either.
+        mean and log-variance), "posterior_mean" takes that posterior's mean without noise, a tensor
+        (B, latent_steps * latent_channels, side, side) is used as given (side: ``config.latent_side``,
+        H/8 or 1). ``generator`` draws the noise of either.
         """
         batch, length = self._check_sequence(frames, states, actions)
         if num_ground_truth is not None and not 0 <= num_ground_truth <= batch:
@@ -202,13 +203,14 @@ class Predictor(nn.Module):
             drawn = _normal(shape, generator, frames)
             return lambda step: drawn, None
         if isinstance(latent, str):
-            if latent != "posterior":
-                raise InputError(f"latent must be None, 'posterior' or a tensor, got {latent!r}")
+            if latent not in ("posterior", "posterior_mean"):
+                raise InputError(f"latent must be None, 'posterior', 'posterior_mean' or a tensor, got {latent!r}")
             if length != config.posterior_frames:
                 raise InputError(f"the inference network reads posterior_frames={config.posterior_frames} frames, "
                                  f"got sequences of {length}")
             mean, logvar = self.posterior(frames)
-            latent = mean + torch.exp(0.5 * logvar) * _normal(mean.shape, generator, mean)
+            latent = mean if latent == "posterior_mean" else \
+                mean + torch.exp(0.5 * logvar) * _normal(mean.shape, generator, mean)
             posterior = (mean, logvar)
         else:
             posterior = None

@@ -56,6 +56,9 @@ class TrainConfig:
                                              "and the inference network unused", low=0)
     latent_posterior_steps: int = option(25_000, "phase 2: steps with the latent from the inference network and "
                                                  "no KL term", low=0)
+    latent_posterior_noise: bool = option(True, "phase 2 draws the latent from the posterior (SV2P); false: "
+                                                "takes its mean, a channel without noise for the decoder to "
+                                                "learn to read before phase 3 brings the noise back")
     kl_anneal_steps: int = option(50_000, "phase 3: steps over which the KL weight rises linearly to kl_weight",
                                   low=0)
     kl_weight: float = option(1e-3, "the KL term's weight at the end (SV2P's), on the KL of a sequence's latent "
@@ -94,12 +97,12 @@ class TrainConfig:
 
     def latent_phase(self, step: int) -> tuple[str | None, float]:
         """Where a stochastic model's latent comes from at ``step`` (None: the prior; "posterior": the
-        inference network) and the KL term's weight then."""
+        inference network; "posterior_mean": its mean alone) and the KL term's weight then."""
         if step < self.latent_prior_steps:
             return None, 0.0
         into = step - self.latent_prior_steps - self.latent_posterior_steps
         if into < 0:
-            return "posterior", 0.0
+            return ("posterior" if self.latent_posterior_noise else "posterior_mean"), 0.0
         return "posterior", self.kl_weight * min(1.0, (into + 1) / self.kl_anneal_steps if self.kl_anneal_steps
                                                  else 1.0)
 
