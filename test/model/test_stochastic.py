@@ -27,7 +27,8 @@ def sequence(batch: int = 2, length: int = 6, seed: int = 0) -> tuple[torch.Tens
 
 
 def test_names_parse_and_print_back() -> None:
-    for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p", "cdna-sv2p-global", "dna-sv2p-tv-global"):
+    for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p", "cdna-sv2p-global", "dna-sv2p-tv-global",
+                 "cdna-sv2p-global-bn"):
         config = ModelConfig.for_name(name, "small")
         assert config.stochastic and ModelConfig.for_name(config.name, "small") == config
     assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == ModelConfig.for_name("cdna-sv2p").latent_tower \
@@ -41,6 +42,8 @@ def test_names_parse_and_print_back() -> None:
         ModelConfig.for_name("cdna-tv")
     with pytest.raises(InputError, match=r"latent_global \('global'\) needs a latent"):
         ModelConfig.for_name("cdna-global")
+    with pytest.raises(InputError, match=r"latent_batch_norm \('bn'\) needs a latent"):
+        ModelConfig.for_name("cdna-bn")
     assert ModelConfig.for_name("cdna-sv2p-global", image_size=64).latent_side == 1
     assert ModelConfig.for_name("cdna-sv2p", image_size=64).latent_side == 8
     with pytest.raises(InputError, match="copy baseline"):
@@ -94,6 +97,45 @@ def test_the_posterior_reads_the_whole_sequence_and_trains(name: str) -> None:
         model(frames[:, :5], states[:, :5], actions[:, :4], latent="posterior")
     with pytest.raises(InputError, match="latent must be"):
         model(frames, states, actions, latent="prior")
+
+
+def test_the_posterior_mean_is_the_latent_without_noise() -> None:
+    model = tiny("cdna-sv2p-global")
+    frames, states, actions = sequence()
+    with torch.no_grad():
+        quiet = model(frames, states, actions, latent="posterior_mean", generator=torch.Generator().manual_seed(0))
+        given = model(frames, states, actions, latent=quiet.latent_mean)
+        noisy = model(frames, states, actions, latent="posterior", generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(quiet.frames, given.frames, rtol=0, atol=0)
+    torch.testing.assert_close(quiet.latent_mean, noisy.latent_mean, rtol=0, atol=0)  # the same posterior
+    assert (quiet.frames - noisy.frames).abs().max() > 1e-4
+
+
+@pytest.mark.parametrize("name", ["cdna-sv2p-global-bn", "dna-sv2p-tv-bn"])
+def test_batch_normalised_means_cannot_collapse_and_keep_their_statistics(name: str, tmp_path: Path) -> None:
+    """Over a training batch the posterior's means have mean 0 and variance 1 in every channel, even where
+    the inference network sends nearly one constant; at test time they use the running statistics, which a
+    checkpoint keeps."""
+    model = tiny(name).train()
+    frames, _, _ = sequence(batch=8)
+    mean, _ = model.posterior(frames)
+    per_channel = mean.transpose(0, 1).flatten(1)
+    torch.testing.assert_close(per_channel.mean(1), torch.zeros(len(per_channel)), rtol=0, atol=1e-5)
+    torch.testing.assert_close(per_channel.var(1, unbiased=False), torch.ones(len(per_channel)), rtol=0, atol=1e-3)
+    with torch.no_grad():
+        model.posterior.mean.weight.mul_(0.03)  # means a hundred times closer together than fresh ones
+        model.posterior.mean.bias.fill_(5.0)
+        spread = model.posterior(frames)[0].transpose(0, 1).flatten(1).var(1, unbiased=False)
+    assert spread.min() > 0.9
+    norm = model.posterior.mean_norm
+    assert norm.num_batches_tracked == 2 and not torch.equal(norm.running_var, torch.ones_like(norm.running_var))
+    save_checkpoint(tmp_path / "m.safetensors", model)
+    loaded = load_model(tmp_path / "m.safetensors")
+    assert loaded.config.name == name
+    torch.testing.assert_close(loaded.posterior.mean_norm.running_var, norm.running_var)
+    model.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.posterior(frames)[0], model.posterior(frames)[0])
 
 
 def test_the_context_steps_do_not_see_the_latent_and_the_future_does() -> None:

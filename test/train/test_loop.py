@@ -153,9 +153,10 @@ def test_the_latent_learns_what_the_context_cannot_tell() -> None:
 
 
 @pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-global"])
-def test_the_inference_network_steps_at_its_own_learning_rate(name: str) -> None:
+def test_the_latent_path_steps_at_its_own_learning_rate(name: str) -> None:
     """Adam's first step moves every parameter with a gradient by its group's rate: the inference network's
-    by lr x latent_lr_scale, the rest's by lr; a deterministic model has one group."""
+    and the latent's weights into the trunk by lr x latent_lr_scale, the rest's by lr; a deterministic
+    model has one group."""
     torch.manual_seed(0)
     model = build_model(ModelConfig.for_name(name, "small", image_size=16, posterior_frames=6)).train()
     settings = TrainConfig(lr=1e-3, latent_lr_scale=20.0)
@@ -170,11 +171,13 @@ def test_the_inference_network_steps_at_its_own_learning_rate(name: str) -> None
     sequence_loss(out, frames, states, 2, 0.0, 0.0)[0].backward()
     optimizer.step()
     moved = {n: (p.detach() - before[n]).abs().max().item() for n, p in model.named_parameters()}
-    tower = [v for n, v in moved.items() if n.startswith("posterior.")]
-    trunk = [v for n, v in moved.items() if not n.startswith("posterior.")]
+    path = ("posterior.", "latent_in.")
+    tower = [v for n, v in moved.items() if n.startswith(path[0])]
+    trunk = [v for n, v in moved.items() if not n.startswith(path)]
     assert max(trunk) == pytest.approx(1e-3, rel=1e-3)
     if model.config.stochastic:
         assert max(tower) == pytest.approx(2e-2, rel=1e-3)
+        assert moved["latent_in.weight"] == pytest.approx(2e-2, rel=1e-3)
 
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
@@ -439,26 +442,43 @@ def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout
         initialise_from(model, dna)
 
 
-def test_a_stochastic_model_from_a_deterministic_checkpoint_keeps_its_fresh_latent_weights() -> None:
-    """All of the checkpoint is taken; the inference network and the latent's inputs to the joining layer
-    keep their fresh weights (at zero, the inference network would get no gradient)."""
+def test_a_stochastic_model_from_a_deterministic_checkpoint_starts_as_it_whatever_the_latent() -> None:
+    """All of the checkpoint is taken, the inference network keeps its fresh weights, and the latent's
+    inputs to the joining layer start at zero: the model predicts what the checkpoint's does, and one step
+    of training opens the inference network's gradient."""
     from vidpred_ros import assets
     from vidpred_ros.model.network import build_model
     from vidpred_ros.train.loop import initialise_from
 
     shipped = load_model(assets.DEFAULT_MODEL)
-    stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1))
+    stochastic = build_model(dataclasses.replace(shipped.config, latent_channels=1, latent_global=True,
+                                                 posterior_frames=4))
     fresh = {k: v.clone() for k, v in stochastic.state_dict().items()}
     init = initialise_from(stochastic, assets.DEFAULT_MODEL)
-    assert init.partly == ("enc3.weight",) and all(name.startswith("posterior.") for name in init.fresh)
-    assert init.copied == len(shipped.state_dict()) - 1 and not init.layout_changed
+    assert not init.partly and init.copied == len(shipped.state_dict()) and not init.layout_changed
+    assert set(init.fresh) == {n for n in stochastic.state_dict() if n.startswith(("posterior.", "latent_in."))}
     ours, theirs = stochastic.state_dict(), shipped.state_dict()
-    inputs = theirs["enc3.weight"].shape[1]
-    assert torch.equal(ours["enc3.weight"][:, :inputs], theirs["enc3.weight"])
-    assert torch.equal(ours["enc3.weight"][:, inputs:], fresh["enc3.weight"][:, inputs:])
-    assert ours["enc3.weight"][:, inputs:].abs().min() > 0
+    assert not ours["latent_in.weight"].any()
     assert all(torch.equal(ours[n], fresh[n]) for n in ours if n.startswith("posterior."))
-    assert all(torch.equal(ours[n], theirs[n]) for n in theirs if n != "enc3.weight")
+    assert all(torch.equal(ours[n], theirs[n]) for n in theirs)
+
+    g = torch.Generator().manual_seed(0)
+    size = shipped.config.image_size
+    frames = torch.rand(2, 4, 3, size, size, generator=g)
+    states, actions = torch.randn(2, 4, 5, generator=g), torch.randn(2, 3, 5, generator=g)
+    stochastic.train()
+    with torch.no_grad():
+        expected = shipped(frames, states, actions).frames
+        for latent in (torch.full((2, 1, 1, 1), -3.0), torch.full((2, 1, 1, 1), 3.0)):
+            torch.testing.assert_close(stochastic(frames, states, actions, latent=latent).frames, expected)
+    optimizer = torch.optim.SGD(stochastic.parameters(), lr=0.1)
+    for step in range(2):
+        optimizer.zero_grad()
+        out = stochastic(frames, states, actions, latent="posterior_mean")
+        (out.frames - frames[:, 1:]).square().mean().backward()
+        gradient = sum(p.grad.abs().sum().item() for p in stochastic.posterior.parameters() if p.grad is not None)
+        assert (gradient == 0) == (step == 0)
+        optimizer.step()
 
 
 def test_fine_tuning_on_the_models_own_layout_keeps_its_normalisation_and_validates_first(tmp_path: Path) -> None:

@@ -41,6 +41,7 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "sv2p": {"latent_channels": 1},
     "tv": {"latent_time_variant": True},
     "global": {"latent_global": True},
+    "bn": {"latent_batch_norm": True},
 }
 
 #: The inference network's convolution widths: SV2P's three stride-2 layers, beside either trunk. It runs
@@ -61,7 +62,7 @@ MAX_CONFIG_BYTES = 64 * 1024
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
                 "latent_time_variant": False, "latent_global": False, "posterior_frames": 10,
-                "latent_tower": list(LATENT_TOWER), "latent_min_logvar": -5.0}
+                "latent_tower": list(LATENT_TOWER), "latent_min_logvar": -5.0, "latent_batch_norm": False}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -108,6 +109,12 @@ class ModelConfig:
     #: draws, where one over a 64-value map is not.
     latent_global: bool = option(False, "one latent vector for the whole image, given to every position of "
                                         "the trunk's 1/8 map; else a map of its own value per position")
+    #: Batch-normalised posterior means (BN-VAE: Zhu et al., "A Batch Normalized Inference Network Keeps the
+    #: KL Vanishing Away", ACL 2020, https://arxiv.org/abs/2004.12585), without a learned scale or shift:
+    #: over a batch the means have mean 0 and variance 1, so the inference network cannot send one constant
+    #: for every sequence, and what it sends spans the prior that test-time draws come from.
+    latent_batch_norm: bool = option(False, "batch-normalise the posterior's means over the training batch "
+                                            "(BN-VAE; else SV2P's free means)")
     posterior_frames: int = option(10, "frames the inference network reads: the training sequence's length",
                                    low=2, high=64)
     latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
@@ -149,7 +156,7 @@ class ModelConfig:
             # a release with other defaults resumes)
             for name in ("latent_tower", "posterior_frames", "latent_min_logvar"):
                 object.__setattr__(self, name, self.__dataclass_fields__[name].default)
-        for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global")):
+        for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global"), ("latent_batch_norm", "bn")):
             if getattr(self, name) and not self.latent_channels:
                 raise InputError(f"{name} ('{suffix}') needs a latent: set latent_channels (or name 'sv2p')")
         if self.latent_channels and self.kind == "copy":
@@ -199,6 +206,8 @@ class ModelConfig:
             parts.append("tv")
         if self.latent_global:
             parts.append("global")
+        if self.latent_batch_norm:
+            parts.append("bn")
         return "-".join(parts)
 
     @property

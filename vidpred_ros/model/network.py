@@ -371,7 +371,9 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
     m.lstm4, m.norm4 = cell(s[2], s[3]), layer_norm(s[3])
     m.enc2 = nn.Conv2d(s[3], s[3], 3, stride=2, padding=1)
     robot_channels = config.state_dim + config.action_dim if config.use_state else 0
-    m.enc3 = nn.Conv2d(s[3] + robot_channels + config.latent_channels, s[3], 1)
+    m.enc3 = nn.Conv2d(s[3] + robot_channels, s[3], 1)
+    if config.latent_channels:  # the latent's own 1x1 weights into the same layer: one path to train apart
+        m.latent_in = nn.Conv2d(config.latent_channels, s[3], 1, bias=False)
     m.lstm5, m.norm5 = cell(s[3], s[4]), layer_norm(s[4])
     m.enc4 = upsample(s[4], config.upsample)
     m.lstm6, m.norm6 = cell(s[4], s[5]), layer_norm(s[5])
@@ -405,7 +407,7 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
 class LatentTower(nn.Module):
     """SV2P's inference network q(z | x_0..x_L-1): the whole training sequence stacked along the channels,
     three stride-2 convolutions (ReLU, layer norm) to 1/8 of the side, then the mean and log-variance of
-    one latent map (or, pooled over the image, one vector) per sequence or per predicted step."""
+    one latent map (or, read from the whole map, one vector) per sequence or per predicted step."""
 
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -414,9 +416,13 @@ class LatentTower(nn.Module):
         self.convs = nn.ModuleList(nn.Conv2d(i, o, 3, stride=2, padding=1) for i, o in zip(inputs, widths, strict=True))
         self.norms = nn.ModuleList(layer_norm(w) for w in widths)
         outputs = config.latent_channels * config.latent_steps
-        self.mean = nn.Conv2d(widths[-1], outputs, 3, padding=1)
-        self.logvar = nn.Conv2d(widths[-1], outputs, 3, padding=1)
-        self.pool = config.latent_global
+        # A global latent's heads span the whole 1/8 map (SVG's encoder ends so, a 4x4 convolution to 1x1):
+        # averaging the map first would wash out a small moving object against the still background.
+        kernel, padding = (config.image_size // 8, 0) if config.latent_global else (3, 1)
+        self.mean = nn.Conv2d(widths[-1], outputs, kernel, padding=padding)
+        self.logvar = nn.Conv2d(widths[-1], outputs, kernel, padding=padding)
+        # Over the batch and the positions; at test time the running statistics of training.
+        self.mean_norm = nn.BatchNorm2d(outputs, affine=False) if config.latent_batch_norm else nn.Identity()
         self.min_logvar = config.latent_min_logvar  # SV2P's latent_std_min: no latent is ever quite a point
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -424,9 +430,7 @@ class LatentTower(nn.Module):
         x = x.contiguous(memory_format=memory_format(self.convs[0].weight))
         for conv, norm in zip(self.convs, self.norms, strict=True):
             x = norm(F.relu(conv(x)))
-        if self.pool:  # one vector: the features averaged over the image (the heads see their centre taps)
-            x = x.mean(dim=(2, 3), keepdim=True)
-        return self.mean(x), self.logvar(x).clamp(min=self.min_logvar)
+        return self.mean_norm(self.mean(x)), self.logvar(x).clamp(min=self.min_logvar)
 
 
 def kl_to_prior(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -493,11 +497,10 @@ class VideoPredictor(Predictor):
         if config.use_state:
             tiled = robot[:, :, None, None].expand(-1, -1, enc2.shape[2], enc2.shape[3])
             enc2 = torch.cat([enc2, tiled.to(enc2.dtype)], dim=1)
-        if config.stochastic:  # the context steps see zeros: they are the same for every sample
-            latent = enc2.new_zeros(enc2.shape[0], config.latent_channels, *enc2.shape[2:]) if latent is None \
-                else latent.to(enc2.dtype).expand(enc2.shape[0], -1, *enc2.shape[2:])
-            enc2 = torch.cat([enc2, latent.contiguous(memory_format=memory_format(enc2))], dim=1)
-        enc3 = F.relu(self.enc3(enc2))
+        enc3 = self.enc3(enc2)
+        if latent is not None:  # the context steps see none: they are the same for every sample
+            enc3 = enc3 + self.latent_in(latent.to(enc3.dtype))  # a global latent's (B, C, 1, 1) broadcasts
+        enc3 = F.relu(enc3)
         hidden5, lstm[4] = self.lstm5(enc3, lstm[4])
         hidden5 = self.norm5(hidden5)
         enc4 = F.relu(self.enc4(hidden5))

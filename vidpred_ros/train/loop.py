@@ -140,6 +140,10 @@ def keep_normalisation(ours: ModelConfig, checkpoint: str | Path) -> ModelConfig
                                action_mean=theirs.action_mean, action_std=theirs.action_std)
 
 
+#: A stochastic model's parameters that a deterministic one lacks: the inference network and the latent's
+#: weights into the trunk.
+LATENT_PATH = ("posterior.", "latent_in.")
+
 #: The parameters that read the state and action vectors: the layer joining them to the image features
 #: (its first ``image_channels`` inputs are the features) and the next-state predictor.
 VECTOR_LAYERS = ("enc3.weight", "state_pred.weight", "state_pred.bias")
@@ -150,11 +154,12 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     state or action names or sizes), the layers that read the vectors start fresh, but for the image
     channels of the one that joins them to the features; every other tensor must match, else InputError.
 
-    A stochastic model from a deterministic checkpoint takes all of it, and keeps its own fresh weights for
-    the inference network and for the latent's inputs to the joining layer. Those must not start at zero:
-    the inference network's gradient passes through them, and with zeros it would get none until they
-    grew. A short phase 1 (``latent_prior_steps``) then teaches the network to live with the latent's
-    noise, as SV2P's first phase does."""
+    A stochastic model from a deterministic checkpoint takes all of it, keeps its own fresh inference
+    network, and starts the latent's weights into the joining layer (``latent_in``) at zero, so it begins
+    as the checkpoint's model whatever the latent. Random weights there would make the latent noise the
+    decoder pays for, and the inference network would learn to send one constant; from zero they grow by
+    how the latent tracks the error, and the inference network's gradient follows them from the first
+    step on (as LoRA's zero half does: Hu et al. 2021, https://arxiv.org/abs/2106.09685)."""
     source = load_model(checkpoint)
     ours, theirs = model.config, source.config
     layout_changed = _layout(ours) != _layout(theirs)
@@ -164,12 +169,10 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     with torch.no_grad():
         for name, tensor in model.state_dict().items():
             given = weights.get(name)
-            if adds_latent and name.startswith("posterior."):
+            if adds_latent and name.startswith(LATENT_PATH):
+                if name.startswith("latent_in."):
+                    tensor.zero_()
                 fresh.append(name)
-            elif adds_latent and name == "enc3.weight" and not layout_changed and given is not None and \
-                    given.shape[1] + ours.latent_channels == tensor.shape[1]:
-                tensor[:, :given.shape[1]] = given  # the latent's channels come last and stay fresh
-                partly.append(name)
             elif name in VECTOR_LAYERS and layout_changed:
                 if name == "enc3.weight" and given is not None and given.shape[0] == tensor.shape[0]:
                     tensor[:, :tensor.shape[0]] = given[:, :tensor.shape[0]]  # the image features' channels
@@ -409,15 +412,15 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
 
 
 def parameter_groups(model: Predictor, config: TrainConfig) -> list[dict]:
-    """Adam's groups: the inference network of a stochastic model at ``latent_lr_scale`` times the rest's
-    learning rate: beside a trunk fine-tuned from a trained model it is the one part that starts from
-    nothing (docs/paper.md)."""
-    posterior = getattr(model, "posterior", None)
-    if posterior is None:
-        return [{"params": list(model.parameters())}]
-    own = {id(p) for p in posterior.parameters()}
-    return [{"params": [p for p in model.parameters() if id(p) not in own]},
-            {"params": list(posterior.parameters()), "lr": config.lr * config.latent_lr_scale}]
+    """Adam's groups: a stochastic model's latent path (the inference network and the latent's weights into
+    the trunk) at ``latent_lr_scale`` times the rest's learning rate: beside a trunk fine-tuned from a
+    trained model it is the one part that starts from nothing (docs/paper.md)."""
+    named = list(model.named_parameters())
+    latent = [p for name, p in named if name.startswith(LATENT_PATH)]
+    if not latent:
+        return [{"params": [p for _, p in named]}]
+    return [{"params": [p for name, p in named if not name.startswith(LATENT_PATH)]},
+            {"params": latent, "lr": config.lr * config.latent_lr_scale}]
 
 
 def _join(config: TrainConfig) -> _Process:
