@@ -100,6 +100,8 @@ def test_the_latent_phases_follow_sv2p() -> None:
     default = TrainConfig()
     assert (default.latent_prior_steps, default.latent_posterior_steps, default.kl_weight) == (25_000, 25_000, 1e-3)
     assert default.latent_posterior_noise
+    with pytest.raises(InputError, match=r"latent_channels=4 needs a stochastic model \(-sv2p\), got model='cdna'"):
+        TrainConfig(model="cdna", latent_channels=4)
     quiet = TrainConfig(latent_prior_steps=1, latent_posterior_steps=2, kl_anneal_steps=2, kl_weight=0.01,
                         latent_posterior_noise=False)
     # Phase 2 reads the posterior's mean alone; phase 3's KL term needs its noise back.
@@ -182,7 +184,7 @@ def test_the_latent_path_steps_at_its_own_learning_rate(name: str) -> None:
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
     settings = {"model": "cdna-sv2p", "iterations": 6, "latent_prior_steps": 2, "latent_posterior_steps": 2,
-                "kl_anneal_steps": 2, "kl_weight": 0.01, "latent_min_logvar": -8.0}
+                "kl_anneal_steps": 2, "kl_weight": 0.01, "latent_min_logvar": -8.0, "latent_channels": 2}
     straight = train(config(tmp_path / "a", tiny_shards, **settings), progress=False)
     train(config(tmp_path / "b", tiny_shards, **{**settings, "iterations": 3}), progress=False)
 
@@ -203,7 +205,7 @@ def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path,
     steps = tmp_path / "a" / "run" / "checkpoints"
     model = load_model(steps / "step-00000006" / "model.safetensors")
     assert model.config.stochastic and model.config.posterior_frames == 10 and straight.last_val.psnr
-    assert model.config.latent_min_logvar == -8.0
+    assert model.config.latent_min_logvar == -8.0 and model.config.latent_channels == 2
 
 
 def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path: Path, tiny_shards: Path) -> None:

@@ -63,6 +63,8 @@ class TrainConfig:
                                   low=0)
     kl_weight: float = option(1e-3, "the KL term's weight at the end (SV2P's), on the KL of a sequence's latent "
                                     "in nats beside the per-pixel image MSE", low=0.0)
+    latent_channels: int = option(0, "stochastic models: the latent's channels (0: the model name's, 1 for "
+                                     "-sv2p); a global latent of a few reads more of the future", low=0, high=64)
     latent_min_logvar: float = option(-5.0, "stochastic models: the posterior's smallest log-variance (SV2P's "
                                             "-5; lower where the inference network starts fresh beside a trained "
                                             "trunk)", low=-20.0, high=0.0)
@@ -73,6 +75,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check(self)
+        if self.latent_channels and "sv2p" not in self.model.lower().split("-"):
+            raise InputError(f"latent_channels={self.latent_channels} needs a stochastic model (-sv2p), "
+                             f"got model={self.model!r}")
         if self.context_frames >= self.sequence_length:
             raise InputError(f"context_frames={self.context_frames} must be below "
                              f"sequence_length={self.sequence_length}")

@@ -112,7 +112,8 @@ def sequence_loss(model_out, frames: torch.Tensor, states: torch.Tensor, context
 def model_config_for(config: TrainConfig, dataset: ShardDataset) -> ModelConfig:
     """The model a run trains, with the data's image size, vector sizes and normalisation."""
     meta, stats = dataset.manifest.meta, dataset.stats
-    return ModelConfig.for_name(config.model, config.preset, image_size=meta.image_size,
+    latent = {"latent_channels": config.latent_channels} if config.latent_channels else {}
+    return ModelConfig.for_name(config.model, config.preset, **latent, image_size=meta.image_size,
                                 posterior_frames=config.sequence_length, latent_min_logvar=config.latent_min_logvar,
                                 state_dim=meta.state_dim, action_dim=meta.action_dim,
                                 context_frames=config.context_frames, frame_rate_hz=meta.frame_rate_hz,
