@@ -119,8 +119,7 @@ class ModelConfig:
                                    low=2, high=64)
     latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
                                            high=MAX_WIDTH, length=3)
-    #: SV2P's -5 keeps every posterior at least 0.08 wide, wider than a fresh inference network's means
-    #: differ between sequences beside a trained trunk (docs/paper.md); a lower floor allows narrower ones.
+    #: SV2P's -5 keeps every posterior at least 0.08 wide; a lower floor allows narrower ones (docs/paper.md).
     latent_min_logvar: float = option(-5.0, "the posterior's smallest log-variance (SV2P's -5)", low=-20.0,
                                       high=0.0)
     frame_rate_hz: float = option(10.0, "the training data's frame rate", above=0.0, high=1000.0)

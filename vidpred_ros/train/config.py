@@ -16,7 +16,7 @@ import yaml
 
 from vidpred_ros import assets
 from vidpred_ros.errors import InputError
-from vidpred_ros.model.config import PRESETS
+from vidpred_ros.model.config import PRESETS, ModelConfig
 from vidpred_ros.options import check, from_mapping, option
 
 
@@ -66,8 +66,7 @@ class TrainConfig:
     latent_channels: int = option(0, "stochastic models: the latent's channels (0: the model name's, 1 for "
                                      "-sv2p); a global latent of a few reads more of the future", low=0, high=64)
     latent_min_logvar: float = option(-5.0, "stochastic models: the posterior's smallest log-variance (SV2P's "
-                                            "-5; lower where the inference network starts fresh beside a trained "
-                                            "trunk)", low=-20.0, high=0.0)
+                                            "-5)", low=-20.0, high=0.0)
     latent_lr_scale: float = option(1.0, "the inference network's learning rate as a multiple of lr (fine-tuning "
                                          "a trained trunk, where it alone starts fresh)", above=0.0)
     init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
@@ -75,7 +74,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check(self)
-        if self.latent_channels and "sv2p" not in self.model.lower().split("-"):
+        if self.latent_channels and not ModelConfig.for_name(self.model, self.preset).stochastic:
             raise InputError(f"latent_channels={self.latent_channels} needs a stochastic model (-sv2p), "
                              f"got model={self.model!r}")
         if self.context_frames >= self.sequence_length:
