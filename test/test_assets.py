@@ -55,4 +55,14 @@ def test_this_checkout_has_the_design_cards_top_level() -> None:
     assert assets.SHARE == root
     for name in ("package.xml", "setup.py", "README.md", "vidpred_ros", "models", "config", "test", "bags"):
         assert (root / name).exists(), name
-    assert assets.DEFAULT_MODEL.is_file() and assets.sample_bag("novel").is_dir()
+    assert assets.DEFAULT_MODEL.is_file() and assets.STOCHASTIC_MODEL.is_file() and assets.sample_bag("novel").is_dir()
+
+
+def test_a_model_is_a_file_or_a_shipped_name() -> None:
+    assert assets.model_path(None) == assets.model_path("") == assets.DEFAULT_MODEL
+    assert assets.model_path("cdna_sv2p_small") == assets.STOCHASTIC_MODEL
+    assert assets.model_path(str(assets.DEFAULT_MODEL)) == assets.DEFAULT_MODEL
+    with pytest.raises(InputError, match=r"no shipped model 'cdna_big'.*'cdna_small', 'cdna_sv2p_small'"):
+        assets.model_path("cdna_big")
+    with pytest.raises(InputError, match="model missing.safetensors does not exist"):
+        assets.model_path("missing.safetensors")

@@ -3,6 +3,7 @@
 The shipped files live once, at the repository's top level::
 
     models/cdna_small.safetensors   the default model
+    models/cdna_sv2p_small.safetensors   its stochastic counterpart (SV2P latent)
     bags/sample_{seen,novel}/       sample recordings (rosbag2, mcap)
     config/train/NAME.yaml          training runs (`vidpred train --config NAME`)
     config/robots/NAME.yaml         robot mappings (`--robot NAME`)
@@ -47,6 +48,7 @@ def find_share(package: Path = PACKAGE, ament_prefix_path: str | None = None) ->
 SHARE = find_share()
 CONFIG = SHARE / "config"
 DEFAULT_MODEL = SHARE / "models" / "cdna_small.safetensors"
+STOCHASTIC_MODEL = SHARE / "models" / "cdna_sv2p_small.safetensors"
 
 
 def sample_bag(name: str) -> Path:
@@ -58,8 +60,16 @@ def sample_bag(name: str) -> Path:
 
 
 def model_path(path: str | Path | None) -> Path:
-    """A checkpoint to load: the one given, or the shipped default; InputError if it is not there."""
-    checkpoint = Path(path) if path else DEFAULT_MODEL
+    """A checkpoint to load: a file as given, a shipped model by its name (``cdna_sv2p_small``), or the shipped
+    default; InputError if it is not there."""
+    if not path:
+        return DEFAULT_MODEL
+    checkpoint = Path(path)
+    if checkpoint.suffix != ".safetensors" and checkpoint.parent == Path("."):
+        checkpoint = SHARE / "models" / f"{checkpoint.name}.safetensors"
+        if not checkpoint.is_file():
+            raise InputError(f"no shipped model {str(path)!r}; give a .safetensors file or one of "
+                             f"{shipped_names(SHARE / 'models')}")
     if not checkpoint.is_file():
         raise InputError(f"model {checkpoint} does not exist (the shipped default is {DEFAULT_MODEL})")
     return checkpoint

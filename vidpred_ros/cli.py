@@ -58,15 +58,18 @@ class Info(Verb):
     def arguments(self, parser):
         from vidpred_ros.model.config import ModelChoice
         add_flags(parser, ModelChoice)
-        parser.add_argument("--checkpoint", type=Path, default=None, help="a checkpoint's model instead")
+        parser.add_argument("--checkpoint", type=Path, default=None,
+                            help="a checkpoint's model instead (.safetensors, or a shipped name)")
 
     def run(self, args):
+        from vidpred_ros.assets import model_path
         from vidpred_ros.model.checkpoint import load_model
         from vidpred_ros.model.config import ModelChoice
         from vidpred_ros.model.flops import model_info
         from vidpred_ros.model.network import build_model
 
-        model = load_model(args.checkpoint) if args.checkpoint else build_model(from_flags(ModelChoice, args).config())
+        model = load_model(model_path(args.checkpoint)) if args.checkpoint else \
+            build_model(from_flags(ModelChoice, args).config())
         info = model_info(model)
         if not args.json:
             info.pop("macs_by_layer")
@@ -340,7 +343,8 @@ class Eval(Verb):
 
     def arguments(self, parser):
         from vidpred_ros.train.evaluate import EvalOptions
-        parser.add_argument("--checkpoint", type=Path, required=True, help="model to evaluate (.safetensors)")
+        parser.add_argument("--checkpoint", type=Path, required=True,
+                            help="model to evaluate (.safetensors, or a shipped name)")
         parser.add_argument("--data", type=Path, nargs="+", required=True, help="shard folder(s) of test episodes")
         add_flags(parser, EvalOptions)
         parser.add_argument("--plot", type=Path, default=None, help="write the curves to this PNG")
@@ -386,7 +390,8 @@ class Predict(Verb):
     def arguments(self, parser):
         from vidpred_ros.data.bags import ConversionOptions
         from vidpred_ros.pictures.counterfactual import PredictOptions
-        parser.add_argument("--checkpoint", type=Path, required=True, help="model to predict with (.safetensors)")
+        parser.add_argument("--checkpoint", type=Path, required=True,
+                            help="model to predict with (.safetensors, or a shipped name)")
         parser.add_argument("--data", type=Path, default=None, help="shard folder (with --episode)")
         parser.add_argument("--bag", type=Path, default=None, help="or a rosbag2 (with --episode: which push)")
         add_flags(parser, ConversionOptions, only=("robot",))
@@ -394,6 +399,7 @@ class Predict(Verb):
         parser.add_argument("--out", type=Path, required=True, help="FILE.gif or FILE.mp4")
 
     def run(self, args):
+        from vidpred_ros.assets import model_path
         from vidpred_ros.data.bags import ConversionOptions, read_episodes
         from vidpred_ros.data.shards import load_episode
         from vidpred_ros.model.checkpoint import load_model
@@ -404,7 +410,7 @@ class Predict(Verb):
         )
 
         options = from_flags(PredictOptions, args)
-        model = load_model(args.checkpoint)
+        model = load_model(model_path(args.checkpoint))
         if (args.data is None) == (args.bag is None):
             raise InputError("give either --data DIR --episode K or --bag BAG")
         if args.bag is not None:
@@ -575,7 +581,8 @@ class PlanDemo(Verb):
         from vidpred_ros.serve.core import RuntimeOptions
         parser.add_argument("--out", type=Path, default=Path("out/plan_demo"),
                             help="folder for summary.json and the GIF")
-        parser.add_argument("--checkpoint", type=Path, default=None, help="model (default: the shipped one)")
+        parser.add_argument("--checkpoint", type=Path, default=None,
+                            help="model: a .safetensors file or a shipped name (default: the shipped cdna_small)")
         add_flags(parser, PlanDemoOptions)
         add_flags(parser, PlannerOptions)
         add_flags(parser, RuntimeOptions)

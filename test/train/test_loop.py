@@ -397,9 +397,9 @@ def test_lazy_shards_read_ahead_train_exactly_like_shards_in_memory(tmp_path: Pa
 
 
 def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout(tmp_path: Path) -> None:
-    """The shipped model (a 5-D pose layout) onto an arm's 6 joint angles: the trunk, heads and the image
-    channels of the layer that joins the vectors to the features are taken; the rest of that layer and the
-    next-state predictor start fresh."""
+    """The shipped model (a 5-D pose layout), given by its name, onto an arm's 6 joint angles: the trunk, heads
+    and the image channels of the layer that joins the vectors to the features are taken; the rest of that
+    layer and the next-state predictor start fresh."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
     from robot_bags import write_arm_bag
 
@@ -416,7 +416,7 @@ def test_fine_tuning_takes_every_layer_but_those_that_read_another_vector_layout
     convert_all([write_arm_bag(tmp_path / "arm", seconds=13.0)], shards,
                 ConversionOptions(robot=str(mapping), image_size=64, segment="window", window=12), progress=False)
     shipped = load_model(assets.DEFAULT_MODEL)
-    run = config(tmp_path, shards, init=str(assets.DEFAULT_MODEL), iterations=1, val_every=1, checkpoint_every=1)
+    run = config(tmp_path, shards, init="cdna_small", iterations=1, val_every=1, checkpoint_every=1)
     report = train(run, progress=False)
     init = report.init
     assert init.layout_changed and init.partly == ("enc3.weight",)

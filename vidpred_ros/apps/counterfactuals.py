@@ -49,7 +49,8 @@ from vidpred_ros.train.metrics import QUOTED_STEP, best_mean_worst, motion_energ
 class CounterfactualOptions:
     start: int = option(0, "first context frame within each motion (0: the window `vidpred eval` scores)", low=0)
     horizon: int = option(18, "steps played and predicted", low=QUOTED_STEP)
-    model: str | None = option(None, "checkpoint to score against the true futures (default: the shipped model)")
+    model: str | None = option(None, "checkpoint to score against the true futures: a .safetensors file "
+                                     "or a shipped name (default: cdna_small)")
     physics_draws: int = option(0, "futures per push under the recorded commands with every object's mass and "
                                    "friction drawn again at the last context frame: the outcome's own spread", low=0)
     samples: int = option(100, "futures a stochastic model imagines per push beside the physics draws", low=1)

@@ -35,7 +35,7 @@ from vidpred_ros.typed_json import to_text
 @dataclass(frozen=True)
 class DemoOptions:
     bag: str | None = option(None, "rosbag2 of pushes (default: the shipped novel-object sample)")
-    checkpoint: str | None = option(None, "model (default: the shipped one)")
+    checkpoint: str | None = option(None, "model: a .safetensors file or a shipped name (default: cdna_small)")
     simulate: int = option(0, "simulate N fresh novel-object pushes instead of using the sample bag", low=0)
     horizon: int = option(10, "predicted steps", low=1)
     seed: int = option(0, "simulation seed", low=0)

@@ -38,7 +38,7 @@ SETTLING_REQUESTS = 2
 
 @dataclass(frozen=True)
 class BudgetBenchOptions(RuntimeOptions):
-    checkpoint: str | None = option(None, "model (default: the shipped one)")
+    checkpoint: str | None = option(None, "model: a .safetensors file or a shipped name (default: cdna_small)")
     candidates: int = option(100, "candidates per request (the planner's CEM samples)", low=1)
     horizon: int = option(8, "steps per candidate (the planner's horizon)", low=1)
     seconds: float = option(90.0, "how long to send requests", above=0.0)

@@ -38,7 +38,7 @@ from vidpred_ros.typed_json import dump
 
 @dataclass(frozen=True)
 class PlanBenchOptions(RuntimeOptions):
-    checkpoint: str | None = option(None, "model (default: the shipped one)")
+    checkpoint: str | None = option(None, "model: a .safetensors file or a shipped name (default: cdna_small)")
     model: str = option("cdna", "with --preset: time fresh weights of this model")
     preset: str | None = option(None, "time a fresh model of this preset instead of a checkpoint",
                                 choices=tuple(sorted(PRESETS)))

@@ -98,7 +98,8 @@ class RuntimeOptions:
 class ServeOptions(RuntimeOptions):
     """How a model is served: the predictor node's parameters, declared from here."""
 
-    model: str = option("", "checkpoint (.safetensors) to serve; empty: the shipped model")
+    model: str = option("", "checkpoint to serve: a .safetensors file or a shipped name "
+                        "(cdna_small, cdna_sv2p_small); empty: cdna_small")
     robot: str = option("sim", "robot mapping (camera, state and action streams): a shipped name or a YAML file; "
                                "the model must have been trained on the same vector layout")
     max_candidate_steps: int = option(20_000, "largest num_candidates x num_samples x horizon a request may ask "

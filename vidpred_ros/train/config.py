@@ -69,8 +69,8 @@ class TrainConfig:
                                             "-5)", low=-20.0, high=0.0)
     latent_lr_scale: float = option(1.0, "the inference network's learning rate as a multiple of lr (fine-tuning "
                                          "a trained trunk, where it alone starts fresh)", above=0.0)
-    init: str = option("", "start from this checkpoint's weights (fine-tuning; the layers that read another "
-                           "vector layout start fresh)")
+    init: str = option("", "start from this checkpoint's weights, a .safetensors file or a shipped model's name "
+                           "(fine-tuning; the layers that read another vector layout start fresh)")
 
     def __post_init__(self) -> None:
         check(self)

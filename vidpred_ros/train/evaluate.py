@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from vidpred_ros.assets import model_path
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.data.shards import load_manifest
 from vidpred_ros.errors import InputError
@@ -285,12 +286,12 @@ def evaluate(checkpoint: Path, data: list[Path], options: EvalOptions = EvalOpti
     """Per-step metrics of the model and copy-last-frame, and the fidelity figures, per object set; ``progress``
     shows a bar per pass on stderr."""
     horizon, batch_size, device = options.horizon, options.batch_size, options.device
-    model = load_model(checkpoint, device)
+    model = load_model(model_path(checkpoint), device)
     config = model.config
     baseline = build_model(ModelConfig.for_name("copy", config.preset, image_size=config.image_size,
                                                 state_dim=config.state_dim, action_dim=config.action_dim,
                                                 context_frames=config.context_frames)).to(device)
-    reference = load_model(options.reference, device) if options.reference else None
+    reference = load_model(model_path(options.reference), device) if options.reference else None
     if reference is not None and (reference.config.context_frames, reference.config.image_size) != \
             (config.context_frames, config.image_size):
         raise InputError(f"reference {options.reference} takes {reference.config.context_frames} context frames "

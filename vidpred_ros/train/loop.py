@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from vidpred_ros import typed_json
+from vidpred_ros.assets import model_path
 from vidpred_ros.data.dataset import ShardDataset
 from vidpred_ros.errors import InputError
 from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_staging
@@ -401,12 +402,13 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
     the run's newest checkpoint left them (resumed); the step and the last validation."""
     torch.manual_seed(config.seed)
     model_config = model_config_for(config, train_set)
-    if config.init:  # also when resumed, so the run keeps the normalisation it started with
-        model_config = keep_normalisation(model_config, config.init)
+    init_path = model_path(config.init) if config.init else None
+    if init_path:  # also when resumed, so the run keeps the normalisation it started with
+        model_config = keep_normalisation(model_config, init_path)
     model = build_model(model_config).to(device)
     if not any(True for _ in model.parameters()):
         raise InputError(f"model {config.model!r} has no parameters to train")
-    init = initialise_from(model, config.init) if config.init and not (resume and run.latest()) else None
+    init = initialise_from(model, init_path) if init_path and not (resume and run.latest()) else None
     optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.lr)
     step, last_val = (load_training_checkpoint(run, model, optimizer) if resume else (0, None))
     return model, optimizer, step, last_val, init
