@@ -2,13 +2,13 @@
 
 The shipped files live once, at the repository's top level::
 
-    models/cdna_small.safetensors   the default model
+    models/cdna_small.safetensors        the default model
     models/cdna_sv2p_small.safetensors   its stochastic counterpart (SV2P latent)
-    bags/sample_{seen,novel}/       sample recordings (rosbag2, mcap)
-    config/train/NAME.yaml          training runs (`vidpred train --config NAME`)
-    config/robots/NAME.yaml         robot mappings (`--robot NAME`)
-    config/*.yaml                   ROS parameter files
-    msg/ srv/ CMakeLists.txt ...    the ROS interfaces and their build (`vidpred ros build`)
+    bags/sample_{seen,novel}/            sample recordings (rosbag2, mcap)
+    config/train/NAME.yaml               training runs (`vidpred train --config NAME`)
+    config/robots/NAME.yaml              robot mappings (`--robot NAME`)
+    config/*.yaml                        ROS parameter files
+    msg/ srv/ CMakeLists.txt ...         the ROS interfaces and their build (`vidpred ros build`)
 
 Three installs put them in three places: a source checkout (and an editable
 install of it) has them beside the package; a wheel carries a copy inside the
