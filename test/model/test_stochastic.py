@@ -28,7 +28,7 @@ def sequence(batch: int = 2, length: int = 6, seed: int = 0) -> tuple[torch.Tens
 
 def test_names_parse_and_print_back() -> None:
     for name in ("cdna-sv2p", "dna-sv2p-tv", "stp-sv2p", "cdna-noskip-sv2p", "cdna-sv2p-global", "dna-sv2p-tv-global",
-                 "cdna-sv2p-global-bn"):
+                 "cdna-sv2p-global-bn", "stp-sv2p-tv-heads", "cdna-sv2p-global-bn-heads"):
         config = ModelConfig.for_name(name, "small")
         assert config.stochastic and ModelConfig.for_name(config.name, "small") == config
     assert ModelConfig.for_name("cdna-sv2p", "small").latent_tower == ModelConfig.for_name("cdna-sv2p").latent_tower \
@@ -46,6 +46,8 @@ def test_names_parse_and_print_back() -> None:
         ModelConfig.for_name("cdna-bn")
     assert ModelConfig.for_name("cdna-sv2p-global", image_size=64).latent_side == 1
     assert ModelConfig.for_name("cdna-sv2p", image_size=64).latent_side == 8
+    with pytest.raises(InputError, match=r"latent_heads \('heads'\) needs a latent"):
+        ModelConfig.for_name("cdna-heads")
     with pytest.raises(InputError, match="copy baseline"):
         ModelConfig.for_name("copy-sv2p")
     with pytest.raises(InputError, match="posterior_frames=2 must be above context_frames"):
@@ -161,6 +163,35 @@ def test_a_global_latent_is_one_vector_that_every_position_sees() -> None:
     with torch.no_grad():
         a = model(frames, states, actions, latent=torch.zeros(2, 1, 1, 1))
         b = model(frames, states, actions, latent=torch.full((2, 1, 1, 1), 3.0))
+    context = model.config.context_frames
+    torch.testing.assert_close(a.frames[:, :context - 1], b.frames[:, :context - 1], rtol=0, atol=0)
+    assert (a.frames[:, context - 1:] - b.frames[:, context - 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-4
+
+
+@pytest.mark.parametrize(("name", "heads"), [
+    ("cdna-sv2p-global-heads", {"latent_kernels", "latent_pixels", "latent_masks"}),
+    ("dna-sv2p-heads", {"latent_pixels", "latent_masks"}),  # its kernels are per-pixel channels
+    ("stp-sv2p-tv-heads", {"latent_stp", "latent_pixels", "latent_masks"}),
+])
+def test_latent_heads_start_silent_and_then_reach_the_heads_without_the_trunk(name: str, heads: set[str]) -> None:
+    """The heads' latent weights start at zero: the model predicts as the one without them. Once they are
+    not zero, the latent moves the prediction with its path into the trunk cut: the heads read it."""
+    model = tiny(name)
+    without = build_model(ModelConfig.for_name(name.removesuffix("-heads"), "small", image_size=16,
+                                               posterior_frames=6)).eval()
+    assert {n.split(".")[0] for n in model.state_dict()} - {n.split(".")[0] for n in without.state_dict()} == heads
+    without.load_state_dict(model.state_dict(), strict=False)
+    frames, states, actions = sequence()
+    shape = (2, model.config.latent_steps * model.config.latent_channels, *[model.config.latent_side] * 2)
+    latent = torch.randn(shape, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        torch.testing.assert_close(model(frames, states, actions, latent=latent).frames,
+                                   without(frames, states, actions, latent=latent).frames, rtol=0, atol=0)
+        model.latent_in.weight.zero_()
+        for head in heads:
+            getattr(model, head).weight.normal_(0.0, 0.5, generator=torch.Generator().manual_seed(2))
+        a = model(frames, states, actions, latent=latent)
+        b = model(frames, states, actions, latent=latent + 1.0)
     context = model.config.context_frames
     torch.testing.assert_close(a.frames[:, :context - 1], b.frames[:, :context - 1], rtol=0, atol=0)
     assert (a.frames[:, context - 1:] - b.frames[:, context - 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-4

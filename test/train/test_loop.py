@@ -20,7 +20,15 @@ from vidpred_ros.model.network import build_model
 from vidpred_ros.train.claims import ClaimsReport, claims_table
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.evaluate import ONE_WINDOW_PER_EPISODE, EvalOptions, evaluate, metrics_table, plot_metrics
-from vidpred_ros.train.loop import TrainingError, batch_indices, parameter_groups, sequence_loss, train
+from vidpred_ros.train.loop import (
+    LATENT_HEAD_PATH,
+    LATENT_PATH,
+    TrainingError,
+    batch_indices,
+    parameter_groups,
+    sequence_loss,
+    train,
+)
 from vidpred_ros.train.metrics import best_mean_worst, psnr
 from vidpred_ros.typed_json import load
 
@@ -154,11 +162,11 @@ def test_the_latent_learns_what_the_context_cannot_tell() -> None:
     assert own > other + 10.0, (own, other)
 
 
-@pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-global"])
+@pytest.mark.parametrize("name", ["cdna", "cdna-sv2p-global", "cdna-sv2p-heads"])
 def test_the_latent_path_steps_at_its_own_learning_rate(name: str) -> None:
     """Adam's first step moves every parameter with a gradient by its group's rate: the inference network's
-    and the latent's weights into the trunk by lr x latent_lr_scale, the rest's by lr; a deterministic
-    model has one group."""
+    and the latent's weights into the trunk (and heads) by lr x latent_lr_scale, the rest's by lr; a
+    deterministic model has one group."""
     torch.manual_seed(0)
     model = build_model(ModelConfig.for_name(name, "small", image_size=16, posterior_frames=6)).train()
     settings = TrainConfig(lr=1e-3, latent_lr_scale=20.0)
@@ -173,13 +181,15 @@ def test_the_latent_path_steps_at_its_own_learning_rate(name: str) -> None:
     sequence_loss(out, frames, states, 2, 0.0, 0.0)[0].backward()
     optimizer.step()
     moved = {n: (p.detach() - before[n]).abs().max().item() for n, p in model.named_parameters()}
-    path = ("posterior.", "latent_in.")
-    tower = [v for n, v in moved.items() if n.startswith(path[0])]
-    trunk = [v for n, v in moved.items() if not n.startswith(path)]
+    tower = [v for n, v in moved.items() if n.startswith("posterior.")]
+    trunk = [v for n, v in moved.items() if not n.startswith(LATENT_PATH)]
     assert max(trunk) == pytest.approx(1e-3, rel=1e-3)
     if model.config.stochastic:
         assert max(tower) == pytest.approx(2e-2, rel=1e-3)
         assert moved["latent_in.weight"] == pytest.approx(2e-2, rel=1e-3)
+    heads = [n for n in moved if n.startswith(LATENT_HEAD_PATH)]
+    assert len(heads) == (3 if model.config.latent_heads else 0)  # the kernels, generated pixels, masks
+    assert all(moved[n] == pytest.approx(2e-2, rel=1e-3) for n in heads), {n: moved[n] for n in heads}
 
 
 def test_a_stochastic_model_trains_in_phases_and_resumes_exactly(tmp_path: Path, tiny_shards: Path) -> None:
@@ -481,6 +491,28 @@ def test_a_stochastic_model_from_a_deterministic_checkpoint_starts_as_it_whateve
         gradient = sum(p.grad.abs().sum().item() for p in stochastic.posterior.parameters() if p.grad is not None)
         assert (gradient == 0) == (step == 0)
         optimizer.step()
+
+
+def test_latent_heads_from_a_stochastic_checkpoint_without_them_start_as_it() -> None:
+    """The shipped stochastic model's weights all carry over; the heads' latent weights start at zero, so
+    the model predicts what the checkpoint's does under every latent."""
+    from vidpred_ros import assets
+    from vidpred_ros.model.network import build_model
+    from vidpred_ros.train.loop import initialise_from
+
+    shipped = load_model(assets.STOCHASTIC_MODEL)
+    heads = build_model(dataclasses.replace(shipped.config, latent_heads=True)).eval()
+    init = initialise_from(heads, assets.STOCHASTIC_MODEL)
+    assert set(init.fresh) == {"latent_kernels.weight", "latent_pixels.weight", "latent_masks.weight"}
+    assert init.copied == len(shipped.state_dict()) and not init.partly
+    g = torch.Generator().manual_seed(0)
+    size, channels = shipped.config.image_size, shipped.config.latent_channels
+    frames = torch.rand(2, 4, 3, size, size, generator=g)
+    states, actions = torch.randn(2, 4, 5, generator=g), torch.randn(2, 3, 5, generator=g)
+    with torch.no_grad():
+        for latent in (torch.full((2, channels, 1, 1), -2.0), torch.randn(2, channels, 1, 1, generator=g)):
+            torch.testing.assert_close(heads(frames, states, actions, latent=latent).frames,
+                                       shipped(frames, states, actions, latent=latent).frames)
 
 
 def test_fine_tuning_on_the_models_own_layout_keeps_its_normalisation_and_validates_first(tmp_path: Path) -> None:

@@ -42,6 +42,7 @@ NAME_SUFFIXES: dict[str, dict[str, Any]] = {
     "tv": {"latent_time_variant": True},
     "global": {"latent_global": True},
     "bn": {"latent_batch_norm": True},
+    "heads": {"latent_heads": True},
 }
 
 #: The inference network's convolution widths: SV2P's three stride-2 layers, beside either trunk. It runs
@@ -62,7 +63,8 @@ MAX_CONFIG_BYTES = 64 * 1024
 #: Fields that checkpoints written before they existed lack, with the value that describes those models.
 ADDED_FIELDS = {"upsample": "transposed", "background_init": None, "latent_channels": 0,
                 "latent_time_variant": False, "latent_global": False, "posterior_frames": 10,
-                "latent_tower": list(LATENT_TOWER), "latent_min_logvar": -5.0, "latent_batch_norm": False}
+                "latent_tower": list(LATENT_TOWER), "latent_min_logvar": -5.0, "latent_batch_norm": False,
+                "latent_heads": False}
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -115,6 +117,11 @@ class ModelConfig:
     #: for every sequence, and what it sends spans the prior that test-time draws come from.
     latent_batch_norm: bool = option(False, "batch-normalise the posterior's means over the training batch "
                                             "(BN-VAE; else SV2P's free means)")
+    #: Through the trunk alone the latent reaches the kernels and masks through four ConvLSTM layers that
+    #: learnt to predict without it, and a fine-tuned decoder hardly answers it (docs/paper.md). Weights of
+    #: its own into each head's logits, from zero, give it one linear step to where pixels move.
+    latent_heads: bool = option(False, "the latent also enters the transform, generated-pixel and mask heads' "
+                                       "logits, through weights of its own that start at zero")
     posterior_frames: int = option(10, "frames the inference network reads: the training sequence's length",
                                    low=2, high=64)
     latent_tower: tuple[int, ...] = option(LATENT_TOWER, "the inference network's widths", low=1,
@@ -155,7 +162,8 @@ class ModelConfig:
             # a release with other defaults resumes)
             for name in ("latent_tower", "posterior_frames", "latent_min_logvar"):
                 object.__setattr__(self, name, self.__dataclass_fields__[name].default)
-        for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global"), ("latent_batch_norm", "bn")):
+        for name, suffix in (("latent_time_variant", "tv"), ("latent_global", "global"), ("latent_batch_norm", "bn"),
+                             ("latent_heads", "heads")):
             if getattr(self, name) and not self.latent_channels:
                 raise InputError(f"{name} ('{suffix}') needs a latent: set latent_channels (or name 'sv2p')")
         if self.latent_channels and self.kind == "copy":
@@ -207,6 +215,8 @@ class ModelConfig:
             parts.append("global")
         if self.latent_batch_norm:
             parts.append("bn")
+        if self.latent_heads:
+            parts.append("heads")
         return "-".join(parts)
 
     @property

@@ -401,7 +401,29 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
     if config.is_advection:
         masks = 1 + (1 if generated else 0) + transformed - (1 if config.drop_last_transform else 0)
         m.mask_logits = nn.Conv2d(c7, masks, 1)
+    if config.latent_heads:
+        add_latent_heads(m, config, generated + dna_channels, masks)
     return generated, transformed, masks
+
+
+#: The latent's own weights into the heads (``latent_heads``): CDNA kernels, STP's hidden layer, the
+#: per-pixel DNA kernels and generated pixels, the masks.
+LATENT_HEADS = ("latent_kernels", "latent_stp", "latent_pixels", "latent_masks")
+
+
+def add_latent_heads(module: nn.Module, config: ModelConfig, pixel_channels: int, masks: int) -> None:
+    """The latent's weights into the heads ``config`` builds (``VideoPredictor`` starts them at zero). The
+    vector heads (CDNA, STP) read the whole latent; the per-pixel ones read its value at the pixel's 1/8
+    position through 1x1 weights."""
+    flat, channels = config.latent_channels * config.latent_side ** 2, config.latent_channels
+    layers = {"latent_kernels": nn.Linear(flat, module.cdna_kernels.out_features, bias=False)
+              if config.kind == "cdna" else None,
+              "latent_stp": nn.Linear(flat, config.stp_hidden, bias=False) if config.kind == "stp" else None,
+              "latent_pixels": nn.Conv2d(channels, pixel_channels, 1, bias=False) if pixel_channels else None,
+              "latent_masks": nn.Conv2d(channels, masks, 1, bias=False) if masks else None}
+    for name, layer in layers.items():
+        if layer is not None:
+            setattr(module, name, layer)
 
 
 class LatentTower(nn.Module):
@@ -459,6 +481,9 @@ class VideoPredictor(Predictor):
             with torch.no_grad():
                 odds = config.background_init * (self.num_masks - 1) / (1.0 - config.background_init)
                 self.mask_logits.bias[0] = math.log(odds)
+        for name in LATENT_HEADS:  # from zero: the model starts as the one without them, whatever the latent
+            if hasattr(self, name):
+                nn.init.zeros_(getattr(self, name).weight)
         if config.kind == "stp":
             # Start every transformer exactly at the identity map.
             nn.init.zeros_(self.stp_affine.weight)
@@ -515,6 +540,13 @@ class VideoPredictor(Predictor):
             hidden7 = torch.cat([hidden7, enc0], dim=1)
         enc6 = self.enc6_norm(self.enc6(hidden7))
         enc7 = self.enc7(enc6) if self.enc7 is not None else None
+        heads = config.latent_heads and latent is not None
+        if heads:
+            latent = latent.to(enc6.dtype)
+            # A global latent's (B, C, 1, 1) broadcasts over the pixels; a map repeats over its 8x8 blocks.
+            per_pixel = latent if latent.shape[-1] == 1 else F.interpolate(latent, size=enc6.shape[-2:])
+            if enc7 is not None:
+                enc7 = enc7 + self.latent_pixels(per_pixel)
         next_state = self.state_pred(robot.to(self.state_pred.weight.dtype))
 
         if config.kind == "raw":
@@ -527,14 +559,19 @@ class VideoPredictor(Predictor):
             transforms = normalize_kernels(enc7[:, self.generated_channels:], dim=1)
         else:
             flat = hidden5.flatten(1)
+            head = self.cdna_kernels if config.kind == "cdna" else self.stp_hidden
+            logits = head(flat)
+            if heads:
+                logits = logits + (self.latent_kernels if config.kind == "cdna" else self.latent_stp)(latent.flatten(1))
             if config.kind == "cdna":
                 kernel = config.kernel_size
-                transforms = normalize_kernels(self.cdna_kernels(flat).view(-1, config.num_transforms, kernel, kernel),
-                                               dim=(2, 3))
+                transforms = normalize_kernels(logits.view(-1, config.num_transforms, kernel, kernel), dim=(2, 3))
             else:
-                hidden = F.relu(self.stp_hidden(flat))
-                transforms = self.stp_affine(hidden).view(-1, config.num_transforms, 2, 3)
-        masks = torch.softmax(self.mask_logits(enc6), dim=1)
+                transforms = self.stp_affine(F.relu(logits)).view(-1, config.num_transforms, 2, 3)
+        mask_logits = self.mask_logits(enc6)
+        if heads:
+            mask_logits = mask_logits + self.latent_masks(per_pixel)
+        masks = torch.softmax(mask_logits, dim=1)
         # Pixel maps ride along as extra channels: one pass of the transforms moves both.
         channels = prev_image.shape[1]
         moved = self._move(prev_image if maps is None else torch.cat([prev_image, maps], 1),

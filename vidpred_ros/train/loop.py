@@ -37,7 +37,13 @@ from vidpred_ros.fileio import atomic_directory, atomic_write_text, remove_stagi
 from vidpred_ros.model.checkpoint import load_model, read_metadata, save_checkpoint
 from vidpred_ros.model.config import ModelConfig
 from vidpred_ros.model.device import autocast, precision_on, resolve_device
-from vidpred_ros.model.network import Predictor, build_model, kl_to_prior, scheduled_sampling_count
+from vidpred_ros.model.network import (
+    LATENT_HEADS,
+    Predictor,
+    build_model,
+    kl_to_prior,
+    scheduled_sampling_count,
+)
 from vidpred_ros.robot.vectors import normalisation_scale
 from vidpred_ros.train.config import TrainConfig
 from vidpred_ros.train.metrics import psnr, ssim
@@ -143,8 +149,9 @@ def keep_normalisation(ours: ModelConfig, checkpoint: str | Path) -> ModelConfig
 
 
 #: A stochastic model's parameters that a deterministic one lacks: the inference network and the latent's
-#: weights into the trunk.
-LATENT_PATH = ("posterior.", "latent_in.")
+#: weights into the trunk, and into the heads where it has them.
+LATENT_HEAD_PATH = tuple(f"{name}." for name in LATENT_HEADS)
+LATENT_PATH = ("posterior.", "latent_in.", *LATENT_HEAD_PATH)
 
 #: The parameters that read the state and action vectors: the layer joining them to the image features
 #: (its first ``image_channels`` inputs are the features) and the next-state predictor.
@@ -161,13 +168,16 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
     as the checkpoint's model whatever the latent. Random weights there would make the latent noise the
     decoder pays for, and the inference network would learn to send one constant; from zero they grow by
     how the latent tracks the error, and the inference network's gradient follows them from the first
-    step on (as LoRA's zero half does: Hu et al. 2021, https://arxiv.org/abs/2106.09685)."""
+    step on (as LoRA's zero half does: Hu et al. 2021, https://arxiv.org/abs/2106.09685). One with
+    ``latent_heads`` from a stochastic checkpoint without them takes all of it, its heads' latent weights
+    at zero as they are built: it too begins as the checkpoint's model."""
     source = load_model(checkpoint)
     ours, theirs = model.config, source.config
     layout_changed = _layout(ours) != _layout(theirs)
     weights, copied, partly, fresh = source.state_dict(), 0, [], []
     mismatched = []
     adds_latent = ours.stochastic and not theirs.stochastic
+    adds_heads = ours.latent_heads and not theirs.latent_heads
     with torch.no_grad():
         for name, tensor in model.state_dict().items():
             given = weights.get(name)
@@ -175,6 +185,8 @@ def initialise_from(model: Predictor, checkpoint: str | Path) -> Initialisation:
                 if name.startswith("latent_in."):
                     tensor.zero_()
                 fresh.append(name)
+            elif adds_heads and name.startswith(LATENT_HEAD_PATH):
+                fresh.append(name)  # zero, as built
             elif name in VECTOR_LAYERS and layout_changed:
                 if name == "enc3.weight" and given is not None and given.shape[0] == tensor.shape[0]:
                     tensor[:, :tensor.shape[0]] = given[:, :tensor.shape[0]]  # the image features' channels
@@ -416,7 +428,7 @@ def _start(config: TrainConfig, train_set: ShardDataset, run: RunFolder, resume:
 
 def parameter_groups(model: Predictor, config: TrainConfig) -> list[dict]:
     """Adam's groups: a stochastic model's latent path (the inference network and the latent's weights into
-    the trunk) at ``latent_lr_scale`` times the rest's learning rate: beside a trunk fine-tuned from a
+    the trunk and heads) at ``latent_lr_scale`` times the rest's learning rate: beside a trunk fine-tuned from a
     trained model it is the one part that starts from nothing (docs/paper.md)."""
     named = list(model.named_parameters())
     latent = [p for name, p in named if name.startswith(LATENT_PATH)]
