@@ -169,9 +169,9 @@ def test_a_global_latent_is_one_vector_that_every_position_sees() -> None:
 
 
 @pytest.mark.parametrize(("name", "heads"), [
-    ("cdna-sv2p-global-heads", {"latent_kernels", "latent_pixels", "latent_masks"}),
+    ("cdna-sv2p-global-heads", {"latent_transforms", "latent_pixels", "latent_masks"}),
     ("dna-sv2p-heads", {"latent_pixels", "latent_masks"}),  # its kernels are per-pixel channels
-    ("stp-sv2p-tv-heads", {"latent_stp", "latent_pixels", "latent_masks"}),
+    ("stp-sv2p-tv-heads", {"latent_transforms", "latent_pixels", "latent_masks"}),
 ])
 def test_latent_heads_start_silent_and_then_reach_the_heads_without_the_trunk(name: str, heads: set[str]) -> None:
     """The heads' latent weights start at zero: the model predicts as the one without them. Once they are

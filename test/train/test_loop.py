@@ -503,7 +503,7 @@ def test_latent_heads_from_a_stochastic_checkpoint_without_them_start_as_it() ->
     shipped = load_model(assets.STOCHASTIC_MODEL)
     heads = build_model(dataclasses.replace(shipped.config, latent_heads=True)).eval()
     init = initialise_from(heads, assets.STOCHASTIC_MODEL)
-    assert set(init.fresh) == {"latent_kernels.weight", "latent_pixels.weight", "latent_masks.weight"}
+    assert set(init.fresh) == {"latent_transforms.weight", "latent_pixels.weight", "latent_masks.weight"}
     assert init.copied == len(shipped.state_dict()) and not init.partly
     g = torch.Generator().manual_seed(0)
     size, channels = shipped.config.image_size, shipped.config.latent_channels

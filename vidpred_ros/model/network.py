@@ -406,9 +406,9 @@ def add_layers(module: nn.Module, config: ModelConfig, cell: type[nn.Module]) ->
     return generated, transformed, masks
 
 
-#: The latent's own weights into the heads (``latent_heads``): CDNA kernels, STP's hidden layer, the
-#: per-pixel DNA kernels and generated pixels, the masks.
-LATENT_HEADS = ("latent_kernels", "latent_stp", "latent_pixels", "latent_masks")
+#: The latent's own weights into the heads (``latent_heads``): the vector transform head (CDNA's kernels or
+#: STP's hidden layer), the per-pixel DNA kernels and generated pixels, the masks.
+LATENT_HEADS = ("latent_transforms", "latent_pixels", "latent_masks")
 
 
 def add_latent_heads(module: nn.Module, config: ModelConfig, pixel_channels: int, masks: int) -> None:
@@ -416,9 +416,8 @@ def add_latent_heads(module: nn.Module, config: ModelConfig, pixel_channels: int
     vector heads (CDNA, STP) read the whole latent; the per-pixel ones read its value at the pixel's 1/8
     position through 1x1 weights."""
     flat, channels = config.latent_channels * config.latent_side ** 2, config.latent_channels
-    layers = {"latent_kernels": nn.Linear(flat, module.cdna_kernels.out_features, bias=False)
-              if config.kind == "cdna" else None,
-              "latent_stp": nn.Linear(flat, config.stp_hidden, bias=False) if config.kind == "stp" else None,
+    vector = {"cdna": config.num_transforms * config.kernel_size ** 2, "stp": config.stp_hidden}.get(config.kind, 0)
+    layers = {"latent_transforms": nn.Linear(flat, vector, bias=False) if vector else None,
               "latent_pixels": nn.Conv2d(channels, pixel_channels, 1, bias=False) if pixel_channels else None,
               "latent_masks": nn.Conv2d(channels, masks, 1, bias=False) if masks else None}
     for name, layer in layers.items():
@@ -562,7 +561,7 @@ class VideoPredictor(Predictor):
             head = self.cdna_kernels if config.kind == "cdna" else self.stp_hidden
             logits = head(flat)
             if heads:
-                logits = logits + (self.latent_kernels if config.kind == "cdna" else self.latent_stp)(latent.flatten(1))
+                logits = logits + self.latent_transforms(latent.flatten(1))
             if config.kind == "cdna":
                 kernel = config.kernel_size
                 transforms = normalize_kernels(logits.view(-1, config.num_transforms, kernel, kernel), dim=(2, 3))
